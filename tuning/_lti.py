@@ -1,0 +1,138 @@
+"""Private helpers: polynomial transfer functions, causal filtering and input checks."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import control
+import numpy as np
+from scipy import signal
+
+from .exceptions import TuningInputError
+
+# A transfer function as (num, den): coefficient arrays in descending powers of z.
+Poly = tuple[np.ndarray, np.ndarray]
+
+
+def as_poly(sys: control.TransferFunction | float, name: str = "system") -> Poly:
+    """Return the (num, den) pair of a SISO transfer function or a constant gain."""
+    if np.isscalar(sys):
+        return np.array([float(sys)]), np.array([1.0])
+    if not isinstance(sys, control.TransferFunction):
+        raise TuningInputError(f"{name}: expected a control.TransferFunction, got {type(sys).__name__}")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise TuningInputError(f"{name}: expected a SISO transfer function, got {sys.noutputs}x{sys.ninputs}")
+    num = np.trim_zeros(np.atleast_1d(np.asarray(sys.num[0][0], dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(sys.den[0][0], dtype=float)), "f")
+    if num.size == 0:
+        num = np.array([0.0])
+    return num, den
+
+
+def to_tf(poly: Poly, dt: float | bool) -> control.TransferFunction:
+    """Build a control.TransferFunction from a (num, den) pair."""
+    num, den = poly
+    return control.TransferFunction(np.asarray(num, float), np.asarray(den, float), dt)
+
+
+def dt_of(sys: control.TransferFunction, name: str) -> float | None:
+    """Sample time of a discrete system (None when it is unspecified); errors for continuous time."""
+    dt = sys.dt
+    if dt is None or dt is True:
+        return None
+    if dt == 0:
+        raise TuningInputError(f"{name} is a continuous-time system: discretise it first (e.g. reference.second_order)")
+    return float(dt)
+
+
+def relative_degree(poly: Poly) -> int:
+    num, den = poly
+    return (len(den) - 1) - (len(num) - 1)
+
+
+def check_causal_stable(sys: control.TransferFunction, name: str) -> Poly:
+    """Return (num, den) of ``sys``, raising when it is non-causal or unstable."""
+    poly = as_poly(sys, name)
+    dt_of(sys, name)
+    if relative_degree(poly) < 0:
+        raise TuningInputError(
+            f"{name} is not causal: numerator degree {len(poly[0]) - 1} exceeds denominator degree "
+            f"{len(poly[1]) - 1}; add delay or poles so that it is proper"
+        )
+    poles = np.roots(poly[1])
+    if poles.size and np.max(np.abs(poles)) >= 1.0:
+        worst = poles[np.argmax(np.abs(poles))]
+        raise TuningInputError(
+            f"{name} is unstable: it has a pole at z = {worst:.6g} (|z| = {abs(worst):.6g} >= 1); "
+            "a reference model or weighting filter must be stable"
+        )
+    return poly
+
+
+def poly_mul(a: Poly, b: Poly) -> Poly:
+    return np.polymul(a[0], b[0]), np.polymul(a[1], b[1])
+
+
+def poly_sub_one(poly: Poly) -> Poly:
+    """1 - H as a (num, den) pair, with no cancellation attempted."""
+    num, den = poly
+    return np.polysub(den, num), den
+
+
+def poly_is(a: Poly, b: Poly) -> bool:
+    """True when two (num, den) pairs are the same rational function coefficient for coefficient."""
+    return _same(a[0], b[0]) and _same(a[1], b[1])
+
+
+def _same(x: np.ndarray, y: np.ndarray) -> bool:
+    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-12, atol=1e-15))
+
+
+def lfilter(poly: Poly, x: np.ndarray) -> np.ndarray:
+    """Filter ``x`` causally, from zero initial state, through H(z) = num(z)/den(z)."""
+    num, den = poly
+    n = len(den) - 1
+    b = np.concatenate([np.zeros(n - (len(num) - 1)), num])
+    return signal.lfilter(b / den[0], den / den[0], x)
+
+
+def freqresp(poly: Poly, omega: np.ndarray, Ts: float) -> np.ndarray:
+    """Frequency response H(e^{jωTs}) on the grid ``omega`` [rad/s]."""
+    z = np.exp(1j * np.asarray(omega) * Ts)
+    return np.polyval(poly[0], z) / np.polyval(poly[1], z)
+
+
+def settling_samples(polys: Sequence[Poly], tol: float = 1e-4, cap: int | None = None) -> int:
+    """Samples until the slowest stable pole of ``polys`` has decayed below ``tol`` (integrators ignored)."""
+    radius = 0.0
+    for _, den in polys:
+        p = np.abs(np.roots(den))
+        p = p[p < 1.0 - 1e-9]
+        if p.size:
+            radius = max(radius, float(p.max()))
+    n = 0 if radius <= 0.0 else int(np.ceil(np.log(tol) / np.log(radius)))
+    return n if cap is None else min(n, cap)
+
+
+def check_signals(**signals: object) -> dict[str, np.ndarray]:
+    """Convert named 1-D signals to float64 arrays, checking equal length and finiteness."""
+    out: dict[str, np.ndarray] = {}
+    for name, x in signals.items():
+        a = np.asarray(x, dtype=float)
+        if a.ndim != 1:
+            a = np.squeeze(a)
+            if a.ndim != 1:
+                raise TuningInputError(f"signal '{name}' must be 1-D, got shape {np.shape(x)}")
+        bad = ~np.isfinite(a)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            raise TuningInputError(
+                f"signal '{name}' has {int(bad.sum())} NaN/inf samples (first at index {first}): "
+                "choose a window without gaps or fill them before tuning"
+            )
+        out[name] = a
+    lengths = {name: a.size for name, a in out.items()}
+    if len(set(lengths.values())) > 1:
+        desc = ", ".join(f"'{k}' has {v}" for k, v in lengths.items())
+        raise TuningInputError(f"signals differ in length ({desc} samples): resample them onto one grid")
+    return out

@@ -1,0 +1,170 @@
+"""Cascade VRFT: inner and outer loop from one open-loop experiment (thesis Algorithm 2)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from . import vrft
+from ._lti import check_signals, lfilter
+from .controllers import ControllerFamily
+from .exceptions import NonMinimumPhaseError, TuningInputError
+
+__all__ = ["CascadeResult", "inner_reference", "tune"]
+
+
+@dataclass(frozen=True, eq=False)
+class CascadeResult:
+    """Outcome of :func:`tune`.
+
+    Attributes
+    ----------
+    inner, outer : VRFTResult
+        The two loops' results.
+    inner_reference : ndarray
+        r̄_i, the inner loop's virtual setpoint that the outer loop was tuned to produce.
+    """
+
+    inner: vrft.VRFTResult
+    outer: vrft.VRFTResult
+    inner_reference: np.ndarray
+
+
+def tune(
+    u: np.ndarray,
+    y_inner: np.ndarray,
+    y_outer: np.ndarray,
+    Mi: control.TransferFunction,
+    Mo: control.TransferFunction,
+    *,
+    inner: ControllerFamily,
+    outer: ControllerFamily,
+    Wi: control.TransferFunction | None = None,
+    Wo: control.TransferFunction | None = None,
+    instrument: vrft.Instrument | tuple[vrft.Instrument | None, vrft.Instrument | None] | None = None,
+    prefilter: str = "optimal",
+    trim: int | None = None,
+    spectrum_order: int = 20,
+) -> CascadeResult:
+    """Tune two nested loops from one open-loop record {u, y_i, y_o} (thesis Algorithm 2).
+
+    1. The inner loop is VRFT on (u, y_i) with M_i, W_i.
+    2. C_i(z, θ̂_i) must be minimum phase; then r̄_i — the setpoint that, in closed loop, would
+       have produced y_i — is formed. For the two-input PX4 structure u = C_r·r − C_y·y the
+       r-path is inverted with the y-path moved to the other side (thesis section 4.2):
+       r̄_i = C_r⁻¹·(u + C_y·y_i), computed as (D*/N_r)·u + (N_y/N_r)·y_i, with no integrator.
+    3. The outer loop is VRFT on (r̄_i, y_o) with M_o, W_o; its optimal prefilter uses the
+       spectrum of r̄_i (step 9).
+
+    The outer loop's instrument never comes from r̄_i, which carries the inner loop's measurement
+    noise: an ARX instrument is identified from the exogenous excitation u to y_o.
+
+    Parameters
+    ----------
+    u, y_inner, y_outer : array_like
+        Excitation (plant input), inner output (e.g. pitch rate) and outer output (pitch angle).
+    Mi, Mo : control.TransferFunction
+        Inner and outer reference models.
+    inner, outer : ControllerFamily
+        E.g. ``controllers.px4_rate(Ts)`` and ``controllers.proportional()``.
+    Wi, Wo : control.TransferFunction, optional
+        Weightings of the two criteria.
+    instrument : instrument or (inner, outer) pair, optional
+        One instrument for both loops (``vrft.ARX``), or a pair; ``Repeated`` and
+        ``SimulatedOutput`` carry one signal each and must be given as a pair.
+    prefilter, trim, spectrum_order
+        As in :func:`tuning.vrft.tune`, for both loops.
+
+    Returns
+    -------
+    CascadeResult
+
+    Examples
+    --------
+    >>> import control, numpy as np
+    >>> from tuning import cascade, controllers, validate
+    >>> P = control.tf([0.5], [1, -0.9], 1.0)          # rate plant
+    >>> G = control.tf([1.0], [1, -1], 1.0)            # rate -> angle
+    >>> inner, outer = controllers.pid(1.0, "pi"), controllers.proportional()
+    >>> Mi, Mo = validate.cascade_closed_loop(P, G, inner, [0.6, 0.2], outer, [0.3])
+    >>> u = np.random.default_rng(2).standard_normal(3000)
+    >>> yi = control.forced_response(P, U=u).outputs
+    >>> yo = control.forced_response(G, U=yi).outputs
+    >>> res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer)
+    >>> np.round(res.inner.theta, 8).tolist(), np.round(res.outer.theta, 8).tolist()
+    ([0.6, 0.2], [0.3])
+    """
+    sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
+    u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
+    inst_i, inst_o = _split_instrument(instrument)
+    inner_res = vrft.tune(u, y_inner, Mi, inner, W=Wi, prefilter=prefilter, instrument=inst_i, trim=trim,
+                          spectrum_order=spectrum_order)
+    rbar = inner_reference(u, y_inner, inner, inner_res.theta)
+    Ts = vrft._sample_time(Mo, outer)
+    notes: list[str] = []
+    if inst_o is None:
+        zeta_source, method = None, "least squares"
+    else:
+        # The exogenous excitation drives the outer instrument, never r̄_i (see docstring).
+        zeta_source, notes = inst_o.output(u, y_outer, Ts)
+        method = inst_o.describe()
+    outer_res = vrft._solve(rbar, y_outer, Mo, outer, W=Wo, prefilter=prefilter, zeta_source=zeta_source,
+                            trim=trim, S=None, spectrum_order=spectrum_order, Ts=Ts, notes=notes, method=method)
+    return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar)
+
+
+def inner_reference(
+    u: np.ndarray, y_inner: np.ndarray, family: ControllerFamily, theta: Sequence[float]
+) -> np.ndarray:
+    """r̄_i = C_r⁻¹(u + C_y·y_i): the inner setpoint consistent with the recorded u and y_i.
+
+    Raises :class:`~tuning.exceptions.NonMinimumPhaseError` when C_r(z, θ) has a zero on or
+    outside the unit circle (its inverse would be unstable), and TuningInputError when C_r is
+    strictly proper (its inverse would be non-causal).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tuning import cascade, controllers
+    >>> fam = controllers.proportional()
+    >>> cascade.inner_reference(np.array([2.0, 4.0]), np.array([1.0, 1.0]), fam, [2.0]).tolist()
+    [2.0, 3.0]
+    """
+    sig = check_signals(u=u, y_inner=y_inner)
+    (Nr, Dc), (Ny, _) = family.paths(theta)
+    if len(Nr) < len(Dc) or not np.any(Nr):
+        raise TuningInputError(
+            "the inner controller's reference path is strictly proper (e.g. a pure integrator), so "
+            "r̄_i = C_i⁻¹u + y_i would be non-causal: include a proportional term in the inner family"
+        )
+    zeros = np.roots(Nr)
+    if zeros.size and np.max(np.abs(zeros)) >= 1.0 - 1e-9:
+        worst = zeros[np.argmax(np.abs(zeros))]
+        raise NonMinimumPhaseError(
+            f"the tuned inner controller C_i(z, θ̂_i) = {family.gains(theta)} has a zero at z = {worst:.6g} "
+            f"(|z| = {abs(worst):.4g} >= 1): it is not minimum phase, so r̄_i = C_i⁻¹u + y_i is unbounded. "
+            "Relax M_i (lower its bandwidth or raise its damping) and tune again (thesis Algorithm 2, step 7)",
+            tuple(zeros),
+        )
+    rbar = lfilter((Dc, Nr), sig["u"])
+    if family.is_siso:
+        return rbar + sig["y_inner"]
+    return rbar + lfilter((Ny, Nr), sig["y_inner"])
+
+
+def _split_instrument(instrument):
+    if instrument is None:
+        return None, None
+    if isinstance(instrument, tuple):
+        if len(instrument) != 2:
+            raise TuningInputError("instrument pair must be (inner, outer)")
+        return instrument
+    if isinstance(instrument, vrft.ARX):
+        return instrument, instrument
+    raise TuningInputError(
+        f"a single {type(instrument).__name__} instrument carries one signal; give a pair (inner, outer), "
+        "e.g. (vrft.Repeated(y_inner2), vrft.Repeated(y_outer2))"
+    )

@@ -1,0 +1,418 @@
+"""Virtual Reference Feedback Tuning for SISO and two-input (PX4) controller families."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+from scipy import linalg
+
+from . import identify
+from ._lti import (
+    Poly,
+    as_poly,
+    check_causal_stable,
+    check_signals,
+    dt_of,
+    lfilter,
+    poly_is,
+    poly_sub_one,
+    settling_samples,
+)
+from .controllers import ControllerFamily
+from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
+
+__all__ = ["ARX", "Instrument", "Repeated", "SimulatedOutput", "VRFTResult", "tune"]
+
+_ONE: Poly = (np.array([1.0]), np.array([1.0]))
+
+
+@dataclass(frozen=True, eq=False)
+class Repeated:
+    """Instrument from a repeated experiment: the output ``y2`` of a second run with the same u."""
+
+    y2: np.ndarray
+
+    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
+        """The noise-independent copy of y from which the instrument is filtered."""
+        y2 = check_signals(y=y, y2=self.y2)["y2"]
+        return y2, []
+
+    def describe(self) -> str:
+        return "repeated experiment"
+
+
+@dataclass(frozen=True)
+class ARX:
+    """Instrument from an ARX(na, nb, nk) plant model identified on the same data (thesis Alg. 1).
+
+    ŷ = P̂(z)·excitation is the model's simulated output; it is driven by the exogenous excitation
+    only and so does not correlate with the measurement noise. ``nk=None`` estimates the delay
+    (:func:`tuning.identify.estimate_delay`). ``ARX(5, 5, nk)`` is the thesis's choice.
+    """
+
+    na: int = 5
+    nb: int = 5
+    nk: int | None = None
+
+    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
+        """Identify P̂ from (excitation, y) and return its simulated output, with fit warnings."""
+        nk = self.nk if self.nk is not None else identify.estimate_delay(excitation, y, self.na, self.nb)
+        try:
+            model = identify.arx(excitation, y, self.na, self.nb, nk, Ts)
+        except NotIdentifiableError as exc:
+            raise NotIdentifiableError(
+                f"the ARX({self.na},{self.nb},{nk}) instrument model cannot be identified: {exc}. Over-"
+                "parametrised orders on noise-free data do this: noise-free data need no instrument, "
+                "otherwise lower na/nb",
+                exc.parameters,
+            ) from exc
+        notes = []
+        if model.fit.fit_percent < 50.0:
+            notes.append(
+                f"ARX({self.na},{self.nb},{nk}) instrument model fits only {model.fit.fit_percent:.1f}% of y: "
+                "the instrument is weakly correlated with the regressor and the estimate will be noisy"
+            )
+        return lfilter(as_poly(model), excitation), notes
+
+    def describe(self) -> str:
+        return f"ARX({self.na},{self.nb},{'auto' if self.nk is None else self.nk})"
+
+
+@dataclass(frozen=True, eq=False)
+class SimulatedOutput:
+    """Instrument from a noise-free simulated output ``y_hat`` supplied by the caller."""
+
+    y_hat: np.ndarray
+
+    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
+        """The caller's simulated output, checked against y."""
+        return check_signals(y=y, y_hat=self.y_hat)["y_hat"], []
+
+    def describe(self) -> str:
+        return "simulated output"
+
+
+Instrument = Repeated | ARX | SimulatedOutput
+
+
+@dataclass(frozen=True, eq=False)
+class VRFTResult:
+    """Outcome of :func:`tune`.
+
+    Attributes
+    ----------
+    theta : ndarray
+        Estimated parameters, ordered as ``family.names``.
+    gains : dict
+        ``{name: value}``: ``kp, ki, kd, kff`` for PID-type families, ``theta0``… for linear ones.
+    cost : float
+        The VRFT criterion (1/N)Σ(u_L − φ_Lᵀθ̂)² at the estimate, N the samples used.
+    controller : control.TransferFunction
+        C(z) on the error for SISO families; [C_r(z), −C_y(z)] on [r; y] for two-input ones.
+    warnings : list of str
+        Things a control engineer should know about this estimate.
+    family : ControllerFamily
+        The family tuned.
+    n_samples : int
+        Samples used after trimming.
+    method : str
+        ``"least squares"`` or the instrument used.
+    """
+
+    theta: np.ndarray
+    gains: dict[str, float]
+    cost: float
+    controller: control.TransferFunction
+    warnings: list[str] = field(default_factory=list)
+    family: ControllerFamily | None = None
+    n_samples: int = 0
+    method: str = "least squares"
+
+
+def tune(
+    u: np.ndarray,
+    y: np.ndarray,
+    M: control.TransferFunction,
+    family: ControllerFamily,
+    *,
+    W: control.TransferFunction | None = None,
+    prefilter: str | control.TransferFunction = "optimal",
+    instrument: Instrument | None = None,
+    trim: int | None = None,
+    S: control.TransferFunction | None = None,
+    spectrum_order: int = 20,
+) -> VRFTResult:
+    """Tune ``family`` so that the closed loop r → y matches ``M``, from one open-loop record.
+
+    Minimises J_VR(θ) = (1/N)Σ(L·u − φ_L(t)ᵀθ)², with φ_L the regressors that the virtual
+    reference r̄ (M·r̄ = y) induces. M is never inverted: L always contains M, so that
+    L·r̄ = (L/M)·y is formed with a causal filter (thesis Algorithm 1; Algorithm 6 for the
+    two-input PX4 structure, where φ = [a(z) − b(z)·M(z)]·(L/M)·y).
+
+    Parameters
+    ----------
+    u, y : array_like
+        Plant input and measured output, equal length, sampled at M's ``dt``.
+    M : control.TransferFunction
+        Discrete, causal, stable reference model for r → y.
+    family : ControllerFamily
+        From :mod:`tuning.controllers`.
+    W : control.TransferFunction, optional
+        Stable causal weighting of the model-matching criterion (default 1).
+    prefilter : {"optimal", "none"} or control.TransferFunction
+        ``"optimal"``: L = S·M·W·U⁻¹ with S = 1 − M unless given (thesis (2.4) and (4.11)), U⁻¹
+        the FIR inverse spectral factor A(z)/σ of a Yule–Walker AR(``spectrum_order``) model of
+        u, so that coloured excitation (held PRBS, a cascade's r̄_i) is handled. A
+        TransferFunction F: L = (1 − M)·M·F. ``"none"``: L = 1, which needs M⁻¹: allowed only
+        when M's non-delay part is minimum phase (the last samples, as many as M's delay plus
+        relative degree, are lost).
+    instrument : Repeated, ARX or SimulatedOutput, optional
+        Instrumental variable for noisy y (default: plain least squares, biased under noise).
+    trim : int, optional
+        Initial samples dropped from the regression (default: until the slowest filter pole
+        decays to 1e-4, at most a fifth of the record).
+    S : control.TransferFunction, optional
+        Sensitivity model used by the optimal prefilter (default 1 − M).
+    spectrum_order : int
+        AR order of the input-spectrum model.
+
+    Returns
+    -------
+    VRFTResult
+
+    Examples
+    --------
+    Exact recovery of a PI controller that is in the class (Bazanella et al., example 3.1):
+
+    >>> import control, numpy as np
+    >>> from tuning import controllers, vrft
+    >>> G = control.tf([0.5], [1, -0.9], 1.0)
+    >>> M = control.tf([0.4], [1, -0.6], 1.0)
+    >>> fam = controllers.linear([control.tf([1, 0], [1, -1], 1.0), control.tf([1], [1, -1], 1.0)])
+    >>> u = np.random.default_rng(0).standard_normal(400)
+    >>> y = control.forced_response(G, U=u).outputs
+    >>> np.round(vrft.tune(u, y, M, fam).theta, 10).tolist()
+    [0.8, -0.72]
+    """
+    sig = check_signals(u=u, y=y)
+    u, y = sig["u"], sig["y"]
+    Ts = _sample_time(M, family)
+    notes: list[str] = []
+    if instrument is None:
+        zeta_source = None
+        method = "least squares"
+    else:
+        zeta_source, inst_notes = instrument.output(u, y, Ts)
+        notes += inst_notes
+        method = instrument.describe()
+    return _solve(u, y, M, family, W=W, prefilter=prefilter, zeta_source=zeta_source, trim=trim, S=S,
+                  spectrum_order=spectrum_order, Ts=Ts, notes=notes, method=method)
+
+
+def _solve(
+    u: np.ndarray,
+    y: np.ndarray,
+    M: control.TransferFunction,
+    family: ControllerFamily,
+    *,
+    W: control.TransferFunction | None,
+    prefilter: str | control.TransferFunction,
+    zeta_source: np.ndarray | None,
+    trim: int | None,
+    S: control.TransferFunction | None,
+    spectrum_order: int,
+    Ts: float,
+    notes: list[str],
+    method: str,
+) -> VRFTResult:
+    """VRFT given the signal the instrument is filtered from (None: least squares)."""
+    Mp = check_causal_stable(M, "M")
+    Wp = check_causal_stable(W, "W") if W is not None else _ONE
+    dc = np.polyval(Mp[0], 1.0) / np.polyval(Mp[1], 1.0)
+    if not np.isclose(dc, 1.0, rtol=1e-6):
+        notes.append(f"M has DC gain {dc:.6g}, not 1: the tuned loop will not track constant references")
+
+    if isinstance(prefilter, str) and prefilter == "none":
+        uL, regress = _inverse_model_path(u, Mp, family)
+    else:
+        factors = _prefilter_factors(u, Mp, Wp, prefilter, S, spectrum_order)
+
+        def L_over_M(x: np.ndarray) -> np.ndarray:
+            for f in factors:
+                x = lfilter(f, x)
+            return x
+
+        uL = lfilter(Mp, L_over_M(u))
+
+        def regress(x: np.ndarray) -> np.ndarray:
+            xL = L_over_M(x)
+            return _regressors(family, xL, lfilter(Mp, xL))
+
+    Phi = regress(y)
+    Z = regress(zeta_source) if zeta_source is not None else None
+    n = uL.size
+    if trim is None:
+        polys = [Mp, Wp] + list(family.r_basis) + list(family.y_basis)
+        trim = settling_samples(polys, cap=n // 5) + spectrum_order
+    trim = int(trim)
+    if trim < 0:
+        raise TuningInputError(f"trim must be >= 0 samples, got {trim}")
+    n_used = n - trim
+    need = max(10 * family.n_params, 50)
+    if n_used < need:
+        raise TuningInputError(
+            f"too few samples: {n_used} remain after trimming {trim} of {n}, but {family.n_params} "
+            f"parameters need at least {need}; record a longer experiment or lower trim"
+        )
+    uL, Phi = uL[trim:], Phi[trim:]
+    _require_identifiable(Phi, family.names)
+    if Z is None:
+        theta, *_ = np.linalg.lstsq(Phi, uL, rcond=None)
+    else:
+        Z = Z[trim:]
+        _require_identifiable(Z, family.names, what="instrument")
+        scale = np.linalg.norm(Phi, axis=0) * np.linalg.norm(Z, axis=0)
+        R = (Z.T @ Phi) / scale
+        if np.linalg.cond(R) > 1e10:
+            raise NotIdentifiableError(
+                "the instrument is (nearly) uncorrelated with the regressors: Σζφᵀ is singular; "
+                "check that the instrument comes from the same excitation",
+                family.names,
+            )
+        theta = np.linalg.solve(Z.T @ Phi, Z.T @ uL)
+    cost = float(np.mean((uL - Phi @ theta) ** 2))
+    controller = family.controller(theta, Ts)
+    notes += _minimum_phase_notes(family, theta)
+    return VRFTResult(
+        theta=theta,
+        gains=family.gains(theta),
+        cost=cost,
+        controller=controller,
+        warnings=notes,
+        family=family,
+        n_samples=n_used,
+        method=method,
+    )
+
+
+def _sample_time(M: control.TransferFunction, family: ControllerFamily) -> float:
+    if not isinstance(M, control.TransferFunction):
+        raise TuningInputError(f"M must be a control.TransferFunction, got {type(M).__name__}")
+    Ts = dt_of(M, "M")
+    if Ts is None:
+        if family.Ts is None:
+            raise TuningInputError("M has no sample time (dt=True) and the family has none: give M a dt")
+        Ts = family.Ts
+    if family.Ts is not None and not np.isclose(Ts, family.Ts):
+        raise TuningInputError(f"M has dt={Ts} but the controller family was built for Ts={family.Ts}")
+    return float(Ts)
+
+
+def _prefilter_factors(
+    u: np.ndarray,
+    Mp: Poly,
+    Wp: Poly,
+    prefilter: str | control.TransferFunction,
+    S: control.TransferFunction | None,
+    spectrum_order: int,
+) -> list[Poly]:
+    """The factors of L/M, applied in sequence (better conditioned than one product)."""
+    one_minus_M = poly_sub_one(Mp)
+    if isinstance(prefilter, control.TransferFunction):
+        return [one_minus_M, as_poly(prefilter, "prefilter")]
+    if prefilter != "optimal":
+        raise TuningInputError(f"prefilter must be 'optimal', 'none' or a TransferFunction, got {prefilter!r}")
+    Sp = check_causal_stable(S, "S") if S is not None else one_minus_M
+    return [Sp, Wp, inverse_spectral_factor(u, spectrum_order)]
+
+
+def inverse_spectral_factor(x: np.ndarray, order: int) -> Poly:
+    """FIR U⁻¹(z) = A(z)/σ with |U(e^{jω})|² the AR(order) Yule–Walker spectrum of x.
+
+    The biased autocorrelation estimate makes the Toeplitz system positive definite, so A(z) is
+    minimum phase and U⁻¹ needs no inversion at all.
+    """
+    order = int(order)
+    if order < 0:
+        raise TuningInputError(f"spectrum_order must be >= 0, got {order}")
+    x = np.asarray(x, float) - np.mean(x)
+    n = x.size
+    if not np.any(x):
+        raise NotIdentifiableError("the input u is constant: there is no excitation to tune from")
+    if order == 0:
+        return np.array([1.0 / np.std(x)]), np.array([1.0])
+    spec = np.fft.rfft(x, 2 * n)
+    r = np.fft.irfft(spec * np.conj(spec))[: order + 1] / n
+    a = linalg.solve_toeplitz(r[:order], r[1: order + 1])
+    sigma2 = max(float(r[0] - a @ r[1: order + 1]), 1e-300)
+    A = np.concatenate([[1.0], -a])
+    den = np.zeros(order + 1)
+    den[0] = 1.0
+    return A / np.sqrt(sigma2), den
+
+
+def _regressors(family: ControllerFamily, xL: np.ndarray, mxL: np.ndarray) -> np.ndarray:
+    """Columns aᵢ(z)·xL − bᵢ(z)·M·xL; with aᵢ = bᵢ the difference is taken before filtering."""
+    cols = []
+    diff = None
+    for a, b in zip(family.r_basis, family.y_basis, strict=True):
+        if poly_is(a, b):
+            if diff is None:
+                diff = xL - mxL
+            cols.append(lfilter(a, diff))
+        else:
+            col = np.zeros_like(xL)
+            if np.any(a[0]):
+                col = col + lfilter(a, xL)
+            if np.any(b[0]):
+                col = col - lfilter(b, mxL)
+            cols.append(col)
+    return np.column_stack(cols)
+
+
+def _inverse_model_path(u: np.ndarray, Mp: Poly, family: ControllerFamily):
+    """L = 1: u_L = u and regressors from r̄ = M⁻¹y, formed with a causal filter and an advance."""
+    num, den = Mp
+    num = num[np.flatnonzero(num)[0]:]
+    zeros = np.roots(num)
+    if zeros.size and np.max(np.abs(zeros)) >= 1.0:
+        worst = zeros[np.argmax(np.abs(zeros))]
+        raise NonMinimumPhaseError(
+            f"prefilter='none' needs M⁻¹, but M has a zero at z = {worst:.6g} on or outside the unit "
+            "circle; use prefilter='optimal' or a TransferFunction prefilter, which never invert M",
+            tuple(zeros),
+        )
+    # M = z^-k·Ñ(z⁻¹)/D̃(z⁻¹) with k the delay plus relative degree: M⁻¹ is a causal filter and an advance by k.
+    advance = (len(den) - 1) - (len(num) - 1)
+    n = u.size - advance
+    if n <= 0:
+        raise TuningInputError(f"the record is shorter than M's delay plus relative degree ({advance} samples)")
+    inv = (den / num[0], np.concatenate([num / num[0], np.zeros(len(den) - len(num))]))
+
+    def regress(x: np.ndarray) -> np.ndarray:
+        rbar = lfilter(inv, x)[advance:]
+        return _regressors(family, rbar, x[:n])
+
+    return u[:n], regress
+
+
+def _require_identifiable(Phi: np.ndarray, names: Sequence[str], what: str = "regression") -> None:
+    bad = identify.unidentifiable(Phi, list(names))
+    if bad:
+        raise NotIdentifiableError(
+            f"the excitation leaves the VRFT {what} rank-deficient: {', '.join(bad)} cannot be identified "
+            "(their regressors are zero or linearly dependent); excite a wider band or drop those terms",
+            tuple(bad),
+        )
+
+
+def _minimum_phase_notes(family: ControllerFamily, theta: np.ndarray) -> list[str]:
+    (nr, _), _ = family.paths(theta)
+    z = np.roots(nr) if nr.size > 1 else np.array([])
+    if z.size and np.max(np.abs(z)) >= 1.0:
+        worst = z[np.argmax(np.abs(z))]
+        return [f"the tuned controller's reference path has a zero at z = {worst:.4g} outside the unit circle"]
+    return []
