@@ -152,7 +152,7 @@ def _require_full_rank(Phi: np.ndarray, names: list[str], what: str = "ARX regre
         )
 
 
-def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-9) -> list[str]:
+def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-8) -> list[str]:
     """Names of the columns of ``Phi`` that lie in (or near) its null space."""
     norms = np.linalg.norm(Phi, axis=0)
     dead = [names[i] for i in np.flatnonzero(norms == 0)]
