@@ -73,8 +73,16 @@ def test_single_signal_instrument_must_be_a_pair():
     Mi = reference.second_order(56.0, 0.33, TS, delay=5)
     Mo = reference.second_order(45.0, 0.52, TS, delay=5, pole=45.0)
     with pytest.raises(TuningInputError, match="give a pair"):
-        cascade.tune(u, yi, yo, Mi, Mo, inner=controllers.px4_rate(TS), outer=controllers.proportional(),
-                     instrument=vrft.Repeated(yi))
+        cascade.tune(
+            u,
+            yi,
+            yo,
+            Mi,
+            Mo,
+            inner=controllers.px4_rate(TS),
+            outer=controllers.proportional(),
+            instrument=vrft.Repeated(yi),
+        )
 
 
 @pytest.fixture(scope="module")

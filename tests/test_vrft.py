@@ -21,8 +21,10 @@ def _ideal_case(family, theta, n=5000, seed=1):
 
 
 FAMILIES = {
-    "linear": (controllers.linear([1.0, control.tf([TS], [1, -1], TS), control.tf([1], [1, -0.5], TS)]),
-               [0.05, 0.2, 0.01]),
+    "linear": (
+        controllers.linear([1.0, control.tf([TS], [1, -1], TS), control.tf([1], [1, -0.5], TS)]),
+        [0.05, 0.2, 0.01],
+    ),
     "pid": (controllers.pid(TS), [0.05146, 0.1935, 0.0012]),
     "pi": (controllers.pid(TS, "pi"), [0.05, 0.2]),
     "px4": (controllers.px4_rate(TS), [0.09143, 0.2067, 0.0016]),
@@ -206,7 +208,7 @@ class TestBadInput:
             vrft.tune(np.ones(500), np.ones(500), self.M, self.family, W=control.tf([1], [1, -1.0], TS))
 
     def test_sample_time_mismatch(self):
-        with pytest.raises(TuningInputError, match="built for Ts=0.004"):
+        with pytest.raises(TuningInputError, match=r"built for Ts=0\.004"):
             vrft.tune(np.ones(500), np.ones(500), control.tf([0.5], [1, -0.5], 0.01), self.family)
 
     def test_unknown_prefilter(self):

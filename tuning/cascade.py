@@ -100,8 +100,9 @@ def tune(
     sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
     u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
     inst_i, inst_o = _split_instrument(instrument)
-    inner_res = vrft.tune(u, y_inner, Mi, inner, W=Wi, prefilter=prefilter, instrument=inst_i, trim=trim,
-                          spectrum_order=spectrum_order)
+    inner_res = vrft.tune(
+        u, y_inner, Mi, inner, W=Wi, prefilter=prefilter, instrument=inst_i, trim=trim, spectrum_order=spectrum_order
+    )
     rbar = inner_reference(u, y_inner, inner, inner_res.theta)
     Ts = vrft._sample_time(Mo, outer)
     notes: list[str] = []
@@ -111,14 +112,25 @@ def tune(
         # The exogenous excitation drives the outer instrument, never r̄_i (see docstring).
         zeta_source, notes = inst_o.output(u, y_outer, Ts)
         method = inst_o.describe()
-    outer_res = vrft._solve(rbar, y_outer, Mo, outer, W=Wo, prefilter=prefilter, zeta_source=zeta_source,
-                            trim=trim, S=None, spectrum_order=spectrum_order, Ts=Ts, notes=notes, method=method)
+    outer_res = vrft._solve(
+        rbar,
+        y_outer,
+        Mo,
+        outer,
+        W=Wo,
+        prefilter=prefilter,
+        zeta_source=zeta_source,
+        trim=trim,
+        S=None,
+        spectrum_order=spectrum_order,
+        Ts=Ts,
+        notes=notes,
+        method=method,
+    )
     return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar)
 
 
-def inner_reference(
-    u: np.ndarray, y_inner: np.ndarray, family: ControllerFamily, theta: Sequence[float]
-) -> np.ndarray:
+def inner_reference(u: np.ndarray, y_inner: np.ndarray, family: ControllerFamily, theta: Sequence[float]) -> np.ndarray:
     """r̄_i = C_r⁻¹(u + C_y·y_i): the inner setpoint consistent with the recorded u and y_i.
 
     Raises :class:`~tuning.exceptions.NonMinimumPhaseError` when C_r(z, θ) has a zero on or

@@ -116,15 +116,15 @@ def _combine(basis: Sequence[Poly], theta: np.ndarray, den: np.ndarray) -> np.nd
     for (num, d), t in zip(basis, theta, strict=True):
         if t == 0.0 or not np.any(num):
             continue
-        quotient, remainder = np.polydiv(den, d / d[0])
+        quotient, _ = np.polydiv(den, d / d[0])
         scaled = np.polymul(num / d[0], quotient)
-        total[len(total) - len(scaled):] += t * scaled
+        total[len(total) - len(scaled) :] += t * scaled
     return _trim(total)
 
 
 def _trim(p: np.ndarray) -> np.ndarray:
     nz = np.flatnonzero(np.abs(p) > 0)
-    return p[nz[0]:] if nz.size else np.array([0.0])
+    return p[nz[0] :] if nz.size else np.array([0.0])
 
 
 _ONE: Poly = (np.array([1.0]), np.array([1.0]))

@@ -92,16 +92,17 @@ def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | boo
     n = max(na, nk + nb - 1)
     den = np.zeros(n + 1)
     den[0] = 1.0
-    den[1:na + 1] = a
+    den[1 : na + 1] = a
     num = np.zeros(n + 1)
-    num[nk:nk + nb] = b
+    num[nk : nk + nb] = b
     model = ARXModel(num, den, Ts)
     model.na, model.nb, model.nk = na, nb, nk
     y_sim = lfilter((num, den), u)
     spread = np.linalg.norm(y - y.mean())
     nrmse = float(np.linalg.norm(y - y_sim) / spread) if spread > 0 else float("inf")
     residual = target - Phi @ theta
-    model.fit = ARXFit(nrmse=nrmse, fit_percent=100.0 * (1.0 - nrmse), one_step_rmse=float(np.sqrt(np.mean(residual**2))))
+    rmse = float(np.sqrt(np.mean(residual**2)))
+    model.fit = ARXFit(nrmse=nrmse, fit_percent=100.0 * (1.0 - nrmse), one_step_rmse=rmse)
     return model
 
 
@@ -129,8 +130,8 @@ def estimate_delay(u: np.ndarray, y: np.ndarray, na: int, nb: int, max_delay: in
 
 def _regression(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> tuple[np.ndarray, np.ndarray]:
     start = max(na, nk + nb - 1)
-    cols = [-y[start - i: u.size - i] for i in range(1, na + 1)]
-    cols += [u[start - nk - j: u.size - nk - j] for j in range(nb)]
+    cols = [-y[start - i : u.size - i] for i in range(1, na + 1)]
+    cols += [u[start - nk - j : u.size - nk - j] for j in range(nb)]
     return np.column_stack(cols), y[start:]
 
 

@@ -40,10 +40,18 @@ GRAVITY = 9.80665  # m/s², PX4's CONSTANTS_ONE_G
 _ITERM_SCALE = np.radians(400.0)
 
 LOOPS = (
-    "roll-rate", "pitch-rate", "yaw-rate",
-    "roll-attitude", "pitch-attitude", "yaw-attitude",
-    "x-velocity", "y-velocity", "z-velocity",
-    "x-position", "y-position", "z-position",
+    "roll-rate",
+    "pitch-rate",
+    "yaw-rate",
+    "roll-attitude",
+    "pitch-attitude",
+    "yaw-attitude",
+    "x-velocity",
+    "y-velocity",
+    "z-velocity",
+    "x-position",
+    "y-position",
+    "z-position",
 )
 
 
@@ -150,12 +158,14 @@ def _quat_conj(q: np.ndarray) -> np.ndarray:
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
 # --------------------------------------------------------------------------- velocity and position
@@ -414,9 +424,9 @@ def parameters(
             out[f"MC_{_AXIS_RATE[axis]}RATE_K"] = float(rate_k)
         return out
     scale = _velocity_scale(axis, units, v, hover_thrust) if kind == "velocity" else 1.0
-    for g in ("kp", "ki", "kd"):
+    for g, name in names.items():
         if g in gains:
-            out[names[g]] = _round(scale * float(gains[g]))
+            out[name] = _round(scale * float(gains[g]))
     return out
 
 
@@ -450,15 +460,15 @@ def gains_from_parameters(
                 out[g] = float(params[names[g]]) if g == "kff" else _round(k * float(params[names[g]]))
         return out
     scale = _velocity_scale(axis, units, v, hover_thrust) if kind == "velocity" else 1.0
-    for g in ("kp", "ki", "kd"):
-        if names[g] in params:
-            out[g] = _round(float(params[names[g]]) / scale)
+    for g, name in names.items():
+        if name in params:
+            out[g] = _round(float(params[name]) / scale)
     return out
 
 
 def _round(x: float) -> float:
-    # Strip the last-bit noise of unit conversions so that round trips compare equal.
-    return float(np.round(x, 12))
+    # Strip the last-bit noise of unit conversions (15 significant digits) so round trips compare equal.
+    return float(f"{x:.15g}")
 
 
 def _scalar(x):

@@ -208,8 +208,21 @@ def tune(
         zeta_source, inst_notes = instrument.output(u, y, Ts)
         notes += inst_notes
         method = instrument.describe()
-    return _solve(u, y, M, family, W=W, prefilter=prefilter, zeta_source=zeta_source, trim=trim, S=S,
-                  spectrum_order=spectrum_order, Ts=Ts, notes=notes, method=method)
+    return _solve(
+        u,
+        y,
+        M,
+        family,
+        W=W,
+        prefilter=prefilter,
+        zeta_source=zeta_source,
+        trim=trim,
+        S=S,
+        spectrum_order=spectrum_order,
+        Ts=Ts,
+        notes=notes,
+        method=method,
+    )
 
 
 def _solve(
@@ -255,7 +268,7 @@ def _solve(
     Z = regress(zeta_source) if zeta_source is not None else None
     n = uL.size
     if trim is None:
-        polys = [Mp, Wp] + list(family.r_basis) + list(family.y_basis)
+        polys = [Mp, Wp, *family.r_basis, *family.y_basis]
         trim = settling_samples(polys, cap=n // 5) + spectrum_order
     trim = int(trim)
     if trim < 0:
@@ -346,8 +359,8 @@ def inverse_spectral_factor(x: np.ndarray, order: int) -> Poly:
         return np.array([1.0 / np.std(x)]), np.array([1.0])
     spec = np.fft.rfft(x, 2 * n)
     r = np.fft.irfft(spec * np.conj(spec))[: order + 1] / n
-    a = linalg.solve_toeplitz(r[:order], r[1: order + 1])
-    sigma2 = max(float(r[0] - a @ r[1: order + 1]), 1e-300)
+    a = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
+    sigma2 = max(float(r[0] - a @ r[1 : order + 1]), 1e-300)
     A = np.concatenate([[1.0], -a])
     den = np.zeros(order + 1)
     den[0] = 1.0
@@ -376,7 +389,7 @@ def _regressors(family: ControllerFamily, xL: np.ndarray, mxL: np.ndarray) -> np
 def _inverse_model_path(u: np.ndarray, Mp: Poly, family: ControllerFamily):
     """L = 1: u_L = u and regressors from r̄ = M⁻¹y, formed with a causal filter and an advance."""
     num, den = Mp
-    num = num[np.flatnonzero(num)[0]:]
+    num = num[np.flatnonzero(num)[0] :]
     zeros = np.roots(num)
     if zeros.size and np.max(np.abs(zeros)) >= 1.0:
         worst = zeros[np.argmax(np.abs(zeros))]

@@ -1,0 +1,184 @@
+"""PX4 control laws against REFERENCES.md section 1, and the parameter mapping per version."""
+
+import control
+import numpy as np
+import pytest
+
+from tuning import controllers, px4, validate
+from tuning.exceptions import TuningInputError
+
+TS = 0.004
+
+
+class TestRateStep:
+    g = px4.RateGains(p=0.15, i=0.2, d=0.003, ff=0.05, k=2.0, int_lim=0.3)
+
+    def test_hand_computed_step(self):
+        # e = 0.5 − 0.2 = 0.3; τ = K·P·e + ι − K·D·ω̇ + FF·r = 2·0.15·0.3 + 0.01 − 2·0.003·4 + 0.05·0.5
+        tau, s = px4.rate_step(px4.RateState(0.01), 0.5, 0.2, 4.0, self.g, TS)
+        assert tau == pytest.approx(0.09 + 0.01 - 0.024 + 0.025, abs=1e-15)
+        phi = 1 - (0.3 / np.radians(400.0)) ** 2
+        assert s.integral == pytest.approx(0.01 + phi * 2 * 0.2 * 0.3 * TS, abs=1e-15)
+
+    def test_integral_lags_one_sample(self):
+        tau0, s = px4.rate_step(px4.RateState(), 1.0, 0.0, 0.0, self.g, TS)
+        tau1, _ = px4.rate_step(s, 1.0, 0.0, 0.0, self.g, TS)
+        assert tau0 == pytest.approx(2 * 0.15 + 0.05)  # no integral yet
+        assert tau1 - tau0 == pytest.approx(s.integral)
+
+    def test_iterm_factor_vanishes_beyond_400_deg_per_s(self):
+        _, s = px4.rate_step(px4.RateState(0.1), np.radians(450.0), 0.0, 0.0, self.g, TS)
+        assert s.integral == 0.1
+
+    def test_clamp_and_anti_windup(self):
+        _, s = px4.rate_step(px4.RateState(0.2999), 1.0, 0.0, 0.0, self.g, 1.0)
+        assert s.integral == 0.3
+        _, s = px4.rate_step(px4.RateState(0.1), 1.0, 0.0, 0.0, self.g, TS, saturated_positive=True)
+        assert s.integral == 0.1
+        _, s = px4.rate_step(px4.RateState(0.1), -1.0, 0.0, 0.0, self.g, TS, saturated_positive=True)
+        assert s.integral < 0.1
+
+    def test_vectorised_axes(self):
+        tau, _ = px4.rate_step(
+            px4.RateState(np.zeros(3)), np.array([1.0, 0.0, -1.0]), np.zeros(3), np.zeros(3), self.g, TS
+        )
+        np.testing.assert_allclose(tau, [0.35, 0.0, -0.35])
+
+    def test_closed_loop_matches_the_px4_rate_family(self):
+        """Small-signal loop with rate_step on plant (6.5) equals validate.closed_loop of px4_rate."""
+        plant = px4.thesis_pitch_plant()
+        ss = control.ss(plant)
+        A, B, C = np.asarray(ss.A), np.asarray(ss.B).ravel(), np.asarray(ss.C).ravel()
+        gains = px4.RateGains(p=0.045, i=0.1, d=0.0008, ff=0.01, k=2.0, int_lim=10.0)
+        n = 600
+        r = np.where(np.arange(n) >= 10, 1e-3, 0.0)
+        x, state, y_prev = np.zeros(A.shape[0]), px4.RateState(), 0.0
+        y = np.zeros(n)
+        for k in range(n):
+            y[k] = C @ x
+            tau, state = px4.rate_step(state, r[k], y[k], (y[k] - y_prev) / TS, gains, TS)
+            y_prev = y[k]
+            x = A @ x + B * tau
+        fam = controllers.px4_rate(TS, feedforward=True)
+        T = validate.closed_loop(plant, fam, [0.01, 0.09, 0.2, 0.0016])
+        y_lin = control.forced_response(T, U=r).outputs
+        np.testing.assert_allclose(y, y_lin, atol=1e-3 * 1e-3)  # iterm factor: relative 1e-8 at e ≤ 1e-3
+
+
+def test_attitude_step_small_angle_and_canonical():
+    q_sp = [np.cos(0.01), 0.0, np.sin(0.01), 0.0]  # 0.02 rad nose up
+    rate = px4.attitude_step([1, 0, 0, 0], q_sp, [6.5, 6.0, 2.8])
+    assert rate[1] == pytest.approx(6.0 * 0.02, rel=1e-4)
+    assert rate[0] == 0.0 and rate[2] == 0.0
+    # −q is the same attitude: the canonical error takes the short way round
+    np.testing.assert_allclose(px4.attitude_step([-1, 0, 0, 0], q_sp, [6.5, 6.0, 2.8]), rate, atol=1e-15)
+    np.testing.assert_allclose(
+        px4.attitude_step([1, 0, 0, 0], q_sp, [6.5, 6.0, 2.8], rate_max=[1, 0.1, 1]), [0, 0.1, 0]
+    )
+
+
+def test_velocity_and_position_steps():
+    g = px4.VelocityGains(p=1.8, i=0.4, d=0.2)
+    acc, s = px4.velocity_step(px4.VelocityState(0.1), 1.0, 0.5, 2.0, g, 0.02, acc_ff=0.3)
+    assert acc == pytest.approx(0.3 + 1.8 * 0.5 + 0.1 - 0.2 * 2.0)
+    assert s.integral == pytest.approx(0.1 + 0.4 * 0.5 * 0.02)
+    assert px4.position_step(1.0, 0.0, 0.95, vel_ff=0.5) == pytest.approx(1.45)
+    assert px4.position_step(10.0, 0.0, 0.95, vel_max=2.0) == 2.0
+
+
+def test_tilt_from_acceleration_signs_and_small_angle():
+    roll, pitch = px4.tilt_from_acceleration(1.0, 0.0)
+    assert roll == 0.0 and pitch == pytest.approx(-1.0 / px4.GRAVITY, rel=4e-3)  # forward: nose down
+    roll, pitch = px4.tilt_from_acceleration(0.0, 1.0)
+    assert pitch == 0.0 and roll == pytest.approx(1.0 / px4.GRAVITY, rel=4e-3)  # right: right side down
+    roll, pitch = px4.tilt_from_acceleration(px4.GRAVITY, 0.0)
+    assert pitch == pytest.approx(-np.pi / 4)
+
+
+class TestParameters:
+    def test_rate_names_and_k_rule(self):
+        p = px4.parameters("roll-rate", {"kp": 0.3, "ki": 0.4, "kd": 0.006, "kff": 0.05}, version="v1.14.0", rate_k=2.0)
+        assert p == {
+            "MC_ROLLRATE_P": 0.15,
+            "MC_ROLLRATE_I": 0.2,
+            "MC_ROLLRATE_D": 0.003,
+            "MC_ROLLRATE_FF": 0.05,
+            "MC_ROLLRATE_K": 2.0,
+        }
+
+    def test_rate_before_k_existed(self):
+        p = px4.parameters("yaw-rate", {"kp": 0.2}, version="v1.9.2")
+        assert p == {"MC_YAWRATE_P": 0.2}
+        with pytest.raises(TuningInputError, match="has no MC_\\*RATE_K"):
+            px4.parameters("yaw-rate", {"kp": 0.2}, version="v1.9.2", rate_k=1.5)
+
+    def test_attitude_and_position(self):
+        assert px4.parameters("pitch-attitude", {"kp": 12.11}, version="1.14") == {"MC_PITCH_P": 12.11}
+        assert px4.parameters("y-position", {"kp": 0.77}, version="1.14") == {"MPC_XY_P": 0.77}
+        assert px4.parameters("z-position", {"kp": 1.0}, version="1.8") == {"MPC_Z_P": 1.0}
+
+    def test_velocity_units_since_v1_11(self):
+        # thesis table 6.10 (pitch radians per m/s, sign of the NED x axis): PX4 m/s² per m/s = −g · gain
+        p = px4.parameters(
+            "x-velocity", {"kp": -0.1806, "ki": -0.05906, "kd": -0.02172}, version="v1.11.0", units="pitch"
+        )
+        assert p["MPC_XY_VEL_P_ACC"] == pytest.approx(0.1806 * px4.GRAVITY)
+        assert p["MPC_XY_VEL_I_ACC"] == pytest.approx(0.05906 * px4.GRAVITY)
+        assert p["MPC_XY_VEL_D_ACC"] == pytest.approx(0.02172 * px4.GRAVITY)
+        p = px4.parameters("y-velocity", {"kp": 0.1}, version="v1.12", units="pitch")
+        assert p == {"MPC_XY_VEL_P_ACC": pytest.approx(0.1 * px4.GRAVITY)}  # roll right → +y: no sign flip
+
+    def test_velocity_before_v1_11_is_thrust_per_m_s(self):
+        p = px4.parameters("z-velocity", {"kp": 4.0, "ki": 2.0, "kd": 0.0}, version="v1.10.1", hover_thrust=0.5)
+        assert p == {
+            "MPC_Z_VEL_P": pytest.approx(4.0 * 0.5 / px4.GRAVITY),
+            "MPC_Z_VEL_I": pytest.approx(2.0 * 0.5 / px4.GRAVITY),
+            "MPC_Z_VEL_D": 0.0,
+        }
+        # the v1.11 migration factor g/0.5 ≈ 20
+        assert px4.GRAVITY / 0.5 == pytest.approx(20, rel=0.02)
+
+    @pytest.mark.parametrize(
+        ("loop", "gains", "kwargs"),
+        [
+            ("pitch-rate", {"kp": 0.09143, "ki": 0.2067, "kd": 0.0016, "kff": 0.01}, {"rate_k": 1.7}),
+            ("x-velocity", {"kp": -0.1806, "ki": -0.05906, "kd": -0.02172}, {"units": "pitch"}),
+            ("z-velocity", {"kp": 4.0, "ki": 2.0, "kd": 0.1}, {}),
+            ("x-position", {"kp": 0.77}, {}),
+        ],
+    )
+    @pytest.mark.parametrize("version", ["v1.8.0", "v1.10.0", "v1.11.3", "v1.17.0"])
+    def test_round_trip(self, loop, gains, kwargs, version):
+        if px4.parse_version(version) < (1, 10, 0) and "rate_k" in kwargs:
+            kwargs = {}
+        params = px4.parameters(loop, gains, version=version, **kwargs)
+        back = px4.gains_from_parameters(
+            loop, params, version=version, **{k: v for k, v in kwargs.items() if k != "rate_k"}
+        )
+        assert back == pytest.approx(gains, rel=1e-12)
+
+    def test_errors(self):
+        with pytest.raises(TuningInputError, match="no feed-forward gain"):
+            px4.parameters("x-velocity", {"kp": 1.0, "kff": 0.1}, version="v1.14")
+        with pytest.raises(TuningInputError, match="unknown loop 'pitch'"):
+            px4.parameters("pitch", {"kp": 1.0}, version="v1.14")
+        with pytest.raises(TuningInputError, match="cannot read a PX4 version"):
+            px4.parameters("pitch-rate", {"kp": 1.0}, version="latest")
+        with pytest.raises(TuningInputError, match="units='pitch' applies to x/y"):
+            px4.parameters("z-velocity", {"kp": 1.0}, version="v1.14", units="pitch")
+        with pytest.raises(TuningInputError, match="do not exist"):
+            px4.parameters("pitch-attitude", {"kp": 1.0, "ki": 0.1}, version="v1.14")
+
+
+def test_parse_version_forms():
+    assert px4.parse_version("v1.14.0-rc1") == (1, 14, 0)
+    assert px4.parse_version((1, 11)) == (1, 11, 0)
+    assert px4.parse_version((1 << 24) | (13 << 16) | (2 << 8) | 255) == (1, 13, 2)
+
+
+def test_thesis_plant():
+    P = px4.thesis_pitch_plant()
+    assert float(P.dcgain()) == pytest.approx(4.5, abs=0.01)
+    assert len(np.asarray(P.den[0][0])) - 1 == 8  # third order plus the 5-sample delay
+    with pytest.raises(TuningInputError, match=r"identified at Ts = 0\.004"):
+        px4.thesis_pitch_plant(0.002)
