@@ -33,6 +33,10 @@ NOISE_LEVELS = {  # (pitch-rate noise [rad/s], pitch-angle noise [rad]) standard
     "low noise": (0.005, 0.0005),
     "high noise": (0.03, 0.003),
 }
+INSTRUMENTS = (  # the thesis's ARX(5,5) and ddtune's output-error instrument (Steiglitz–McBride)
+    ("ARX(5,5)", vrft.ARX(5, 5)),
+    ("OE(5,5)", vrft.OE(5, 5)),
+)
 THESIS_GAINS = {  # table 6.6: (kff, kp, ki, kd), kp_outer
     "thesis VRFT": ((0.09143, 0.2067, 0.0016), 12.11),
     "thesis H∞": ((0.0849, 0.2138, 0.0014), 11.75),
@@ -96,50 +100,51 @@ def run(seed: int) -> None:
     u = _prbs(n, rng)
     q0 = _simulate(loops.P, u)
     theta0 = _simulate(loops.G, q0)
-    rows = []
+    rows = []  # (name, inner theta, outer kp, seconds or None)
+    snrs = []
     for level, (sq, st) in NOISE_LEVELS.items():
         q = q0 + sq * rng.standard_normal(n)
         th = theta0 + st * rng.standard_normal(n)
-        instrument = None if sq == 0 else vrft.ARX(5, 5)
-        t0 = time.perf_counter()
-        res = cascade.tune(
-            u, q, th, loops.Mi, loops.Mo, inner=loops.inner, outer=loops.outer, Wo=loops.Wo, instrument=instrument
-        )
-        elapsed = time.perf_counter() - t0
-        snr = np.std(q0) / sq if sq else float("inf")
-        rows.append(
-            (f"ddtune VRFT, {level}", tuple(res.inner.theta), float(res.outer.theta[0]), elapsed, snr, res.inner.method)
-        )
+        if sq:
+            snrs.append(f"{level}: {np.std(q0) / sq:.0f}")
+        for label, instrument in INSTRUMENTS if sq else (("", None),):
+            t0 = time.perf_counter()
+            res = cascade.tune(
+                u, q, th, loops.Mi, loops.Mo, inner=loops.inner, outer=loops.outer, Wo=loops.Wo, instrument=instrument
+            )
+            elapsed = time.perf_counter() - t0
+            name = f"ddtune, {level}" + (f", {label}" if label else "")
+            rows.append((name, tuple(res.inner.theta), float(res.outer.theta[0]), elapsed))
     for name, (ti, ko) in THESIS_GAINS.items():
-        rows.append((name, ti, ko, None, None, ""))
+        rows.append((name, ti, ko, None))
 
     best_theta_i, best_ji = loops.best_inner(THESIS_GAINS["thesis VRFT"][0])
     print(__doc__.split("\n\n")[0])
     print(
         f"\nexperiment: {DURATION:.0f} s at {1 / TS:.0f} Hz, PRBS ±{PRBS_AMPLITUDE} held {PRBS_HOLD} samples, "
-        f"seed {seed}; instrument ARX(5,5) with nk estimated (none when noise-free)"
+        f"seed {seed}; instruments with nk estimated (none when noise-free)"
     )
     print(
         f"best in class, inner loop (direct optimisation on the true plant): kp={best_theta_i[0]:.5f} "
         f"ki={best_theta_i[1]:.5f} kd={best_theta_i[2]:.6f}  J_i={best_ji:.4e}\n"
     )
     head = (
-        f"{'tuning':<28} {'kp_i':>8} {'ki_i':>8} {'kd_i':>8} {'J_i':>10} {'J_i/best':>9} "
+        f"{'tuning':<31} {'kp_i':>8} {'ki_i':>8} {'kd_i':>8} {'J_i':>10} {'J_i/best':>9} "
         f"{'kp_o':>7} {'J_o':>10} {'J_o/best':>9} {'time':>7}"
     )
     print(head)
     print("-" * len(head))
-    for name, ti, ko, elapsed, _snr, _method in rows:
+    for name, ti, ko, elapsed in rows:
         ji, jo = loops.costs(ti, ko)
         best_jo = loops.best_outer(ti, ko)
         t = f"{elapsed:6.2f}s" if elapsed is not None else ""
         print(
-            f"{name:<28} {ti[0]:8.5f} {ti[1]:8.4f} {ti[2]:8.5f} {ji:10.3e} {ji / best_ji:9.3f} "
+            f"{name:<31} {ti[0]:8.5f} {ti[1]:8.4f} {ti[2]:8.5f} {ji:10.3e} {ji / best_ji:9.3f} "
             f"{ko:7.3f} {jo:10.3e} {jo / best_jo:9.3f} {t:>7}"
         )
-    snrs = ", ".join(f"{r[0].split(', ')[1]}: {r[4]:.0f}" for r in rows if r[4] not in (None, float("inf")))
-    print(f"\npitch-rate SNR (std of the noise-free rate / noise std): {snrs}")
-    print("J_o/best: outer cost over the least outer cost reachable with that row's inner gains.")
+    print(f"\npitch-rate SNR (std of the noise-free rate / noise std): {', '.join(snrs)}")
+    print("J_i/best: over the least inner cost in the class; J_o/best: over the least outer cost with that row's")
+    print("inner gains. time: the whole cascade tuning (both loops, instrument identification included).")
 
 
 def main() -> None:

@@ -110,3 +110,17 @@ def test_cascade_arx_instrument_removes_the_bias_in_both_loops(noisy_cascade):
         assert abs(iv.inner.gains["kd"] / theta_i[2] - 1) < 0.05
         assert abs(iv.outer.gains["kp"] / theta_o[0] - 1) < 0.05
         assert iv.outer.method.startswith("ARX(5,5")
+
+
+def test_single_oe_instrument_gives_the_outer_loop_one_more_integrator():
+    inner, outer = controllers.px4_rate(TS), controllers.proportional()
+    Mi, Mo = validate.cascade_closed_loop(PLANT, INTEGRATOR, inner, [0.09143, 0.2067, 0.0016], outer, [12.11])
+    u, yi0, yo0 = _experiment(15000, 8)
+    rng = np.random.default_rng(8)
+    yi = yi0 + 0.05 * np.std(yi0) * rng.standard_normal(u.size)
+    yo = yo0 + 0.002 * rng.standard_normal(u.size)
+    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
+    assert res.inner.method == "OE(5,5,auto)"
+    assert res.outer.method == "OE(5,5,auto, 1 integrator(s))"
+    np.testing.assert_allclose(res.inner.theta[[0, 2]], [0.09143, 0.0016], rtol=0.03)
+    assert res.outer.gains["kp"] == pytest.approx(12.11, rel=0.03)

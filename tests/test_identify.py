@@ -18,7 +18,7 @@ def test_arx_recovers_the_thesis_plant_exactly():
     np.testing.assert_allclose(np.trim_zeros(np.asarray(m.num[0][0])), [0.2858, -0.2068, -0.0781], atol=1e-9)
     assert m.fit.fit_percent == pytest.approx(100.0, abs=1e-6)
     assert m.fit.one_step_rmse < 1e-10
-    assert (m.na, m.nb, m.nk, m.dt) == (3, 3, 6, 0.004)
+    assert (m.structure, m.nk, m.dt) == ("ARX(3,3,6)", 6, 0.004)
 
 
 def test_fit_figures_under_noise():
@@ -46,3 +46,34 @@ def test_errors():
         identify.arx(np.ones(30), np.ones(30), 5, 5, 1)
     with pytest.raises(NotIdentifiableError, match="rank-deficient"):
         identify.arx(np.zeros(500), np.arange(500.0), 1, 1, 1)
+
+
+def test_oe_is_consistent_where_arx_is_biased():
+    """White output noise: ARX(3,3,6) misplaces the plant's poles, Steiglitz–McBride does not."""
+    P = px4.thesis_pitch_plant()
+    u = prbs(15000, 5, 0.05, 4)
+    y0 = simulate(P, u)
+    y = y0 + 0.1 * np.std(y0) * np.random.default_rng(4).standard_normal(u.size)
+    true_poles = np.sort_complex(np.roots([1, -2.82, 2.643, -0.8228]))
+    arx_poles = np.sort_complex(np.roots(np.asarray(identify.arx(u, y, 3, 3, 6).den[0][0])[:4]))
+    m = identify.oe(u, y, 3, 3, 6, Ts=0.004)
+    oe_poles = np.sort_complex(np.roots(np.asarray(m.den[0][0])[:4]))
+    assert np.max(np.abs(arx_poles - true_poles)) > 0.05
+    assert np.max(np.abs(oe_poles - true_poles)) < 0.01
+    assert m.structure == "OE(3,3,6)" and m.fit.fit_percent > 85.0
+
+
+def test_oe_with_a_known_integrator():
+    P = px4.thesis_pitch_plant()
+    u = prbs(15000, 5, 0.05, 5)
+    angle = simulate(px4.integrator(0.004), simulate(P, u))
+    rng = np.random.default_rng(5)
+    m = identify.oe(u, angle + 1e-3 * rng.standard_normal(u.size), 3, 3, 7, Ts=0.004, integrators=1)
+    assert m.structure == "OE(3,3,7)+1 integrator"
+    assert np.min(np.abs(np.roots(np.asarray(m.den[0][0])) - 1.0)) < 1e-9  # the integrator is put back
+    assert m.fit.nrmse < 0.01
+
+
+def test_oe_rejects_bad_integrators():
+    with pytest.raises(TuningInputError, match="integrators must be a whole number"):
+        identify.oe(np.ones(500), np.ones(500), 1, 1, 1, integrators=-1)

@@ -142,6 +142,24 @@ def test_arx_instrument_with_the_thesis_orders_and_known_delay():
     np.testing.assert_allclose(res.theta[[0, 2]], np.array(theta)[[0, 2]], rtol=0.05)
 
 
+def test_oe_instrument_reaches_the_noise_free_estimate_when_m_is_not_in_the_class():
+    """With M = (6.2) no PX4 gains match exactly, so an IV estimate depends on its instrument.
+
+    The OE instrument's ŷ is so close to the noise-free output that the estimate equals the
+    noise-free one; the thesis's ARX(5,5) instrument, biased under output noise, moves ki by > 10 %.
+    """
+    family = controllers.px4_rate(TS)
+    M = reference.second_order(56.0, 0.33, TS, delay=5)
+    u = prbs(15000, 5, 0.05, 0)
+    y0 = simulate(PLANT, u)
+    y = y0 + 0.005 * np.random.default_rng(0).standard_normal(u.size)
+    clean = vrft.tune(u, y0, M, family).theta
+    oe = vrft.tune(u, y, M, family, instrument=vrft.OE(5, 5)).theta
+    arx = vrft.tune(u, y, M, family, instrument=vrft.ARX(5, 5)).theta
+    np.testing.assert_allclose(oe, clean, rtol=5e-3)
+    assert abs(arx[1] / clean[1] - 1) > 0.10
+
+
 def test_simulated_output_instrument_noise_free_is_exact():
     family, theta = FAMILIES["pid"]
     u, y, M = _ideal_case(family, theta)

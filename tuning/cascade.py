@@ -73,8 +73,10 @@ def tune(
     Wi, Wo : control.TransferFunction, optional
         Weightings of the two criteria.
     instrument : instrument or (inner, outer) pair, optional
-        One instrument for both loops (``vrft.ARX``), or a pair; ``Repeated`` and
-        ``SimulatedOutput`` carry one signal each and must be given as a pair.
+        One instrument for both loops, or a pair (inner, outer). A single ``vrft.ARX`` serves both
+        loops as it is; a single ``vrft.OE(..., integrators=k)`` serves the outer loop with
+        k + 1 integrators, since y_o integrates y_i (angle from rate, position from velocity).
+        ``Repeated`` and ``SimulatedOutput`` carry one signal each and must be given as a pair.
     prefilter, trim, spectrum_order
         As in :func:`tuning.vrft.tune`, for both loops.
 
@@ -176,6 +178,9 @@ def _split_instrument(instrument):
         return instrument
     if isinstance(instrument, vrft.ARX):
         return instrument, instrument
+    if isinstance(instrument, vrft.OE):
+        # y_o integrates y_i in every cascade ddtune tunes (angle from rate, position from velocity).
+        return instrument, vrft.OE(instrument.nb, instrument.nf, None, instrument.integrators + 1)
     raise TuningInputError(
         f"a single {type(instrument).__name__} instrument carries one signal; give a pair (inner, outer), "
         "e.g. (vrft.Repeated(y_inner2), vrft.Repeated(y_outer2))"

@@ -6,11 +6,12 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+from scipy import signal
 
 from ._lti import check_signals, lfilter
 from .exceptions import NotIdentifiableError, TuningInputError
 
-__all__ = ["ARXFit", "ARXModel", "arx", "estimate_delay"]
+__all__ = ["ARXFit", "IdentifiedModel", "arx", "estimate_delay", "oe"]
 
 
 @dataclass(frozen=True)
@@ -32,16 +33,25 @@ class ARXFit:
     one_step_rmse: float
 
 
-class ARXModel(control.TransferFunction):
-    """A control.TransferFunction identified by :func:`arx`, carrying its orders and fit."""
+class IdentifiedModel(control.TransferFunction):
+    """A control.TransferFunction identified from data, carrying its structure and fit.
 
-    na: int
-    nb: int
+    Attributes
+    ----------
+    structure : str
+        E.g. ``"ARX(5,5,6)"`` or ``"OE(5,5,6)+1 integrator"``.
+    nk : int
+        Input delay in samples.
+    fit : ARXFit
+        Fit figures on the identification data.
+    """
+
+    structure: str
     nk: int
     fit: ARXFit
 
 
-def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | bool = True) -> ARXModel:
+def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | bool = True) -> IdentifiedModel:
     """Least-squares ARX model A(q)y(t) = B(q)u(t − nk) + e(t).
 
     A(q) = 1 + a₁q⁻¹ + … + a_na q⁻ⁿᵃ, B(q) = b₁ + b₂q⁻¹ + … + b_nb q⁻⁽ⁿᵇ⁻¹⁾.
@@ -57,7 +67,7 @@ def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | boo
 
     Returns
     -------
-    ARXModel
+    IdentifiedModel
         The model B(z)z⁻ⁿᵏ/A(z) as a control.TransferFunction, with ``.fit`` (:class:`ARXFit`).
 
     Examples
@@ -74,34 +84,170 @@ def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | boo
     """
     sig = check_signals(u=u, y=y)
     u, y = sig["u"], sig["y"]
-    for name, v, low in (("na", na, 0), ("nb", nb, 1), ("nk", nk, 0)):
-        if int(v) != v or v < low:
-            raise TuningInputError(f"{name} must be a whole number >= {low}, got {v!r}")
-    na, nb, nk = int(na), int(nb), int(nk)
+    na, nb, nk = _check_orders(u.size, na=na, nb=nb, nk=nk)
+    a, b, residual, _ = _arx_fit(u, y, na, nb, nk)
+    num, den = _from_q(np.concatenate([np.zeros(nk), b]), np.concatenate([[1.0], a]))
+    rmse = float(np.sqrt(np.mean(residual**2)))
+    return _model((num, den), Ts, f"ARX({na},{nb},{nk})", nk, u, y, rmse)
+
+
+def oe(
+    u: np.ndarray,
+    y: np.ndarray,
+    nb: int,
+    nf: int,
+    nk: int,
+    Ts: float | bool = True,
+    *,
+    integrators: int = 0,
+    iterations: int = 50,
+    tol: float = 1e-6,
+) -> IdentifiedModel:
+    """Output-error model y(t) = B(q)/F(q)·u(t − nk) [· 1/(1 − q⁻¹)ᵏ] + e(t), by Steiglitz–McBride.
+
+    An ARX fit is biased when the noise is added at the output (the usual case for a gyro or an
+    estimator); the Steiglitz–McBride iteration refits ARX on data filtered by 1/F̂ of the
+    previous step until F̂ settles, which removes that bias for white output noise
+    (Steiglitz & McBride 1965; Stoica & Söderström 1981). ``integrators`` known pure
+    integrators (an angle from a rate, a position from a velocity) are taken out through
+    the input (summing it) with a fitted constant for y's offset, so that the iteration never
+    filters through a pole at z = 1 and the output noise stays white; they are put back in the
+    returned model.
+
+    Parameters
+    ----------
+    u, y : array_like
+        Input and output, same length.
+    nb, nf, nk : int
+        Numerator terms, denominator order and input delay in samples.
+    Ts : float, optional
+        Sample time given to the returned model.
+    integrators : int
+        Known integrators between the identified dynamics and y.
+    iterations, tol : int, float
+        Iteration cap, and the relative change of the model's simulated output at which to stop.
+
+    Returns
+    -------
+    IdentifiedModel
+        With ``fit.one_step_rmse`` the RMS of the simulation error (the OE predictor is the
+        simulation).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> from tuning import identify
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.standard_normal(4000)
+    >>> y = signal.lfilter([0, 0.5], [1, -0.8], u) + 0.5 * rng.standard_normal(4000)
+    >>> m = identify.oe(u, y, 1, 1, 1)
+    >>> round(float(m.den[0][0][1]), 2)       # the pole 0.8, where ARX(1,1,1) is biased towards 0
+    -0.8
+    """
+    sig = check_signals(u=u, y=y)
+    u, y = sig["u"], sig["y"]
+    nf, nb, nk = _check_orders(u.size, na=nf, nb=nb, nk=nk)
+    if int(integrators) != integrators or integrators < 0:
+        raise TuningInputError(f"integrators must be a whole number >= 0, got {integrators!r}")
+    k = int(integrators)
+    # y = G·u/(1 − q⁻¹)ᵏ: fit G from the k-times summed input, which keeps the output noise white
+    # (differencing y instead would colour it and drown the signal). A constant absorbs y's offset.
+    u_in = u
+    for _ in range(k):
+        u_in = np.cumsum(u_in)
+    a, b, _, d = _arx_fit(u_in, y, nf, nb, nk, intercept=k > 0)
+    previous = _simulate_q(a, b, nk, u_in)
+    for _ in range(int(iterations)):
+        F = _stabilised(np.concatenate([[1.0], a]))
+        try:
+            a_new, b_new, _, d_new = _arx_fit(
+                signal.lfilter([1.0], F, u_in), signal.lfilter([1.0], F, y), nf, nb, nk, intercept=k > 0
+            )
+        except NotIdentifiableError:
+            break  # the filtered data degenerated: keep the last well-posed estimate
+        # y/F carries the constant c/F(1): the intercept of the filtered fit is d·F(1)/A(1) in y's terms
+        a, b, d = a_new, b_new, d_new * float(np.sum(F))
+        # Judge convergence on the model's output, not its parameters: over-parametrised orders
+        # leave a near pole-zero cancellation that wanders long after the response has settled.
+        current = _simulate_q(a, b, nk, u_in)
+        settled = np.linalg.norm(current - previous) <= tol * np.linalg.norm(current)
+        previous = current
+        if settled:
+            break
+    denq = np.concatenate([[1.0], a])
+    for _ in range(k):
+        denq = np.convolve(denq, [1.0, -1.0])
+    num, den = _from_q(np.concatenate([np.zeros(nk), b]), denq)
+    offset = d / (1.0 + float(np.sum(a))) if k else 0.0
+    y_sim = lfilter((num, den), u) + offset
+    rmse = float(np.sqrt(np.mean((y - y_sim) ** 2)))
+    suffix = f"+{k} integrator{'s' if k > 1 else ''}" if k else ""
+    return _model((num, den), Ts, f"OE({nb},{nf},{nk}){suffix}", nk, u, y, rmse, y_sim=y_sim)
+
+
+def _simulate_q(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.ndarray:
+    return signal.lfilter(np.concatenate([np.zeros(nk), b]), np.concatenate([[1.0], a]), u)
+
+
+def _check_orders(n: int, **orders: int) -> tuple[int, int, int]:
+    lows = {"na": 0, "nb": 1, "nk": 0}
+    for name, v in orders.items():
+        if int(v) != v or v < lows[name]:
+            raise TuningInputError(f"{name} must be a whole number >= {lows[name]}, got {v!r}")
+    na, nb, nk = (int(orders[k]) for k in ("na", "nb", "nk"))
     start = max(na, nk + nb - 1)
-    n_rows = u.size - start
     n_par = na + nb
-    if n_rows < 10 * n_par:
+    if n - start < 10 * n_par:
         raise TuningInputError(
-            f"ARX({na},{nb},{nk}) needs at least {start + 10 * n_par} samples (10 per parameter), got {u.size}"
+            f"a model with {na} poles, {nb} zeros and delay {nk} needs at least {start + 10 * n_par} samples "
+            f"(10 per parameter), got {n}"
         )
+    return na, nb, nk
+
+
+def _arx_fit(
+    u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, intercept: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Least-squares (a, b, residual, constant) of A(q)y = B(q)u(t − nk) [+ constant]."""
     Phi, target = _regression(u, y, na, nb, nk)
-    _require_full_rank(Phi, [f"a{i}" for i in range(1, na + 1)] + [f"b{j}" for j in range(1, nb + 1)])
+    names = [f"a{i}" for i in range(1, na + 1)] + [f"b{j}" for j in range(1, nb + 1)]
+    if intercept:
+        Phi = np.column_stack([Phi, np.ones(len(target))])
+        names.append("offset")
+    _require_full_rank(Phi, names)
     theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
-    a, b = theta[:na], theta[na:]
-    n = max(na, nk + nb - 1)
-    den = np.zeros(n + 1)
-    den[0] = 1.0
-    den[1 : na + 1] = a
-    num = np.zeros(n + 1)
-    num[nk : nk + nb] = b
-    model = ARXModel(num, den, Ts)
-    model.na, model.nb, model.nk = na, nb, nk
-    y_sim = lfilter((num, den), u)
+    const = float(theta[na + nb]) if intercept else 0.0
+    return theta[:na], theta[na : na + nb], target - Phi @ theta, const
+
+
+def _from_q(numq: np.ndarray, denq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den) in descending powers of z from coefficients in ascending powers of q⁻¹."""
+    n = max(len(numq), len(denq))
+    return np.pad(numq, (0, n - len(numq))), np.pad(denq, (0, n - len(denq)))
+
+
+def _stabilised(F: np.ndarray) -> np.ndarray:
+    """F with roots outside the unit circle reflected inside (same magnitude response up to scale)."""
+    roots = np.roots(F)
+    outside = np.abs(roots) >= 1.0
+    if not outside.any():
+        return F
+    roots[outside] = 1.0 / np.conj(roots[outside])
+    roots = np.where(np.abs(roots) > 0.99999, 0.99999 * roots / np.abs(roots), roots)
+    return np.real(np.poly(roots))
+
+
+def _model(
+    poly, Ts, structure: str, nk: int, u: np.ndarray, y: np.ndarray, rmse: float, y_sim: np.ndarray | None = None
+) -> IdentifiedModel:
+    num, den = poly
+    model = IdentifiedModel(num, den, Ts)
+    model.structure, model.nk = structure, nk
+    if y_sim is None:
+        y_sim = lfilter((num, den), u)
     spread = np.linalg.norm(y - y.mean())
     nrmse = float(np.linalg.norm(y - y_sim) / spread) if spread > 0 else float("inf")
-    residual = target - Phi @ theta
-    rmse = float(np.sqrt(np.mean(residual**2)))
     model.fit = ARXFit(nrmse=nrmse, fit_percent=100.0 * (1.0 - nrmse), one_step_rmse=rmse)
     return model
 

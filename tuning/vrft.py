@@ -24,7 +24,7 @@ from ._lti import (
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 
-__all__ = ["ARX", "Instrument", "Repeated", "SimulatedOutput", "VRFTResult", "tune"]
+__all__ = ["ARX", "OE", "Instrument", "Repeated", "SimulatedOutput", "VRFTResult", "tune"]
 
 _ONE: Poly = (np.array([1.0]), np.array([1.0]))
 
@@ -69,16 +69,58 @@ class ARX:
                 "otherwise lower na/nb",
                 exc.parameters,
             ) from exc
-        notes = []
-        if model.fit.fit_percent < 50.0:
-            notes.append(
-                f"ARX({self.na},{self.nb},{nk}) instrument model fits only {model.fit.fit_percent:.1f}% of y: "
-                "the instrument is weakly correlated with the regressor and the estimate will be noisy"
-            )
-        return lfilter(as_poly(model), excitation), notes
+        return lfilter(as_poly(model), excitation), _fit_notes(model)
 
     def describe(self) -> str:
         return f"ARX({self.na},{self.nb},{'auto' if self.nk is None else self.nk})"
+
+
+@dataclass(frozen=True)
+class OE:
+    """Instrument from an output-error model OE(nb, nf, nk) fitted by Steiglitz–McBride.
+
+    Same role as :class:`ARX`, but the plant model is consistent under white output noise, where
+    an ARX fit is biased; when the controller class cannot match M exactly, the VRFT-IV estimate
+    depends on how close ŷ is to the noise-free output, so a better model gives a better tuning
+    (benchmarks/README.md). ``integrators`` known pure integrators between u and y (1 for an
+    attitude or position loop's y_o) are removed by differencing before the fit.
+    """
+
+    nb: int = 5
+    nf: int = 5
+    nk: int | None = None
+    integrators: int = 0
+
+    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
+        """Fit the OE model on (excitation, y) and return its simulated output, with fit warnings."""
+        nk = self.nk
+        if nk is None:
+            yd = y
+            for _ in range(self.integrators):
+                yd = np.concatenate([[0.0], np.diff(yd)])
+            nk = identify.estimate_delay(excitation, yd, self.nf, self.nb)
+        try:
+            model = identify.oe(excitation, y, self.nb, self.nf, nk, Ts, integrators=self.integrators)
+        except NotIdentifiableError as exc:
+            raise NotIdentifiableError(
+                f"the {self.describe()} instrument model cannot be identified: {exc}. Over-parametrised "
+                "orders on noise-free data do this: noise-free data need no instrument, otherwise lower nb/nf",
+                exc.parameters,
+            ) from exc
+        return lfilter(as_poly(model), excitation), _fit_notes(model)
+
+    def describe(self) -> str:
+        tail = f", {self.integrators} integrator(s)" if self.integrators else ""
+        return f"OE({self.nb},{self.nf},{'auto' if self.nk is None else self.nk}{tail})"
+
+
+def _fit_notes(model: identify.IdentifiedModel) -> list[str]:
+    if model.fit.fit_percent < 50.0:
+        return [
+            f"{model.structure} instrument model fits only {model.fit.fit_percent:.1f}% of y: the instrument "
+            "is weakly correlated with the regressor and the estimate will be noisy"
+        ]
+    return []
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,7 +137,7 @@ class SimulatedOutput:
         return "simulated output"
 
 
-Instrument = Repeated | ARX | SimulatedOutput
+Instrument = Repeated | ARX | OE | SimulatedOutput
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,7 +211,7 @@ def tune(
         TransferFunction F: L = (1 − M)·M·F. ``"none"``: L = 1, which needs M⁻¹: allowed only
         when M's non-delay part is minimum phase (the last samples, as many as M's delay plus
         relative degree, are lost).
-    instrument : Repeated, ARX or SimulatedOutput, optional
+    instrument : Repeated, ARX, OE or SimulatedOutput, optional
         Instrumental variable for noisy y (default: plain least squares, biased under noise).
     trim : int, optional
         Initial samples dropped from the regression (default: until the slowest filter pole
