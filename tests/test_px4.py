@@ -112,6 +112,11 @@ class TestParameters:
         with pytest.raises(TuningInputError, match="has no MC_\\*RATE_K"):
             px4.parameters("yaw-rate", {"kp": 0.2}, version="v1.9.2", rate_k=1.5)
 
+    def test_loop_name_spellings(self):
+        want = {"MC_PITCH_P": 6.0}
+        for name in ("pitch-attitude", "pitch_attitude", "Pitch attitude"):
+            assert px4.parameters(name, {"kp": 6.0}, version="v1.14") == want
+
     def test_attitude_and_position(self):
         assert px4.parameters("pitch-attitude", {"kp": 12.11}, version="1.14") == {"MC_PITCH_P": 12.11}
         assert px4.parameters("y-position", {"kp": 0.77}, version="1.14") == {"MPC_XY_P": 0.77}

@@ -219,6 +219,10 @@ class TestBadInput:
         with pytest.raises(TuningInputError, match="M is not causal"):
             vrft.tune(np.ones(500), np.ones(500), control.tf([1, 0, 0], [1, -0.5], TS), self.family)
 
+    def test_noncausal_W(self):
+        with pytest.raises(TuningInputError, match="W is not causal"):
+            vrft.tune(np.ones(500), np.ones(500), self.M, self.family, W=control.tf([1, 0], [1], TS))
+
     def test_unstable_M_and_W(self):
         with pytest.raises(TuningInputError, match="M is unstable"):
             vrft.tune(np.ones(500), np.ones(500), control.tf([1], [1, -1.2], TS), self.family)

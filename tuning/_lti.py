@@ -8,7 +8,7 @@ import control
 import numpy as np
 from scipy import signal
 
-from .exceptions import TuningInputError
+from .exceptions import NotIdentifiableError, TuningInputError
 
 # A transfer function as (num, den): coefficient arrays in descending powers of z.
 Poly = tuple[np.ndarray, np.ndarray]
@@ -136,3 +136,29 @@ def check_signals(**signals: object) -> dict[str, np.ndarray]:
         desc = ", ".join(f"'{k}' has {v}" for k, v in lengths.items())
         raise TuningInputError(f"signals differ in length ({desc} samples): resample them onto one grid")
     return out
+
+
+def require_identifiable(Phi: np.ndarray, names: Sequence[str], what: str) -> None:
+    """Raise NotIdentifiableError naming the parameters whose columns of ``Phi`` are (nearly) dependent."""
+    bad = unidentifiable(Phi, list(names))
+    if bad:
+        raise NotIdentifiableError(
+            f"the excitation leaves the {what} rank-deficient: {', '.join(bad)} cannot be identified "
+            "(their regressors are zero or linearly dependent); excite a wider band (e.g. a PRBS) or drop "
+            "those terms",
+            tuple(bad),
+        )
+
+
+def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-8) -> list[str]:
+    """Names of the columns of ``Phi`` that are zero or carry weight in its (near) null space."""
+    norms = np.linalg.norm(Phi, axis=0)
+    dead = [names[i] for i in np.flatnonzero(norms == 0)]
+    if dead:
+        return dead
+    _, s, vt = np.linalg.svd(Phi / norms, full_matrices=False)
+    small = s < rcond * s[0]
+    if not small.any():
+        return []
+    weight = np.sqrt((vt[small] ** 2).sum(axis=0))
+    return [names[i] for i in np.flatnonzero(weight > 0.1)]

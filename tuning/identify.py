@@ -8,7 +8,7 @@ import control
 import numpy as np
 from scipy import signal
 
-from ._lti import check_signals, lfilter
+from ._lti import check_signals, lfilter, require_identifiable
 from .exceptions import NotIdentifiableError, TuningInputError
 
 __all__ = ["ARXFit", "IdentifiedModel", "arx", "estimate_delay", "oe"]
@@ -215,7 +215,7 @@ def _arx_fit(
     if intercept:
         Phi = np.column_stack([Phi, np.ones(len(target))])
         names.append("offset")
-    _require_full_rank(Phi, names)
+    require_identifiable(Phi, names, "ARX regression")
     theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
     const = float(theta[na + nb]) if intercept else 0.0
     return theta[:na], theta[na : na + nb], target - Phi @ theta, const
@@ -286,29 +286,3 @@ def _one_step_loss(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> f
     Phi, target = _regression(u, y, na, nb, nk)
     theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
     return float(np.sqrt(np.mean((target - Phi @ theta) ** 2)))
-
-
-def _require_full_rank(Phi: np.ndarray, names: list[str], what: str = "ARX regression") -> None:
-    """Raise NotIdentifiableError naming the parameters a rank-deficient regressor cannot fix."""
-    bad = unidentifiable(Phi, names)
-    if bad:
-        raise NotIdentifiableError(
-            f"the excitation leaves the {what} rank-deficient: {', '.join(bad)} cannot be told apart "
-            "from the others; excite more frequencies (e.g. a PRBS) or drop those parameters",
-            tuple(bad),
-        )
-
-
-def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-8) -> list[str]:
-    """Names of the columns of ``Phi`` that lie in (or near) its null space."""
-    norms = np.linalg.norm(Phi, axis=0)
-    dead = [names[i] for i in np.flatnonzero(norms == 0)]
-    if dead:
-        return dead
-    _, s, vt = np.linalg.svd(Phi / norms, full_matrices=False)
-    small = s < rcond * s[0]
-    if not small.any():
-        return []
-    null = vt[small]
-    weight = np.sqrt((null**2).sum(axis=0))
-    return [names[i] for i in np.flatnonzero(weight > 0.1)]

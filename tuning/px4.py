@@ -315,9 +315,11 @@ def parse_version(version: str | int | Sequence[int]) -> tuple[int, int, int]:
 
 
 def _split_loop(loop: str) -> tuple[str, str]:
-    if loop not in LOOPS:
+    # Accept "pitch-rate", "pitch_rate" or "Pitch rate": one loop, however it is typed.
+    name = re.sub(r"[\s_]+", "-", str(loop).strip().lower())
+    if name not in LOOPS:
         raise TuningInputError(f"unknown loop {loop!r}; expected one of {', '.join(LOOPS)}")
-    axis, kind = loop.split("-")
+    axis, kind = name.split("-")
     return axis, kind
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import control
@@ -19,6 +18,7 @@ from ._lti import (
     lfilter,
     poly_is,
     poly_sub_one,
+    require_identifiable,
     settling_samples,
 )
 from .controllers import ControllerFamily
@@ -323,12 +323,12 @@ def _solve(
             f"parameters need at least {need}; record a longer experiment or lower trim"
         )
     uL, Phi = uL[trim:], Phi[trim:]
-    _require_identifiable(Phi, family.names)
+    require_identifiable(Phi, family.names, "VRFT regression")
     if Z is None:
         theta, *_ = np.linalg.lstsq(Phi, uL, rcond=None)
     else:
         Z = Z[trim:]
-        _require_identifiable(Z, family.names, what="instrument")
+        require_identifiable(Z, family.names, "VRFT instrument")
         scale = np.linalg.norm(Phi, axis=0) * np.linalg.norm(Z, axis=0)
         R = (Z.T @ Phi) / scale
         if np.linalg.cond(R) > 1e10:
@@ -381,10 +381,10 @@ def _prefilter_factors(
     if prefilter != "optimal":
         raise TuningInputError(f"prefilter must be 'optimal', 'none' or a TransferFunction, got {prefilter!r}")
     Sp = check_causal_stable(S, "S") if S is not None else one_minus_M
-    return [Sp, Wp, inverse_spectral_factor(u, spectrum_order)]
+    return [Sp, Wp, _inverse_spectral_factor(u, spectrum_order)]
 
 
-def inverse_spectral_factor(x: np.ndarray, order: int) -> Poly:
+def _inverse_spectral_factor(x: np.ndarray, order: int) -> Poly:
     """FIR U⁻¹(z) = A(z)/σ with |U(e^{jω})|² the AR(order) Yule–Walker spectrum of x.
 
     The biased autocorrelation estimate makes the Toeplitz system positive definite, so A(z) is
@@ -452,16 +452,6 @@ def _inverse_model_path(u: np.ndarray, Mp: Poly, family: ControllerFamily):
         return _regressors(family, rbar, x[:n])
 
     return u[:n], regress
-
-
-def _require_identifiable(Phi: np.ndarray, names: Sequence[str], what: str = "regression") -> None:
-    bad = identify.unidentifiable(Phi, list(names))
-    if bad:
-        raise NotIdentifiableError(
-            f"the excitation leaves the VRFT {what} rank-deficient: {', '.join(bad)} cannot be identified "
-            "(their regressors are zero or linearly dependent); excite a wider band or drop those terms",
-            tuple(bad),
-        )
 
 
 def _minimum_phase_notes(family: ControllerFamily, theta: np.ndarray) -> list[str]:
