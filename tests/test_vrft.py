@@ -160,6 +160,16 @@ def test_oe_instrument_reaches_the_noise_free_estimate_when_m_is_not_in_the_clas
     assert abs(arx[1] / clean[1] - 1) > 0.10
 
 
+@pytest.mark.parametrize(("hold", "warned"), [(5, False), (25, True)])
+def test_warns_when_the_excitation_leaves_a_gap_in_the_band_m_shapes(hold, warned):
+    """A PRBS held 25 samples has its first spectral null at 63 rad/s, beside M's 56 rad/s."""
+    family = controllers.px4_rate(TS)
+    M = reference.second_order(56.0, 0.33, TS, delay=5)
+    u = prbs(15000, hold, 0.05, 0)
+    notes = vrft.tune(u, simulate(PLANT, u), M, family).warnings
+    assert any("excitation's spectrum falls" in n for n in notes) is warned
+
+
 def test_simulated_output_instrument_noise_free_is_exact():
     family, theta = FAMILIES["pid"]
     u, y, M = _ideal_case(family, theta)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
-from scipy import linalg
+from scipy import linalg, signal
 
 from . import identify
 from ._lti import (
@@ -15,6 +15,7 @@ from ._lti import (
     check_causal_stable,
     check_signals,
     dt_of,
+    freqresp,
     lfilter,
     poly_is,
     poly_sub_one,
@@ -290,6 +291,7 @@ def _solve(
     if not np.isclose(dc, 1.0, rtol=1e-6):
         notes.append(f"M has DC gain {dc:.6g}, not 1: the tuned loop will not track constant references")
 
+    notes += _excitation_notes(u, Mp, Ts)
     if isinstance(prefilter, str) and prefilter == "none":
         uL, regress = _inverse_model_path(u, Mp, family)
     else:
@@ -382,6 +384,32 @@ def _prefilter_factors(
         raise TuningInputError(f"prefilter must be 'optimal', 'none' or a TransferFunction, got {prefilter!r}")
     Sp = check_causal_stable(S, "S") if S is not None else one_minus_M
     return [Sp, Wp, _inverse_spectral_factor(u, spectrum_order)]
+
+
+def _excitation_notes(u: np.ndarray, Mp: Poly, Ts: float, floor: float = 0.1) -> list[str]:
+    """Warn when u has (almost) no power somewhere in the band that M shapes.
+
+    The band is where |(1 − M)·M| is at least a tenth of its peak, the weight the optimal
+    prefilter gives the model-matching error; there, a smoothed (Welch) input spectrum below
+    ``floor`` times its median means the tuning is extrapolated (e.g. a PRBS held so long that
+    its first spectral null falls near M's bandwidth).
+    """
+    nperseg = int(min(512, max(16, u.size // 8)))
+    f, power = signal.welch(u - np.mean(u), fs=1.0 / Ts, nperseg=nperseg)
+    w = 2.0 * np.pi * f
+    weight = np.abs(freqresp(poly_sub_one(Mp), w, Ts) * freqresp(Mp, w, Ts))
+    band = weight >= 0.1 * weight.max()
+    if band.sum() < 2 or not np.any(power[band] > 0):
+        return []
+    ratio = power[band] / np.median(power[band])
+    worst = int(np.argmin(ratio))
+    if ratio[worst] >= floor:
+        return []
+    return [
+        f"the excitation's spectrum falls to {100 * ratio[worst]:.1f}% of its median at {w[band][worst]:.3g} rad/s, "
+        f"inside the band {w[band].min():.3g}-{w[band].max():.3g} rad/s that M shapes: the tuning is "
+        "extrapolated there; excite with a shorter PRBS hold or a richer signal"
+    ]
 
 
 def _inverse_spectral_factor(x: np.ndarray, order: int) -> Poly:
