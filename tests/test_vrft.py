@@ -252,3 +252,11 @@ class TestBadInput:
         u = prbs(3000, 3, 1.0, 0)
         with pytest.raises(NotIdentifiableError, match="noise-free data need no instrument"):
             vrft.tune(u, simulate(PLANT, u), self.M, self.family, instrument=vrft.ARX(5, 5, 6))
+
+
+def test_instrument_uncorrelated_with_the_regressors_is_refused():
+    family, theta = FAMILIES["pid"]
+    u, y, M = _ideal_case(family, theta)
+    unrelated = simulate(PLANT, prbs(u.size, 5, 0.05, 99))
+    with pytest.raises(NotIdentifiableError, match="uncorrelated with the regressors"):
+        vrft.tune(u, y, M, family, instrument=vrft.SimulatedOutput(unrelated))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import control
@@ -331,14 +332,7 @@ def _solve(
     else:
         Z = Z[trim:]
         require_identifiable(Z, family.names, "VRFT instrument")
-        scale = np.linalg.norm(Phi, axis=0) * np.linalg.norm(Z, axis=0)
-        R = (Z.T @ Phi) / scale
-        if np.linalg.cond(R) > 1e10:
-            raise NotIdentifiableError(
-                "the instrument is (nearly) uncorrelated with the regressors: Σζφᵀ is singular; "
-                "check that the instrument comes from the same excitation",
-                family.names,
-            )
+        notes += _instrument_correlation_notes(Z, Phi, family.names)
         theta = np.linalg.solve(Z.T @ Phi, Z.T @ uL)
     cost = float(np.mean((uL - Phi @ theta) ** 2))
     controller = family.controller(theta, Ts)
@@ -353,6 +347,26 @@ def _solve(
         n_samples=n_used,
         method=method,
     )
+
+
+def _instrument_correlation_notes(Z: np.ndarray, Phi: np.ndarray, names: Sequence[str]) -> list[str]:
+    """Refuse an instrument that does not correlate with its regressor; warn when it barely does.
+
+    ρᵢ = ζᵢ·φᵢ/(‖ζᵢ‖‖φᵢ‖): a valid instrument is a noise-free copy of φᵢ (ρ near 1); one from an
+    unrelated signal has ρ of order 1/√N and would return noise.
+    """
+    rho = np.abs(np.sum(Z * Phi, axis=0)) / (np.linalg.norm(Z, axis=0) * np.linalg.norm(Phi, axis=0))
+    dead = [f"{n} (ρ = {r:.3f})" for n, r in zip(names, rho, strict=True) if r < 0.1]
+    if dead:
+        raise NotIdentifiableError(
+            f"the instrument is uncorrelated with the regressors of {', '.join(dead)}: it must come from the "
+            "same excitation as the data (a repeated run, or a model driven by the same input)",
+            tuple(n for n, r in zip(names, rho, strict=True) if r < 0.1),
+        )
+    weak = [f"{n} (ρ = {r:.2f})" for n, r in zip(names, rho, strict=True) if r < 0.5]
+    if weak:
+        return [f"the instrument correlates weakly with the regressors of {', '.join(weak)}: expect a noisy estimate"]
+    return []
 
 
 def _sample_time(M: control.TransferFunction, family: ControllerFamily) -> float:
