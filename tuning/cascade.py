@@ -12,6 +12,7 @@ from . import vrft
 from ._lti import check_signals, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, TuningInputError
+from .instruments import ClosedLoop
 
 __all__ = ["CascadeResult", "inner_reference", "tune"]
 
@@ -101,33 +102,24 @@ def tune(
     """
     sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
     u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
-    inst_i, inst_o = _split_instrument(instrument)
-    inner_res = vrft.tune(
-        u, y_inner, Mi, inner, W=Wi, prefilter=prefilter, instrument=inst_i, trim=trim, spectrum_order=spectrum_order
+    Ts_i, Ts_o = vrft._sample_time(Mi, inner), vrft._sample_time(Mo, outer)
+    # Both loops' instruments come from the exogenous excitation (u in open loop, ū in closed
+    # loop), never from r̄_i, which carries the inner loop's measurement noise.
+    if isinstance(instrument, ClosedLoop):
+        zeta_i, zeta_o, notes_i = instrument.cascade_outputs(u, y_inner, y_outer, Ts_i)
+        notes_o = list(notes_i)
+        method_i = method_o = instrument.describe()
+    else:
+        inst_i, inst_o = _split_instrument(instrument)
+        zeta_i, notes_i, method_i = vrft._instrument_output(inst_i, u, y_inner, Ts_i)
+        zeta_o, notes_o, method_o = vrft._instrument_output(inst_o, u, y_outer, Ts_o)
+    common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=spectrum_order)
+    inner_res = vrft._solve(
+        u, y_inner, Mi, inner, W=Wi, zeta_source=zeta_i, Ts=Ts_i, notes=notes_i, method=method_i, **common
     )
     rbar = inner_reference(u, y_inner, inner, inner_res.theta)
-    Ts = vrft._sample_time(Mo, outer)
-    notes: list[str] = []
-    if inst_o is None:
-        zeta_source, method = None, "least squares"
-    else:
-        # The exogenous excitation drives the outer instrument, never r̄_i (see docstring).
-        zeta_source, notes = inst_o.output(u, y_outer, Ts)
-        method = inst_o.describe()
     outer_res = vrft._solve(
-        rbar,
-        y_outer,
-        Mo,
-        outer,
-        W=Wo,
-        prefilter=prefilter,
-        zeta_source=zeta_source,
-        trim=trim,
-        S=None,
-        spectrum_order=spectrum_order,
-        Ts=Ts,
-        notes=notes,
-        method=method,
+        rbar, y_outer, Mo, outer, W=Wo, zeta_source=zeta_o, Ts=Ts_o, notes=notes_o, method=method_o, **common
     )
     return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar)
 

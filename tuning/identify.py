@@ -11,7 +11,7 @@ from scipy import signal
 from ._lti import check_signals, lfilter, require_identifiable
 from .exceptions import NotIdentifiableError, TuningInputError
 
-__all__ = ["ARXFit", "IdentifiedModel", "arx", "estimate_delay", "oe"]
+__all__ = ["ARXFit", "IdentifiedModel", "SubspaceModel", "arx", "choose_order", "estimate_delay", "oe", "pbsid"]
 
 
 @dataclass(frozen=True)
@@ -286,3 +286,215 @@ def _one_step_loss(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> f
     Phi, target = _regression(u, y, na, nb, nk)
     theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
     return float(np.sqrt(np.mean((target - Phi @ theta) ** 2)))
+
+
+@dataclass(frozen=True, eq=False)
+class SubspaceModel:
+    """A state-space model in innovation form, identified by :func:`pbsid`.
+
+        x(k+1) = A x(k) + B u(k − d) + K e(k),   y(k) = C x(k) + D u(k − d) + e(k)
+
+    Attributes
+    ----------
+    A, B, C, D, K : ndarray
+        The model matrices (n×n, n×m, p×n, p×m, n×p); the input delay d is kept apart.
+    delay : int
+        Known input delay d in samples.
+    Ts : float or bool
+        Sample time.
+    singular_values : ndarray
+        Singular values of the predictor's Γ·K·Z̄ product: the order is where they drop.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    K: np.ndarray
+    delay: int
+    Ts: float | bool
+    singular_values: np.ndarray
+
+    @property
+    def order(self) -> int:
+        """State dimension n (without the delay)."""
+        return self.A.shape[0]
+
+    def tf(self, output: int = 0, input: int = 0) -> control.TransferFunction:
+        """The deterministic transfer function from input ``input`` to output ``output``, delay included."""
+        sys = control.ss(self.A, self.B[:, [input]], self.C[[output], :], self.D[[output], [input]], self.Ts)
+        tf = control.ss2tf(sys)
+        num, den = np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float)
+        return control.TransferFunction(num, np.concatenate([den, np.zeros(self.delay)]), self.Ts)
+
+    def simulate(self, u: np.ndarray) -> np.ndarray:
+        """Noise-free output (N×p) for input ``u`` (N×m or N), from a zero state."""
+        u2 = _as_columns(np.asarray(u, float), "u")
+        ud = np.vstack([np.zeros((self.delay, u2.shape[1])), u2])[: u2.shape[0]]
+        _, y, _ = signal.dlsim((self.A, self.B, self.C, self.D, 1.0), ud)
+        return y
+
+
+def pbsid(
+    u: np.ndarray,
+    y: np.ndarray,
+    order: int | None,
+    past: int,
+    future: int | None = None,
+    delay: int = 0,
+    *,
+    Ts: float | bool = True,
+    feedthrough: bool = False,
+) -> SubspaceModel:
+    """Predictor-based subspace identification (PBSID), valid on closed-loop data.
+
+    Thesis section 4.1.1 (after Chiuso 2007 and van Wingerden): the one-step predictor
+    x(k+1) = Ā x(k) + B̃ z(k), z = [u; y], has Ā = A − KC stable, so over a long enough past
+    window x(k) ≈ 𝒦ᵖ·Z_p(k). The steps:
+
+    1. VARX: least squares y(k) ≈ C𝒦ᵖ·Z_p(k) [+ D u(k)] over the past window ``past``.
+    2. The product Γᶠ𝒦ᵖ, built from C𝒦ᵖ by shifting its blocks (the "LambdaKappa" matrix, its
+       upper block-triangular structure using Āᵖ ≈ 0), times Z̄.
+    3. SVD of Γᶠ𝒦ᵖZ̄ = UΣVᵀ; the state sequence X̂ = Σₙ^½Vₙᵀ.
+    4. Least squares for C, D, then the innovations E, then A, B, K.
+
+    Because the regressors are past inputs *and outputs* and the innovation is white, nothing
+    assumes u uncorrelated with the noise: closed-loop data are fine. The approximation Āᵖ ≈ 0
+    needs ``past`` long against the predictor's slowest mode: with measurement noise only the
+    Kalman gain is small and Ā ≈ A, so a slow plant needs a long window.
+
+    Parameters
+    ----------
+    u, y : array_like
+        Inputs (N or N×m) and outputs (N or N×p).
+    order : int or None
+        State dimension n; None picks it at the largest drop of the singular values
+        (:func:`choose_order`).
+    past, future : int
+        Window lengths p and f (f = p by default); f·p_y must exceed n.
+    delay : int
+        Known input delay in samples, taken out before identification and kept in the model.
+    Ts : float, optional
+        Sample time of the returned model.
+    feedthrough : bool
+        Estimate D. Off by default: in closed loop a controller with direct feedthrough makes
+        u(k) depend on the noise e(k), which biases D; a plant with delay has D = 0 anyway.
+
+    Returns
+    -------
+    SubspaceModel
+
+    Examples
+    --------
+    A first-order plant under proportional feedback, identified from the loop's own data:
+
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> from tuning import identify
+    >>> rng = np.random.default_rng(0)
+    >>> r, e = rng.standard_normal(6000), 0.1 * rng.standard_normal(6000)
+    >>> u, y, x = np.zeros(6000), np.zeros(6000), 0.0
+    >>> for k in range(6000):
+    ...     y[k] = x + e[k]
+    ...     u[k] = r[k] - 0.5 * y[k]          # feedback on the noisy measurement
+    ...     x = 0.9 * x + 0.5 * u[k]
+    >>> m = identify.pbsid(u, y, 1, past=20)
+    >>> round(float(np.linalg.eigvals(m.A)[0]), 2)
+    0.9
+    """
+    u2 = _as_columns(np.asarray(u, float), "u")
+    y2 = _as_columns(np.asarray(y, float), "y")
+    _check_same_rows(u2, y2)
+    N, m = u2.shape
+    p_y = y2.shape[1]
+    p = _whole(past, "past", 1)
+    f = p if future is None else _whole(future, "future", 1)
+    d = _whole(delay, "delay", 0)
+    if order is not None:
+        order = _whole(order, "order", 1)
+        if order > f * p_y:
+            raise TuningInputError(f"order {order} exceeds future·outputs = {f}·{p_y}: lengthen the future window")
+    ud = np.vstack([np.zeros((d, m)), u2])[:N]
+    z = np.hstack([ud, y2])
+    nz = m + p_y
+    cols = N - p
+    n_par = p * nz + (m if feedthrough else 0)
+    if cols < 5 * n_par or cols < f + 2:
+        raise TuningInputError(
+            f"too little data for the windows: a past window of {p} samples needs at least {5 * n_par + p} "
+            f"samples here (5 per VARX parameter), got {N}; shorten past or record longer"
+        )
+    # Z_p(k) = [z(k−p); …; z(k−1)], columns k = p … N−1
+    Zp = np.vstack([z[j : j + cols].T for j in range(p)])
+    regress = np.vstack([Zp, ud[p:].T]) if feedthrough else Zp
+    names = [f"{'u' if i < m else 'y'}{i if i < m else i - m}[k-{p - j}]" for j in range(p) for i in range(nz)]
+    if feedthrough:
+        names += [f"u{i}[k]" for i in range(m)]
+    require_identifiable(regress.T, names, "PBSID past-window regression")
+    Y = y2[p:].T
+    theta = np.linalg.lstsq(regress.T, Y.T, rcond=None)[0].T  # p_y × n_par
+    CK = theta[:, : p * nz]
+    # Γᶠ𝒦ᵖ: row block i is C𝒦ᵖ shifted right by i blocks (Āᵖ ≈ 0 zeroes the rest)
+    LK = np.zeros((f * p_y, p * nz))
+    for i in range(f):
+        if i < p:
+            LK[i * p_y : (i + 1) * p_y, i * nz :] = CK[:, : (p - i) * nz]
+    _, s, vt = np.linalg.svd(LK @ Zp, full_matrices=False)
+    n = choose_order(s) if order is None else order
+    X = np.sqrt(s[:n])[:, None] * vt[:n]  # n × cols, states x(k) for k = p … N−1
+    Uk = ud[p:].T
+    if feedthrough:
+        CD = np.linalg.lstsq(np.vstack([X, Uk]).T, Y.T, rcond=None)[0].T
+        C, Dm = CD[:, :n], CD[:, n:]
+    else:
+        C = np.linalg.lstsq(X.T, Y.T, rcond=None)[0].T
+        Dm = np.zeros((p_y, m))
+    E = Y - C @ X - Dm @ Uk
+    ABK = np.linalg.lstsq(np.vstack([X[:, :-1], Uk[:, :-1], E[:, :-1]]).T, X[:, 1:].T, rcond=None)[0].T
+    A, B, K = ABK[:, :n], ABK[:, n : n + m], ABK[:, n + m :]
+    return SubspaceModel(A=A, B=B, C=C, D=Dm, K=K, delay=d, Ts=Ts, singular_values=s)
+
+
+def choose_order(singular_values: np.ndarray, max_order: int = 20) -> int:
+    """The order n at the largest drop log(σₙ/σₙ₊₁) among the first ``max_order`` singular values.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tuning import identify
+    >>> identify.choose_order(np.array([10.0, 8.0, 5.0, 0.01, 0.008, 0.007]))
+    3
+    """
+    s = np.asarray(singular_values, float)
+    s = s[: max_order + 1]
+    s = np.maximum(s, np.finfo(float).tiny)
+    if s.size < 2:
+        return 1
+    return int(np.argmax(np.log(s[:-1] / s[1:])) + 1)
+
+
+def _as_columns(x: np.ndarray, name: str) -> np.ndarray:
+    x = x.reshape(-1, 1) if x.ndim == 1 else x
+    if x.ndim != 2:
+        raise TuningInputError(f"{name} must be 1-D or N×channels, got shape {x.shape}")
+    if x.shape[0] < x.shape[1]:
+        raise TuningInputError(f"{name} has shape {x.shape}: pass samples along the first axis (N×channels)")
+    bad = ~np.isfinite(x)
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise TuningInputError(
+            f"signal '{name}' has {int(bad.sum())} NaN/inf values (first at sample {row}): choose a window "
+            "without gaps or fill them before identification"
+        )
+    return x
+
+
+def _check_same_rows(u: np.ndarray, y: np.ndarray) -> None:
+    if u.shape[0] != y.shape[0]:
+        raise TuningInputError(f"signals differ in length ('u' has {u.shape[0]}, 'y' has {y.shape[0]} samples)")
+
+
+def _whole(v: int, name: str, low: int) -> int:
+    if int(v) != v or v < low:
+        raise TuningInputError(f"{name} must be a whole number >= {low}, got {v!r}")
+    return int(v)

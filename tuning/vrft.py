@@ -9,7 +9,6 @@ import control
 import numpy as np
 from scipy import linalg, signal
 
-from . import identify
 from ._lti import (
     Poly,
     as_poly,
@@ -25,121 +24,11 @@ from ._lti import (
 )
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
+from .instruments import ARX, OE, ClosedLoop, Instrument, Repeated, SimulatedOutput
 
-__all__ = ["ARX", "OE", "Instrument", "Repeated", "SimulatedOutput", "VRFTResult", "tune"]
+__all__ = ["ARX", "OE", "ClosedLoop", "Instrument", "Repeated", "SimulatedOutput", "VRFTResult", "tune"]
 
 _ONE: Poly = (np.array([1.0]), np.array([1.0]))
-
-
-@dataclass(frozen=True, eq=False)
-class Repeated:
-    """Instrument from a repeated experiment: the output ``y2`` of a second run with the same u."""
-
-    y2: np.ndarray
-
-    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
-        """The noise-independent copy of y from which the instrument is filtered."""
-        y2 = check_signals(y=y, y2=self.y2)["y2"]
-        return y2, []
-
-    def describe(self) -> str:
-        return "repeated experiment"
-
-
-@dataclass(frozen=True)
-class ARX:
-    """Instrument from an ARX(na, nb, nk) plant model identified on the same data (thesis Alg. 1).
-
-    ŷ = P̂(z)·excitation is the model's simulated output; it is driven by the exogenous excitation
-    only and so does not correlate with the measurement noise. ``nk=None`` estimates the delay
-    (:func:`tuning.identify.estimate_delay`). ``ARX(5, 5, nk)`` is the thesis's choice.
-    """
-
-    na: int = 5
-    nb: int = 5
-    nk: int | None = None
-
-    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
-        """Identify P̂ from (excitation, y) and return its simulated output, with fit warnings."""
-        nk = self.nk if self.nk is not None else identify.estimate_delay(excitation, y, self.na, self.nb)
-        try:
-            model = identify.arx(excitation, y, self.na, self.nb, nk, Ts)
-        except NotIdentifiableError as exc:
-            raise NotIdentifiableError(
-                f"the ARX({self.na},{self.nb},{nk}) instrument model cannot be identified: {exc}. Over-"
-                "parametrised orders on noise-free data do this: noise-free data need no instrument, "
-                "otherwise lower na/nb",
-                exc.parameters,
-            ) from exc
-        return lfilter(as_poly(model), excitation), _fit_notes(model)
-
-    def describe(self) -> str:
-        return f"ARX({self.na},{self.nb},{'auto' if self.nk is None else self.nk})"
-
-
-@dataclass(frozen=True)
-class OE:
-    """Instrument from an output-error model OE(nb, nf, nk) fitted by Steiglitz–McBride.
-
-    Same role as :class:`ARX`, but the plant model is consistent under white output noise, where
-    an ARX fit is biased; when the controller class cannot match M exactly, the VRFT-IV estimate
-    depends on how close ŷ is to the noise-free output, so a better model gives a better tuning
-    (benchmarks/README.md). ``integrators`` known pure integrators between u and y (1 for an
-    attitude or position loop's y_o) are removed by differencing before the fit.
-    """
-
-    nb: int = 5
-    nf: int = 5
-    nk: int | None = None
-    integrators: int = 0
-
-    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
-        """Fit the OE model on (excitation, y) and return its simulated output, with fit warnings."""
-        nk = self.nk
-        if nk is None:
-            yd = y
-            for _ in range(self.integrators):
-                yd = np.concatenate([[0.0], np.diff(yd)])
-            nk = identify.estimate_delay(excitation, yd, self.nf, self.nb)
-        try:
-            model = identify.oe(excitation, y, self.nb, self.nf, nk, Ts, integrators=self.integrators)
-        except NotIdentifiableError as exc:
-            raise NotIdentifiableError(
-                f"the {self.describe()} instrument model cannot be identified: {exc}. Over-parametrised "
-                "orders on noise-free data do this: noise-free data need no instrument, otherwise lower nb/nf",
-                exc.parameters,
-            ) from exc
-        return lfilter(as_poly(model), excitation), _fit_notes(model)
-
-    def describe(self) -> str:
-        tail = f", {self.integrators} integrator(s)" if self.integrators else ""
-        return f"OE({self.nb},{self.nf},{'auto' if self.nk is None else self.nk}{tail})"
-
-
-def _fit_notes(model: identify.IdentifiedModel) -> list[str]:
-    if model.fit.fit_percent < 50.0:
-        return [
-            f"{model.structure} instrument model fits only {model.fit.fit_percent:.1f}% of y: the instrument "
-            "is weakly correlated with the regressor and the estimate will be noisy"
-        ]
-    return []
-
-
-@dataclass(frozen=True, eq=False)
-class SimulatedOutput:
-    """Instrument from a noise-free simulated output ``y_hat`` supplied by the caller."""
-
-    y_hat: np.ndarray
-
-    def output(self, excitation: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
-        """The caller's simulated output, checked against y."""
-        return check_signals(y=y, y_hat=self.y_hat)["y_hat"], []
-
-    def describe(self) -> str:
-        return "simulated output"
-
-
-Instrument = Repeated | ARX | OE | SimulatedOutput
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,14 +133,7 @@ def tune(
     sig = check_signals(u=u, y=y)
     u, y = sig["u"], sig["y"]
     Ts = _sample_time(M, family)
-    notes: list[str] = []
-    if instrument is None:
-        zeta_source = None
-        method = "least squares"
-    else:
-        zeta_source, inst_notes = instrument.output(u, y, Ts)
-        notes += inst_notes
-        method = instrument.describe()
+    zeta_source, notes, method = _instrument_output(instrument, u, y, Ts)
     return _solve(
         u,
         y,
@@ -267,6 +149,16 @@ def tune(
         notes=notes,
         method=method,
     )
+
+
+def _instrument_output(
+    instrument: Instrument | None, u: np.ndarray, y: np.ndarray, Ts: float
+) -> tuple[np.ndarray | None, list[str], str]:
+    """(signal the instrument is filtered from, warnings, method name); (None, [], LS) without one."""
+    if instrument is None:
+        return None, [], "least squares"
+    zeta, notes = instrument.output(u, y, Ts)
+    return zeta, list(notes), instrument.describe()
 
 
 def _solve(
