@@ -187,3 +187,55 @@ def test_thesis_plant():
     assert len(np.asarray(P.den[0][0])) - 1 == 8  # third order plus the 5-sample delay
     with pytest.raises(TuningInputError, match=r"identified at Ts = 0\.004"):
         px4.thesis_pitch_plant(0.002)
+
+
+def _px4_rate_loop_log(excitation, gains, rate_sp):
+    """PX4's rate loop on plant (6.5), sample by sample; returns the float32 log it would write."""
+    ss = control.ss(px4.thesis_pitch_plant())
+    A, B, C = np.asarray(ss.A), np.asarray(ss.B).ravel(), np.asarray(ss.C).ravel()
+    D = controllers.d_term_filter(30.0, TS)
+    bq, aq = np.asarray(D.num[0][0], float), np.asarray(D.den[0][0], float)
+    x, state = np.zeros(A.shape[0]), px4.RateState()
+    n = excitation.size
+    log = {k: np.zeros(n) for k in ("torque", "rate", "rate_dot")}
+    w_hist, d_raw, d_filt = [0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    for k in range(n):
+        w = C @ x
+        raw = (w - w_hist[-1]) / TS  # derivative, then PX4's D-term biquad (IMU_DGYRO_CUTOFF)
+        d_raw = [raw, *d_raw[:2]]
+        filt = (bq @ np.array(d_raw) - aq[1:] @ np.array(d_filt[:2])) / aq[0]
+        d_filt = [filt, *d_filt[:2]]
+        w_hist.append(w)
+        tau, state = px4.rate_step(state, rate_sp[k], w, filt, gains, TS)
+        u = tau + excitation[k]
+        log["torque"][k], log["rate"][k], log["rate_dot"][k] = u, w, filt
+        x = A @ x + B * u
+    return {k: v.astype(np.float32) for k, v in log.items()}
+
+
+@pytest.mark.parametrize("int_lim", [10.0, 0.02])  # the second one clamps the integrator
+def test_reconstruct_excitation_to_float32_precision(int_lim):
+    gains = px4.RateGains(p=0.03, i=0.05, d=0.0005, ff=0.02, k=2.0, int_lim=int_lim)
+    rng = np.random.default_rng(0)
+    n = 4000
+    excitation = np.repeat(rng.choice([-0.05, 0.05], n // 5), 5)
+    rate_sp = np.repeat(rng.choice([-2.0, 0.0, 2.0], n // 200), 200).astype(np.float32)  # big: φ < 1
+    log = _px4_rate_loop_log(excitation, gains, rate_sp)
+    got = px4.reconstruct_excitation(log["torque"], rate_sp, log["rate"], log["rate_dot"], gains, TS)
+    scale = np.max(np.abs(log["torque"]))
+    assert np.max(np.abs(got - excitation)) < 2 * np.finfo(np.float32).eps * scale  # the log's own rounding
+
+
+def test_reconstruct_excitation_with_an_unknown_initial_integral():
+    gains = px4.RateGains(p=0.03, i=0.05, d=0.0005)
+    n = 2000
+    excitation = np.repeat(np.random.default_rng(1).choice([-0.05, 0.05], n // 5), 5)
+    excitation -= excitation.mean()
+    log = _px4_rate_loop_log(excitation, gains, np.zeros(n))
+    shifted = log["torque"].astype(float) + 0.01  # as if the integral held 0.01 when the window began
+    got = px4.reconstruct_excitation(
+        shifted, np.zeros(n), log["rate"], log["rate_dot"], gains, TS, integral0="zero-mean"
+    )
+    assert np.max(np.abs(got - excitation)) < 1e-6
+    with pytest.raises(TuningInputError, match="integral0 is a number or 'zero-mean'"):
+        px4.reconstruct_excitation(shifted, np.zeros(n), log["rate"], log["rate_dot"], gains, TS, integral0="auto")

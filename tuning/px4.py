@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from ._lti import check_signals
 from .exceptions import TuningInputError
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "parse_version",
     "position_step",
     "rate_step",
+    "reconstruct_excitation",
     "thesis_pitch_plant",
     "tilt_from_acceleration",
     "velocity_step",
@@ -116,6 +118,83 @@ def rate_step(
         grow &= e >= 0
     integral = np.clip(state.integral + np.where(grow, factor * ki * e * dt, 0.0), -gains.int_lim, gains.int_lim)
     return _scalar(torque), RateState(_scalar(integral))
+
+
+def reconstruct_excitation(
+    torque: np.ndarray,
+    rate_sp: np.ndarray,
+    rate: np.ndarray,
+    rate_dot: np.ndarray,
+    gains: RateGains,
+    dt: float,
+    *,
+    integral0: float | str = 0.0,
+    saturated_positive: np.ndarray | None = None,
+    saturated_negative: np.ndarray | None = None,
+) -> np.ndarray:
+    """Recover the excitation ū = τ − C_d(r, ω, ω̇) added to PX4's rate-loop output.
+
+    Replays :func:`rate_step` over the logged rate setpoint, rate and filtered angular
+    acceleration (``vehicle_angular_velocity.xyz_derivative``) with the log's gains — one-sample
+    integral lag, FF outside K, the iterm factor φ, the integrator clamp — and subtracts the
+    controller's torque from the logged total torque command. For logs of an input-excited
+    experiment that did not record the excitation on its own.
+
+    Assumptions, each a way this can be wrong:
+
+    * the integrator state at the window start is ``integral0``; ``"zero-mean"`` estimates it as
+      the constant that makes ū zero-mean, right for a PRBS or a symmetric step train;
+    * the logged torque is the controller's output plus ū, before allocator saturation: while
+      the allocator saturates, pass its flags (PX4 stops integrating in the saturated
+      direction) or drop those samples;
+    * the signals are the samples the controller actually used (``timestamp_sample`` paired, no
+      dropouts), and ``gains`` are the effective ones in force (``MC_*RATE_K`` in ``k``).
+
+    Parameters
+    ----------
+    torque, rate_sp, rate, rate_dot : array_like
+        Logged torque setpoint (normalised), rate setpoint, measured rate [rad/s], filtered
+        angular acceleration [rad/s²], one axis, same length.
+    gains : RateGains
+        The axis's gains as flown.
+    dt : float
+        Rate-loop sample time [s].
+
+    Returns
+    -------
+    ndarray
+        ū, same length as the inputs.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tuning import px4
+    >>> g = px4.RateGains(p=0.15, i=0.0, d=0.003)     # no I term: the sums are easy to check by hand
+    >>> r, w, wd = np.zeros(3), np.array([0.1, 0.0, -0.1]), np.zeros(3)
+    >>> tau = np.array([-0.015 + 0.02, 0.0 - 0.02, 0.015 + 0.02])   # controller + excitation
+    >>> np.round(px4.reconstruct_excitation(tau, r, w, wd, g, 0.004), 6).tolist()
+    [0.02, -0.02, 0.02]
+    """
+    sig = check_signals(torque=torque, rate_sp=rate_sp, rate=rate, rate_dot=rate_dot)
+    tau, r, w, wd = sig["torque"], sig["rate_sp"], sig["rate"], sig["rate_dot"]
+    n = tau.size
+    sat_p = np.zeros(n, bool) if saturated_positive is None else np.asarray(saturated_positive, bool)
+    sat_n = np.zeros(n, bool) if saturated_negative is None else np.asarray(saturated_negative, bool)
+    start = 0.0 if isinstance(integral0, str) else float(integral0)
+    if isinstance(integral0, str) and integral0 != "zero-mean":
+        raise TuningInputError(f"integral0 is a number or 'zero-mean', got {integral0!r}")
+    controller = np.empty(n)
+    state = RateState(start)
+    for k in range(n):
+        controller[k], state = rate_step(
+            state, r[k], w[k], wd[k], gains, dt, saturated_positive=bool(sat_p[k]), saturated_negative=bool(sat_n[k])
+        )
+    excitation = tau - controller
+    if integral0 == "zero-mean":
+        # The integral's initial value adds a constant to every sample of the controller's output
+        # (while the clamp is not reached), so it is the mean that ū must not have.
+        excitation -= np.mean(excitation)
+    return excitation
 
 
 # --------------------------------------------------------------------------- attitude loop

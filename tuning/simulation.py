@@ -167,6 +167,12 @@ def _plant_polys(
         return np.polymul(Ni, Dg), np.polymul(Di, Dg), np.polymul(Ni, Ng)
     if outer_input != "u":
         raise TuningInputError(f"outer_input must be 'inner' or 'u', got {outer_input!r}")
-    if Dg.shape == Di.shape and np.allclose(Dg / Dg[0], Di / Di[0]):
-        return Ni / Di[0], Di / Di[0], Ng / Dg[0]
+    Ni, Di, Ng, Dg = Ni / Di[0], Di / Di[0], Ng / Dg[0], Dg / Dg[0]
+    # One denominator for both: the larger when it holds the other (e.g. u → angle = rate·Ts/(z−1)),
+    # else the product; a needlessly high order with repeated slow poles would cost accuracy.
+    for big, small, n_big, n_small, swap in ((Dg, Di, Ng, Ni, False), (Di, Dg, Ni, Ng, True)):
+        q, rem = np.polydiv(big, small)
+        if len(big) >= len(small) and np.allclose(rem, 0.0, atol=1e-10 * np.max(np.abs(big))):
+            scaled = np.polymul(n_small, q)
+            return (n_big, big, scaled) if swap else (scaled, big, n_big)
     return np.polymul(Ni, Dg), np.polymul(Di, Dg), np.polymul(Ng, Di)
