@@ -36,8 +36,8 @@ def _experiment(where, seed, noise=0.05, cascade_loop=False):
 
 @pytest.mark.parametrize("where", ["input", "reference"])
 def test_noise_free_closed_loop_data_recover_the_ideal_controller_exactly(where):
-    ub, exp = _experiment(where, 0, noise=0.0)
-    rng_free = simulation.closed_loop_experiment(PLANT, C_D, ub, where=where)  # no disturbance either
+    ub = prbs(N, 5, 0.05 if where == "input" else 0.5, 0)
+    rng_free = simulation.closed_loop_experiment(PLANT, C_D, ub, where=where)  # no noise, no disturbance
     ls = vrft.tune(rng_free.u, rng_free.y_inner, M, FAMILY)
     np.testing.assert_allclose(ls.theta, THETA, rtol=1e-7)
     iv = vrft.tune(
@@ -121,7 +121,7 @@ class TestErrors:
 
     def test_cascade_controller_in_a_single_loop(self):
         inst = vrft.ClosedLoop(np.ones(3000), (C_D, OUTER_D), plant_model=PLANT)
-        with pytest.raises(TuningInputError, match="tune it with cascade.tune"):
+        with pytest.raises(TuningInputError, match=r"tune it with cascade\.tune"):
             inst.output(np.ones(3000), np.ones(3000), TS)
 
     def test_controller_that_does_not_stabilise_the_model(self):
