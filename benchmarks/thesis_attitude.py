@@ -20,11 +20,10 @@ import argparse
 import time
 
 import numpy as np
-from scipy import optimize, signal
+from _thesis import THESIS_TABLE_6_6, TS, Loops, Row, prbs, print_table, simulate
 
-from tuning import cascade, controllers, px4, reference, validate, vrft
+from tuning import cascade, vrft
 
-TS = 0.004
 DURATION = 60.0
 PRBS_AMPLITUDE = 0.05  # normalised pitching moment
 PRBS_HOLD = 5  # samples: a 50 Hz-wide excitation, coloured like a test-bed PRBS
@@ -37,70 +36,17 @@ INSTRUMENTS = (  # the thesis's ARX(5,5) and ddtune's output-error instrument (S
     ("ARX(5,5)", vrft.ARX(5, 5)),
     ("OE(5,5)", vrft.OE(5, 5)),
 )
-THESIS_GAINS = {  # table 6.6: (kff, kp, ki, kd), kp_outer
-    "thesis VRFT": ((0.09143, 0.2067, 0.0016), 12.11),
-    "thesis H∞": ((0.0849, 0.2138, 0.0014), 11.75),
-}
-
-
-def _prbs(n: int, rng: np.random.Generator) -> np.ndarray:
-    levels = rng.choice([-PRBS_AMPLITUDE, PRBS_AMPLITUDE], size=n // PRBS_HOLD + 1)
-    return np.repeat(levels, PRBS_HOLD)[:n]
-
-
-def _simulate(sys, u: np.ndarray) -> np.ndarray:
-    num, den = np.asarray(sys.num[0][0], float), np.asarray(sys.den[0][0], float)
-    return signal.lfilter(np.concatenate([np.zeros(len(den) - len(num)), num]), den, u)
-
-
-class Loops:
-    """The true plant, reference models and cost functions of both loops."""
-
-    def __init__(self) -> None:
-        self.P = px4.thesis_pitch_plant(TS)
-        self.G = px4.integrator(TS)
-        self.Mi = reference.second_order(56.0, 0.33, TS, delay=5)
-        self.Mo = reference.second_order(45.0, 0.52, TS, delay=5, pole=45.0)
-        self.Wo = reference.butterworth(9, 200.0, TS)
-        self.inner = controllers.px4_rate(TS)
-        self.outer = controllers.proportional()
-
-    def costs(self, theta_i, kp_o) -> tuple[float, float]:
-        Ti, To = validate.cascade_closed_loop(self.P, self.G, self.inner, theta_i, self.outer, [kp_o])
-        if not validate.is_stable(Ti):
-            return float("inf"), float("inf")
-        ji = validate.model_matching_cost(Ti, self.Mi)
-        jo = validate.model_matching_cost(To, self.Mo, self.Wo) if validate.is_stable(To) else float("inf")
-        return ji, jo
-
-    def best_inner(self, start) -> tuple[np.ndarray, float]:
-        scale = np.abs(np.asarray(start, float))
-        res = optimize.minimize(
-            lambda x: self.costs(x * scale, 1.0)[0],
-            np.ones(3),
-            method="Nelder-Mead",
-            options={"xatol": 1e-7, "fatol": 1e-14, "maxiter": 4000},
-        )
-        return res.x * scale, float(res.fun)
-
-    def best_outer(self, theta_i, start: float) -> float:
-        res = optimize.minimize_scalar(
-            lambda k: self.costs(theta_i, k)[1],
-            bounds=(0.2 * start, 3.0 * start),
-            method="bounded",
-            options={"xatol": 1e-6},
-        )
-        return float(res.fun)
+PUBLISHED = ("thesis VRFT (6.6)", "thesis H∞ (6.6)")
 
 
 def run(seed: int) -> None:
     loops = Loops()
     rng = np.random.default_rng(seed)
     n = round(DURATION / TS)
-    u = _prbs(n, rng)
-    q0 = _simulate(loops.P, u)
-    theta0 = _simulate(loops.G, q0)
-    rows = []  # (name, inner theta, outer kp, seconds or None)
+    u = prbs(n, PRBS_HOLD, PRBS_AMPLITUDE, rng)
+    q0 = simulate(loops.P, u)
+    theta0 = simulate(loops.G, q0)
+    rows: list[Row] = []
     snrs = []
     for level, (sq, st) in NOISE_LEVELS.items():
         q = q0 + sq * rng.standard_normal(n)
@@ -112,13 +58,11 @@ def run(seed: int) -> None:
             res = cascade.tune(
                 u, q, th, loops.Mi, loops.Mo, inner=loops.inner, outer=loops.outer, Wo=loops.Wo, instrument=instrument
             )
-            elapsed = time.perf_counter() - t0
             name = f"ddtune, {level}" + (f", {label}" if label else "")
-            rows.append((name, tuple(res.inner.theta), float(res.outer.theta[0]), elapsed))
-    for name, (ti, ko) in THESIS_GAINS.items():
-        rows.append((name, ti, ko, None))
+            rows.append(Row(name, tuple(res.inner.theta), float(res.outer.theta[0]), time.perf_counter() - t0))
+    rows += [Row(name, *THESIS_TABLE_6_6[name]) for name in PUBLISHED]
 
-    best_theta_i, best_ji = loops.best_inner(THESIS_GAINS["thesis VRFT"][0])
+    best_theta_i, best_ji = loops.best_inner(THESIS_TABLE_6_6["thesis VRFT (6.6)"][0])
     print(__doc__.split("\n\n")[0])
     print(
         f"\nexperiment: {DURATION:.0f} s at {1 / TS:.0f} Hz, PRBS ±{PRBS_AMPLITUDE} held {PRBS_HOLD} samples, "
@@ -128,20 +72,7 @@ def run(seed: int) -> None:
         f"best in class, inner loop (direct optimisation on the true plant): kp={best_theta_i[0]:.5f} "
         f"ki={best_theta_i[1]:.5f} kd={best_theta_i[2]:.6f}  J_i={best_ji:.4e}\n"
     )
-    head = (
-        f"{'tuning':<31} {'kp_i':>8} {'ki_i':>8} {'kd_i':>8} {'J_i':>10} {'J_i/best':>9} "
-        f"{'kp_o':>7} {'J_o':>10} {'J_o/best':>9} {'time':>7}"
-    )
-    print(head)
-    print("-" * len(head))
-    for name, ti, ko, elapsed in rows:
-        ji, jo = loops.costs(ti, ko)
-        best_jo = loops.best_outer(ti, ko)
-        t = f"{elapsed:6.2f}s" if elapsed is not None else ""
-        print(
-            f"{name:<31} {ti[0]:8.5f} {ti[1]:8.4f} {ti[2]:8.5f} {ji:10.3e} {ji / best_ji:9.3f} "
-            f"{ko:7.3f} {jo:10.3e} {jo / best_jo:9.3f} {t:>7}"
-        )
+    print_table(loops, rows, best_ji)
     print(f"\npitch-rate SNR (std of the noise-free rate / noise std): {', '.join(snrs)}")
     print("J_i/best: over the least inner cost in the class; J_o/best: over the least outer cost with that row's")
     print("inner gains. time: the whole cascade tuning (both loops, instrument identification included).")

@@ -102,8 +102,15 @@ def tune(
         TransferFunction F: L = (1 − M)·M·F. ``"none"``: L = 1, which needs M⁻¹: allowed only
         when M's non-delay part is minimum phase (the last samples, as many as M's delay plus
         relative degree, are lost).
-    instrument : Repeated, ARX, OE or SimulatedOutput, optional
-        Instrumental variable for noisy y (default: plain least squares, biased under noise).
+
+        Closed-loop data use the same filter with Φ_u the spectrum of the recorded closed-loop u
+        (the thesis's choice, Algorithm 5), not Campestrini et al.'s |L|² ∝ Φ_r/Φ_u: the
+        approximation J_VR ≈ J_MR weighs the matching error by the spectrum of the u the
+        regression is fed, whatever generated it, and Φ_r — the excitation's spectrum — needs a
+        reference the data need not have (an input-excited flight has r = 0).
+    instrument : Repeated, ARX, OE, SimulatedOutput or ClosedLoop, optional
+        Instrumental variable for noisy y (default: plain least squares, biased under noise);
+        :class:`ClosedLoop` for data recorded in closed loop.
     trim : int, optional
         Initial samples dropped from the regression (default: until the slowest filter pole
         decays to 1e-4, at most a fifth of the record).
