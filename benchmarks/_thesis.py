@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,3 +118,17 @@ def print_table(
             f"{row.name:<{width}} {ti[0]:8.5f} {ti[1]:8.4f} {ti[2]:8.5f} {ji:10.3e} {ji / best_ji:9.3f} "
             f"{ko:7.3f} {jo:10.3e} {jo / best_jo:9.3f}{flag}{dev} {t:>7}"
         )
+
+
+def print_best_inner(best_theta_i: np.ndarray, best_ji: float) -> None:
+    print(
+        f"best in class, inner loop (direct optimisation on the true plant): kp={best_theta_i[0]:.5f} "
+        f"ki={best_theta_i[1]:.5f} kd={best_theta_i[2]:.6f}  J_i={best_ji:.4e}\n"
+    )
+
+
+def main(run: Callable[[int], None], doc: str) -> None:
+    """Command line of a benchmark: ``--seed N`` (default 0)."""
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    parser.add_argument("--seed", type=int, default=0)
+    run(parser.parse_args().seed)

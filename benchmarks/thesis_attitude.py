@@ -16,11 +16,10 @@ Reproduce:  python benchmarks/thesis_attitude.py            (seed 0; --seed N fo
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
-from _thesis import THESIS_TABLE_6_6, TS, Loops, Row, prbs, print_table, simulate
+from _thesis import THESIS_TABLE_6_6, TS, Loops, Row, main, prbs, print_best_inner, print_table, simulate
 
 from tuning import cascade, vrft
 
@@ -68,21 +67,12 @@ def run(seed: int) -> None:
         f"\nexperiment: {DURATION:.0f} s at {1 / TS:.0f} Hz, PRBS ±{PRBS_AMPLITUDE} held {PRBS_HOLD} samples, "
         f"seed {seed}; instruments with nk estimated (none when noise-free)"
     )
-    print(
-        f"best in class, inner loop (direct optimisation on the true plant): kp={best_theta_i[0]:.5f} "
-        f"ki={best_theta_i[1]:.5f} kd={best_theta_i[2]:.6f}  J_i={best_ji:.4e}\n"
-    )
+    print_best_inner(best_theta_i, best_ji)
     print_table(loops, rows, best_ji)
     print(f"\npitch-rate SNR (std of the noise-free rate / noise std): {', '.join(snrs)}")
     print("J_i/best: over the least inner cost in the class; J_o/best: over the least outer cost with that row's")
     print("inner gains. time: the whole cascade tuning (both loops, instrument identification included).")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seed", type=int, default=0)
-    run(parser.parse_args().seed)
-
-
 if __name__ == "__main__":
-    main()
+    main(run, __doc__)

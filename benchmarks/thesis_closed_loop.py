@@ -18,11 +18,10 @@ Reproduce:  python benchmarks/thesis_closed_loop.py            (seed 0; --seed N
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
-from _thesis import THESIS_TABLE_6_6, TS, Loops, Row, prbs, print_table, simulate
+from _thesis import THESIS_TABLE_6_6, TS, Loops, Row, main, prbs, print_best_inner, print_table, simulate
 
 from tuning import cascade, simulation, vrft
 from tuning.exceptions import NonMinimumPhaseError
@@ -115,21 +114,12 @@ def run(seed: int) -> None:
         f"\nflight: {DURATION:.0f} s at {1 / TS:.0f} Hz, seed {seed}; excitation ±{MOMENT_PRBS} moment or "
         f"±{RATE_SP_PRBS} rad/s rate setpoint (PRBS held 5); gust std 0.005"
     )
-    print(
-        f"best in class, inner loop (direct optimisation on the true plant): kp={best_theta_i[0]:.5f} "
-        f"ki={best_theta_i[1]:.5f} kd={best_theta_i[2]:.6f}  J_i={best_ji:.4e}\n"
-    )
+    print_best_inner(best_theta_i, best_ji)
     print_table(loops, rows, best_ji, stability=True, width=44, deviation=True)
     print("\nCL: closed-loop flight data. stable: both loops on the true plant. Δgain: the largest relative change")
     print("of a gain against the noise-free tuning of the same flight (what the noise did). J_i/best, J_o/best as")
     print("in benchmarks/thesis_attitude.py; time: the whole cascade tuning, PBSID included.")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seed", type=int, default=0)
-    run(parser.parse_args().seed)
-
-
 if __name__ == "__main__":
-    main()
+    main(run, __doc__)
