@@ -51,6 +51,17 @@ class ControllerFamily:
         """True when the controller acts on the error only (aᵢ = bᵢ for every i)."""
         return all(poly_is(a, b) for a, b in zip(self.r_basis, self.y_basis, strict=True))
 
+    @property
+    def px4_flyable(self) -> bool:
+        """True when stock PX4 runs this structure: its rate law, a P loop, or PI/P on the error.
+
+        A SISO PID differentiates the error (the setpoint too), which PX4's rate law never does;
+        a generic linear family has no PX4 counterpart.
+        """
+        if self.kind in ("px4_rate", "proportional"):
+            return True
+        return self.kind == "pid" and "kd" not in self.names
+
     def gains(self, theta: Sequence[float]) -> dict[str, float]:
         """Map θ to a ``{name: value}`` dict."""
         theta = self._check_theta(theta)

@@ -252,8 +252,14 @@ def _model(
     return model
 
 
-def estimate_delay(u: np.ndarray, y: np.ndarray, na: int, nb: int, max_delay: int = 30) -> int:
+def estimate_delay(
+    u: np.ndarray, y: np.ndarray, na: int, nb: int, max_delay: int = 30, *, output_error: bool = False
+) -> int:
     """Input delay nk in samples that minimises the one-step error of ARX(na, nb, nk).
+
+    With ``output_error=True`` the ARX choice is refined among its neighbours (±2 samples) by the
+    simulation error of short OE(nb, na, nk) fits: under output noise ARX's bias can prefer a
+    delay one sample too long (seen on plant (6.5) with white measurement noise).
 
     Examples
     --------
@@ -267,11 +273,24 @@ def estimate_delay(u: np.ndarray, y: np.ndarray, na: int, nb: int, max_delay: in
     4
     """
     sig = check_signals(u=u, y=y)
-    losses = np.array([_one_step_loss(sig["u"], sig["y"], na, nb, nk) for nk in range(0, int(max_delay) + 1)])
-    # Delays nk-1 and nk fit alike when B's leading coefficient can vanish: take the longest delay
-    # whose loss is indistinguishable from the least.
-    tied = np.flatnonzero(losses <= losses.min() * (1.0 + 1e-3) + 1e-12)
-    return int(tied.max())
+    u, y = sig["u"], sig["y"]
+    losses = np.array([_one_step_loss(u, y, na, nb, nk) for nk in range(0, int(max_delay) + 1)])
+    # Delays nk-1 and nk fit alike when B's leading coefficient can vanish (noise-free data): take
+    # the longest delay whose loss is indistinguishable from the least.
+    tied = np.flatnonzero(losses <= losses.min() * (1.0 + 1e-8) + 1e-14)
+    nk = int(tied.max())
+    if not output_error:
+        return nk
+    candidates = range(max(0, nk - 2), min(int(max_delay), nk + 2) + 1)
+    errors = []
+    for k in candidates:
+        try:
+            with np.errstate(all="ignore"):  # a delay that is far off can make the short fit diverge
+                err = oe(u, y, nb, na, k, iterations=8).fit.one_step_rmse
+        except NotIdentifiableError:
+            err = np.inf
+        errors.append(err if np.isfinite(err) else np.inf)
+    return int(list(candidates)[int(np.argmin(errors))])
 
 
 def _regression(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> tuple[np.ndarray, np.ndarray]:

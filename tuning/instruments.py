@@ -85,7 +85,7 @@ class OE:
             yd = y
             for _ in range(self.integrators):
                 yd = np.concatenate([[0.0], np.diff(yd)])
-            nk = identify.estimate_delay(u, yd, self.nf, self.nb)
+            nk = identify.estimate_delay(u, yd, self.nf, self.nb, output_error=not self.integrators)
         with _explained(self.describe()):
             model = identify.oe(u, y, self.nb, self.nf, nk, Ts, integrators=self.integrators)
         return lfilter(as_poly(model), u), _fit_notes(model)

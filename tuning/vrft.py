@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import replace
 
 import control
 import numpy as np
 from scipy import linalg, signal
 
+from . import certify as _certify
 from ._lti import (
     Poly,
     as_poly,
@@ -25,44 +26,25 @@ from ._lti import (
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import ARX, OE, ClosedLoop, Instrument, Repeated, SimulatedOutput
+from .result import TuningResult
 
-__all__ = ["ARX", "OE", "ClosedLoop", "Instrument", "Repeated", "SimulatedOutput", "VRFTResult", "tune"]
+__all__ = [
+    "ARX",
+    "OE",
+    "ClosedLoop",
+    "Instrument",
+    "Repeated",
+    "SimulatedOutput",
+    "TuningResult",
+    "VRFTResult",
+    "attach_certificate",
+    "tune",
+]
 
 _ONE: Poly = (np.array([1.0]), np.array([1.0]))
 
 
-@dataclass(frozen=True, eq=False)
-class VRFTResult:
-    """Outcome of :func:`tune`.
-
-    Attributes
-    ----------
-    theta : ndarray
-        Estimated parameters, ordered as ``family.names``.
-    gains : dict
-        ``{name: value}``: ``kp, ki, kd, kff`` for PID-type families, ``theta0``… for linear ones.
-    cost : float
-        The VRFT criterion (1/N)Σ(u_L − φ_Lᵀθ̂)² at the estimate, N the samples used.
-    controller : control.TransferFunction
-        C(z) on the error for SISO families; [C_r(z), −C_y(z)] on [r; y] for two-input ones.
-    warnings : list of str
-        Things a control engineer should know about this estimate.
-    family : ControllerFamily
-        The family tuned.
-    n_samples : int
-        Samples used after trimming.
-    method : str
-        ``"least squares"`` or the instrument used.
-    """
-
-    theta: np.ndarray
-    gains: dict[str, float]
-    cost: float
-    controller: control.TransferFunction
-    warnings: list[str] = field(default_factory=list)
-    family: ControllerFamily | None = None
-    n_samples: int = 0
-    method: str = "least squares"
+VRFTResult = TuningResult  # the name the tuning-core API promised
 
 
 def tune(
@@ -77,7 +59,10 @@ def tune(
     trim: int | None = None,
     S: control.TransferFunction | None = None,
     spectrum_order: int = 20,
-) -> VRFTResult:
+    certify: bool = True,
+    plant_integrates: bool = False,
+    plant_model: control.TransferFunction | None = None,
+) -> TuningResult:
     """Tune ``family`` so that the closed loop r → y matches ``M``, from one open-loop record.
 
     Minimises J_VR(θ) = (1/N)Σ(L·u − φ_L(t)ᵀθ)², with φ_L the regressors that the virtual
@@ -118,6 +103,15 @@ def tune(
         Sensitivity model used by the optimal prefilter (default 1 − M).
     spectrum_order : int
         AR order of the input-spectrum model.
+    certify : bool
+        Attach the data-driven stability certificate (:func:`tuning.certify.check`, on the same
+        data; with a :class:`ClosedLoop` instrument its excitation is the exogenous signal).
+        False leaves the result "uncertified".
+    plant_integrates : bool
+        The plant u → y integrates (e.g. a velocity loop's pitch → v): small gain then does not
+        apply and the certificate is "uncertified".
+    plant_model : control.TransferFunction, optional
+        Ĝ for the certificate (default: identified from the data).
 
     Returns
     -------
@@ -141,7 +135,7 @@ def tune(
     u, y = sig["u"], sig["y"]
     Ts = _sample_time(M, family)
     zeta_source, notes, method = _instrument_output(instrument, u, y, Ts)
-    return _solve(
+    result = _solve(
         u,
         y,
         M,
@@ -156,6 +150,31 @@ def tune(
         notes=notes,
         method=method,
     )
+    excitation = instrument.excitation if isinstance(instrument, ClosedLoop) else None
+    return attach_certificate(
+        result, u, y, Ts, enabled=certify, excitation=excitation, plant_integrates=plant_integrates, model=plant_model
+    )
+
+
+def attach_certificate(
+    result: TuningResult,
+    u: np.ndarray,
+    y: np.ndarray,
+    Ts: float,
+    enabled: bool = True,
+    **check_options: object,
+) -> TuningResult:
+    """``result`` with its :func:`tuning.certify.check` certificate on (u, y), and a warning unless it passes.
+
+    ``enabled=False`` attaches an "uncertified" certificate instead (the check was not asked for).
+    """
+    if not enabled:
+        return replace(result, certificate=_certify.uncertified("the stability certificate was not asked for"))
+    cert = _certify.check(u, y, result.family, result.theta, Ts, **check_options)
+    notes = list(result.warnings)
+    if cert.status != "pass":
+        notes.append(f"stability certificate: {cert.status}: {cert.reason}")
+    return replace(result, certificate=cert, warnings=notes)
 
 
 def _instrument_output(
@@ -236,7 +255,7 @@ def _solve(
     cost = float(np.mean((uL - Phi @ theta) ** 2))
     controller = family.controller(theta, Ts)
     notes += _minimum_phase_notes(family, theta)
-    return VRFTResult(
+    return TuningResult(
         theta=theta,
         gains=family.gains(theta),
         cost=cost,

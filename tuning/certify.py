@@ -1,0 +1,295 @@
+"""Data-driven stability certificate for a tuned controller (small gain, van Heusden–Karimi–Bonvin).
+
+The test (van Heusden, Karimi & Bonvin 2011): for a stable plant G, a controller K and any
+stable M whose 1 − M vanishes at K's unstable poles, Δ = M − K·G·(1 − M) stable with ‖Δ‖∞ < 1
+means K stabilises G — because 1 + KG = (1 − Δ)/(1 − M). Δ is measurable without G: with data
+y = G·u + ν, the signal ε = M·u − K·(1 − M)·y equals Δ·u plus noise, so Δ(e^{jω}) is the
+cross-spectral ratio Φ_uε/Φ_u (or Φ_xε/Φ_xu with an exogenous excitation x in closed loop).
+
+ddtune picks M as the closed loop K makes with a plant model identified from the same data,
+M_c = KĜ/(1 + KĜ): then Δ = M_c·(Ĝ − G)/Ĝ, the model error weighted by the complementary
+sensitivity, and the test reads "the data confirm that the loop K closes on the model is robust
+to what the model got wrong". The reference model the controller was tuned for is a poor choice
+here: Δ = (M − T)(1 + KG) is amplified wherever the loop gain is large (plant (6.5)'s lightly
+damped mode gives ‖Δ‖∞ > 3 for every controller, stable or not).
+
+Why this test and not the unfalsification estimate ‖QΔ_Q‖∞: it needs no input-sensitivity
+model Q, so it applies to every tuning (VRFT, CbT, unfalsification, cascades, closed loop).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+from scipy import signal
+
+from . import identify
+from ._lti import as_poly, check_signals, freqresp, lfilter
+from .controllers import ControllerFamily
+from .exceptions import NotIdentifiableError
+
+__all__ = ["Certificate", "check", "plant_model", "uncertified"]
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The verdict of :func:`check`.
+
+    Attributes
+    ----------
+    status : {"pass", "fail", "uncertified"}
+        "pass" only when the estimated ‖Δ‖∞ is below ``threshold``; "uncertified" when the data
+        or the plant's structure cannot support a small-gain argument (never read it as stable).
+    delta : float
+        The estimated ‖Δ‖∞ over ``band`` (nan when not computed).
+    margin : float
+        threshold − delta: how far inside the test the controller is (negative: outside).
+    threshold : float
+        1 − α.
+    band : (float, float)
+        Frequencies [rad/s] the supremum was taken over: where the excitation has power.
+    binding_frequency : float
+        Where the supremum is reached [rad/s].
+    reason : str
+        One sentence a control engineer can act on.
+    assumptions : tuple of str
+        What the verdict rests on.
+    """
+
+    status: str
+    delta: float
+    margin: float
+    threshold: float
+    band: tuple[float, float]
+    binding_frequency: float
+    reason: str
+    assumptions: tuple[str, ...] = field(default=())
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "pass"
+
+
+def check(
+    u: np.ndarray,
+    y: np.ndarray,
+    family: ControllerFamily,
+    theta: Sequence[float],
+    Ts: float,
+    *,
+    model: control.TransferFunction | None = None,
+    excitation: np.ndarray | None = None,
+    integrator: control.TransferFunction | None = None,
+    plant_integrates: bool = False,
+    threshold: float = 0.95,
+    orders: tuple[int, int] = (5, 5),
+    power_floor: float = 1e-2,
+    nperseg: int = 512,
+) -> Certificate:
+    """Certify from data that the feedback part of ``family(θ)`` stabilises the plant behind (u, y).
+
+    Parameters
+    ----------
+    u, y : array_like
+        The loop's plant input and measured output (for a cascade's outer loop: r̄_i and the
+        inner output y_i, with ``integrator`` the y_i → y_o integrator).
+    family, theta : ControllerFamily, array_like
+        The controller. For the two-input PX4 structure only the feedback path C_y enters the
+        loop's stability (feed-forward and the reference path do not), so K = C_y.
+    Ts : float
+        Sample time.
+    model : control.TransferFunction, optional
+        Ĝ for M_c. None: :func:`plant_model` of (u, y) (OE in open loop, PBSID when
+        ``excitation`` is given).
+    excitation : array_like, optional
+        An exogenous signal x that drives u but not the noise: the injected ū of a closed-loop
+        experiment, or the open-loop u when certifying a cascade's outer loop, whose input r̄_i
+        carries the inner loop's noise. Δ is then estimated as Φ_xε/Φ_xu, which that noise does
+        not bias; without it, as Φ_uε/Φ_uu.
+    integrator : control.TransferFunction, optional
+        A pure integrator between the loop's plant and the controlled output, moved into the
+        controller (K = C·I) so that the plant left, u → y, is stable (the attitude loop:
+        r̄_i → q is the stable inner closed loop, θ = ∫q).
+    plant_integrates : bool
+        The plant u → y itself integrates and no factorisation is given: the small-gain theorem
+        does not apply and the result is "uncertified".
+    threshold : float
+        1 − α (α = 0.05 by default): the margin for the estimate's error.
+    orders, power_floor, nperseg
+        OE orders (nb, nf); the excited band is where the excitation's smoothed spectrum is at
+        least ``power_floor`` of its peak; Welch segment length of the spectral estimates.
+
+    Returns
+    -------
+    Certificate
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> from tuning import certify, controllers
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.standard_normal(8000)
+    >>> y = signal.lfilter([0, 0.1], [1, -0.9], u) + 0.01 * rng.standard_normal(8000)
+    >>> fam = controllers.pid(0.01, "pi")
+    >>> certify.check(u, y, fam, [2.0, 5.0], 0.01).status
+    'pass'
+    >>> certify.check(u, y, fam, [25.0, 5.0], 0.01).status      # kp = 25 destabilises 0.1/(z − 0.9)
+    'fail'
+    """
+    sig = check_signals(u=u, y=y) if excitation is None else check_signals(u=u, y=y, excitation=excitation)
+    u, y = sig["u"], sig["y"]
+    assumptions = [
+        "the plant u → y is linear, time-invariant and stable over the experiment",
+        "the estimate of ‖Δ‖∞ errs by less than 1 − threshold",
+        "the loop's behaviour outside the excited band is no worse than inside it",
+    ]
+    nan_band = (float("nan"), float("nan"))
+    if plant_integrates and integrator is None:
+        return Certificate(
+            "uncertified",
+            float("nan"),
+            float("nan"),
+            threshold,
+            nan_band,
+            float("nan"),
+            "the plant integrates and no stable remainder was given: small gain does not apply",
+            tuple(assumptions),
+        )
+    (_, Dc), (Ny, _) = family.paths(theta)
+    K = (Ny, Dc)
+    if integrator is not None:
+        Ni, Di = as_poly(integrator, "integrator")
+        K = (np.polymul(Ny, Ni), np.polymul(Dc, Di))
+        assumptions.append("the controlled output is the integral of y (the integrator sits in K)")
+    if model is None:
+        try:
+            model = plant_model(u, y, Ts, excitation=excitation, orders=orders)
+        except NotIdentifiableError as exc:
+            return Certificate(
+                "uncertified",
+                float("nan"),
+                float("nan"),
+                threshold,
+                nan_band,
+                float("nan"),
+                f"no plant model could be identified to build M_c: {exc}",
+                tuple(assumptions),
+            )
+    Ng, Dg = as_poly(model, "model")
+    # M_c = KĜ/(1 + KĜ), as polynomials (no spurious cancellations)
+    num_c = np.polymul(K[0], Ng)
+    den_c = np.polyadd(np.polymul(K[1], Dg), num_c)
+    poles = np.roots(den_c)
+    if poles.size and np.max(np.abs(poles)) >= 1.0:
+        return Certificate(
+            "fail",
+            float("inf"),
+            -float("inf"),
+            threshold,
+            nan_band,
+            float("nan"),
+            f"the controller destabilises the plant model identified from the data (closed-loop pole "
+            f"at |z| = {np.max(np.abs(poles)):.4g})",
+            tuple(assumptions),
+        )
+    Mc = (num_c, den_c)
+    # ε = M_c·u − K·(1 − M_c)·y, and K·(1 − M_c) = K/(1 + KĜ)
+    eps = lfilter(Mc, u) - lfilter((np.polymul(K[0], Dg), den_c), y)
+    x = u if excitation is None else sig["excitation"]
+    nper = int(min(nperseg, max(16, u.size // 8)))
+    f, Pxx = signal.welch(x - x.mean(), fs=1.0 / Ts, nperseg=nper)
+    _, Pxe = signal.csd(x - x.mean(), eps, fs=1.0 / Ts, nperseg=nper)
+    _, Pxu = signal.csd(x - x.mean(), u - u.mean(), fs=1.0 / Ts, nperseg=nper)
+    w = 2.0 * np.pi * f
+    band = (Pxx >= power_floor * Pxx.max()) & (w > 0)
+    if band.sum() < 3:
+        return Certificate(
+            "uncertified",
+            float("nan"),
+            float("nan"),
+            threshold,
+            nan_band,
+            float("nan"),
+            "the excitation has power at fewer than three frequencies: excite a wider band",
+            tuple(assumptions),
+        )
+    delta_w = np.abs(Pxe[band] / Pxu[band])
+    k = int(np.argmax(delta_w))
+    delta = float(delta_w[k])
+    wb = w[band]
+    lo, hi = float(wb.min()), float(wb.max())
+    crossover = _bandwidth(Mc, Ts)
+    if hi < 2.0 * crossover:
+        return Certificate(
+            "uncertified",
+            delta,
+            threshold - delta,
+            threshold,
+            (lo, hi),
+            float(wb[k]),
+            f"the excitation stops at {hi:.3g} rad/s, short of twice the loop's bandwidth "
+            f"({crossover:.3g} rad/s): the data do not cover where stability is decided",
+            tuple(assumptions),
+        )
+    if delta < threshold:
+        reason = f"estimated ‖Δ‖∞ = {delta:.3f} < {threshold:.2f} (at {wb[k]:.3g} rad/s)"
+        status = "pass"
+    else:
+        reason = (
+            f"estimated ‖Δ‖∞ = {delta:.3f} ≥ {threshold:.2f} at {wb[k]:.3g} rad/s: the data do not confirm "
+            "stability; relax the reference model or collect richer data"
+        )
+        status = "fail"
+    return Certificate(status, delta, threshold - delta, threshold, (lo, hi), float(wb[k]), reason, tuple(assumptions))
+
+
+def plant_model(
+    u: np.ndarray,
+    y: np.ndarray,
+    Ts: float,
+    *,
+    excitation: np.ndarray | None = None,
+    orders: tuple[int, int] = (5, 5),
+) -> control.TransferFunction:
+    """The plant model Ĝ that :func:`check` builds M_c from, identified once for many checks.
+
+    Open-loop data: OE(nb, nf, nk) by Steiglitz–McBride, nk estimated (ARX, refined by OE fits).
+    Closed-loop data (``excitation`` given): PBSID of order nf, p = 40, since an OE or ARX fit
+    is biased when u carries fed-back noise.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> from tuning import certify
+    >>> u = np.random.default_rng(1).standard_normal(4000)
+    >>> y = signal.lfilter([0, 0, 0.2], [1, -0.8], u) + 0.01 * np.random.default_rng(2).standard_normal(4000)
+    >>> G = certify.plant_model(u, y, 0.01, orders=(1, 1))
+    >>> round(float(G.dcgain()), 2)
+    1.0
+    """
+    sig = check_signals(u=u, y=y)
+    nb, nf = orders
+    if excitation is None:
+        nk = identify.estimate_delay(sig["u"], sig["y"], nf, nb, output_error=True)
+        return identify.oe(sig["u"], sig["y"], nb, nf, nk, Ts)
+    nk = identify.estimate_delay(sig["u"], sig["y"], nf, nb)
+    return identify.pbsid(sig["u"], sig["y"], nf, past=40, delay=max(nk - 1, 0), Ts=Ts).tf()
+
+
+def uncertified(reason: str, threshold: float = 0.95) -> Certificate:
+    """A certificate that says the data at hand cannot decide (never read as stable)."""
+    nan = float("nan")
+    return Certificate("uncertified", nan, nan, threshold, (nan, nan), nan, reason)
+
+
+def _bandwidth(poly, Ts: float) -> float:
+    """The −3 dB frequency of a low-pass closed loop [rad/s] (Nyquist when it never drops)."""
+    w = np.linspace(1e-3, np.pi / Ts, 4096)
+    mag = np.abs(freqresp(poly, w, Ts))
+    below = np.flatnonzero(mag < mag[0] / np.sqrt(2.0))
+    return float(w[below[0]]) if below.size else float(np.pi / Ts)
