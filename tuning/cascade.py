@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control
 import numpy as np
 
-from . import vrft
+from . import cbt, certify, validate, vrft
 from ._lti import check_signals, lfilter
 from .controllers import ControllerFamily
-from .exceptions import NonMinimumPhaseError, TuningInputError
+from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import ClosedLoop
 
 __all__ = ["CascadeResult", "inner_reference", "tune"]
@@ -49,6 +49,11 @@ def tune(
     prefilter: str = "optimal",
     trim: int | None = None,
     spectrum_order: int = 20,
+    method: str = "vrft",
+    l: tuple[int | None, int | None] = (None, None),  # noqa: E741 — CbT's instrument half-widths
+    certify: bool = True,
+    outer_integrator: control.TransferFunction | str | None = "auto",
+    inner_plant_integrates: bool = False,
 ) -> CascadeResult:
     """Tune two nested loops from one open-loop record {u, y_i, y_o} (thesis Algorithm 2).
 
@@ -80,6 +85,23 @@ def tune(
         ``Repeated`` and ``SimulatedOutput`` carry one signal each and must be given as a pair.
     prefilter, trim, spectrum_order
         As in :func:`tuning.vrft.tune`, for both loops.
+    method : {"vrft", "cbt"}
+        ``"cbt"``: thesis Algorithm 7 — :func:`tuning.cbt.tune` for the inner loop with r = u,
+        the same minimum-phase check, then CbT for the outer loop on r̄_i; ``l`` gives the two
+        instruments' half-widths (default: each M's impulse length). Instruments do not apply.
+    certify : bool
+        Certify both loops (:mod:`tuning.certify`). The inner loop on (u, y_i); the outer loop's
+        plant r̄_i → y_o integrates, so the integrator is moved into the controller and the
+        outer loop is certified against the stable remainder r̄_i → y_i, the new inner closed
+        loop — only when the inner loop passed, and with the exogenous u (ū in closed loop) as
+        the spectral instrument, since r̄_i carries the inner loop's noise.
+    outer_integrator : control.TransferFunction, "auto" or None
+        The y_i → y_o integrator for that factorisation. "auto": Ts/(z − 1), once the data
+        confirm y_o(t) − y_o(t−1) ≈ Ts·y_i(t−1); otherwise (or with None) the outer loop is
+        "uncertified".
+    inner_plant_integrates : bool
+        The inner plant itself integrates (a velocity loop: pitch → v); its certificate is then
+        "uncertified", and so is the outer one.
 
     Returns
     -------
@@ -103,25 +125,118 @@ def tune(
     sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
     u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
     Ts_i, Ts_o = vrft._sample_time(Mi, inner), vrft._sample_time(Mo, outer)
-    # Both loops' instruments come from the exogenous excitation (u in open loop, ū in closed
-    # loop), never from r̄_i, which carries the inner loop's measurement noise.
-    if isinstance(instrument, ClosedLoop):
-        zeta_i, zeta_o, notes_i = instrument.cascade_outputs(u, y_inner, y_outer, Ts_i)
-        notes_o = list(notes_i)
-        method_i = method_o = instrument.describe()
+    if method == "cbt":
+        if instrument is not None:
+            raise TuningInputError("CbT needs no instrument: its correlation with r removes the noise bias")
+        inner_res = cbt.tune(u, y_inner, Mi, inner, l=l[0], W=Wi, spectrum_order=spectrum_order, certify=False)
+        rbar = inner_reference(u, y_inner, inner, inner_res.theta)
+        outer_res = cbt.tune(rbar, y_outer, Mo, outer, l=l[1], W=Wo, spectrum_order=spectrum_order, certify=False)
+        exogenous = u
+    elif method == "vrft":
+        # Both loops' instruments come from the exogenous excitation (u in open loop, ū in closed
+        # loop), never from r̄_i, which carries the inner loop's measurement noise.
+        if isinstance(instrument, ClosedLoop):
+            zeta_i, zeta_o, notes_i = instrument.cascade_outputs(u, y_inner, y_outer, Ts_i)
+            notes_o = list(notes_i)
+            method_i = method_o = instrument.describe()
+        else:
+            inst_i, inst_o = _split_instrument(instrument)
+            zeta_i, notes_i, method_i = vrft._instrument_output(inst_i, u, y_inner, Ts_i)
+            zeta_o, notes_o, method_o = vrft._instrument_output(inst_o, u, y_outer, Ts_o)
+        common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=spectrum_order)
+        inner_res = vrft._solve(
+            u, y_inner, Mi, inner, W=Wi, zeta_source=zeta_i, Ts=Ts_i, notes=notes_i, method=method_i, **common
+        )
+        rbar = inner_reference(u, y_inner, inner, inner_res.theta)
+        outer_res = vrft._solve(
+            rbar, y_outer, Mo, outer, W=Wo, zeta_source=zeta_o, Ts=Ts_o, notes=notes_o, method=method_o, **common
+        )
+        exogenous = instrument.excitation if isinstance(instrument, ClosedLoop) else u
     else:
-        inst_i, inst_o = _split_instrument(instrument)
-        zeta_i, notes_i, method_i = vrft._instrument_output(inst_i, u, y_inner, Ts_i)
-        zeta_o, notes_o, method_o = vrft._instrument_output(inst_o, u, y_outer, Ts_o)
-    common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=spectrum_order)
-    inner_res = vrft._solve(
-        u, y_inner, Mi, inner, W=Wi, zeta_source=zeta_i, Ts=Ts_i, notes=notes_i, method=method_i, **common
-    )
-    rbar = inner_reference(u, y_inner, inner, inner_res.theta)
-    outer_res = vrft._solve(
-        rbar, y_outer, Mo, outer, W=Wo, zeta_source=zeta_o, Ts=Ts_o, notes=notes_o, method=method_o, **common
+        raise TuningInputError(f"method must be 'vrft' or 'cbt', got {method!r}")
+    closed_loop_data = isinstance(instrument, ClosedLoop)
+    inner_res, outer_res = _certify_pair(
+        inner_res,
+        outer_res,
+        u,
+        y_inner,
+        y_outer,
+        rbar,
+        Ts_i,
+        exogenous if closed_loop_data else None,
+        exogenous,
+        enabled=certify,
+        outer_integrator=outer_integrator,
+        inner_plant_integrates=inner_plant_integrates,
     )
     return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar)
+
+
+def _certify_pair(
+    inner_res,
+    outer_res,
+    u,
+    y_inner,
+    y_outer,
+    rbar,
+    Ts,
+    excitation,
+    exogenous,
+    *,
+    enabled,
+    outer_integrator,
+    inner_plant_integrates,
+):
+    """Both loops' certificates: the inner on (u, y_i), the outer against the stable remainder."""
+    if not enabled:
+        return (
+            vrft.attach_certificate(inner_res, u, y_inner, Ts, enabled=False),
+            vrft.attach_certificate(outer_res, rbar, y_inner, Ts, enabled=False),
+        )
+    model = None
+    if not inner_plant_integrates:
+        try:
+            model = certify.plant_model(u, y_inner, Ts, excitation=excitation)
+        except NotIdentifiableError:
+            model = None  # check() says why, as "uncertified"
+    inner_res = vrft.attach_certificate(
+        inner_res, u, y_inner, Ts, excitation=excitation, model=model, plant_integrates=inner_plant_integrates
+    )
+    integrator, why = _outer_integrator(outer_integrator, y_inner, y_outer, Ts)
+    if inner_res.certificate.status != "pass":
+        why = "the inner loop is not certified, so its closed loop r̄_i → y_i is not known to be stable"
+    if why is not None or model is None:
+        cert = certify.uncertified(why or "no inner plant model to build the outer loop's M_c")
+        notes = [*outer_res.warnings, f"stability certificate: uncertified: {cert.reason}"]
+        return inner_res, replace(outer_res, certificate=cert, warnings=notes)
+    remainder = validate.closed_loop(model, inner_res.family, inner_res.theta)
+    outer_res = vrft.attach_certificate(
+        outer_res, rbar, y_inner, Ts, excitation=exogenous, model=remainder, integrator=integrator
+    )
+    return inner_res, outer_res
+
+
+def _outer_integrator(option, y_inner: np.ndarray, y_outer: np.ndarray, Ts: float):
+    """(integrator TF, None) when the factorisation applies, else (None, why not)."""
+    if option is None:
+        return None, "no y_i → y_o integrator was given: the outer plant integrates and small gain does not apply"
+    if isinstance(option, control.TransferFunction):
+        return option, None
+    if option != "auto":
+        raise TuningInputError(f"outer_integrator must be a TransferFunction, 'auto' or None, got {option!r}")
+    # Levels, not differences (differencing drowns the signal in the angle's noise): y_o against the
+    # running sum of y_i, with an offset and a drift for the estimator's bias.
+    integral = Ts * np.concatenate([[0.0], np.cumsum(y_inner)[:-1]])
+    X = np.column_stack([np.ones_like(integral), np.arange(integral.size, dtype=float), integral])
+    coef, *_ = np.linalg.lstsq(X, y_outer, rcond=None)
+    resid = y_outer - X @ coef
+    spread = float((y_outer - y_outer.mean()) @ (y_outer - y_outer.mean()))
+    fit = 1.0 - float(resid @ resid) / max(spread, 1e-300)
+    slope = float(coef[2])
+    if fit < 0.8 or abs(slope - 1.0) > 0.1:
+        return None, (f"y_o is not the integral of y_i in these data (y_o ≈ {slope:.3g}·Σ Ts·y_i, fit {fit:.2f}): "
+                      "give outer_integrator explicitly")
+    return control.TransferFunction([Ts], [1.0, -1.0], Ts), None
 
 
 def inner_reference(u: np.ndarray, y_inner: np.ndarray, family: ControllerFamily, theta: Sequence[float]) -> np.ndarray:
