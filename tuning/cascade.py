@@ -234,8 +234,10 @@ def _outer_integrator(option, y_inner: np.ndarray, y_outer: np.ndarray, Ts: floa
     fit = 1.0 - float(resid @ resid) / max(spread, 1e-300)
     slope = float(coef[2])
     if fit < 0.8 or abs(slope - 1.0) > 0.1:
-        return None, (f"y_o is not the integral of y_i in these data (y_o ≈ {slope:.3g}·Σ Ts·y_i, fit {fit:.2f}): "
-                      "give outer_integrator explicitly")
+        return None, (
+            f"y_o is not the integral of y_i in these data (y_o ≈ {slope:.3g}·Σ Ts·y_i, fit {fit:.2f}): "
+            "give outer_integrator explicitly"
+        )
     return control.TransferFunction([Ts], [1.0, -1.0], Ts), None
 
 

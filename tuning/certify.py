@@ -180,6 +180,28 @@ def check(
                 tuple(assumptions),
             )
     Ng, Dg = as_poly(model, "model")
+    x = u if excitation is None else sig["excitation"]
+    nper = int(min(nperseg, max(16, u.size // 8)))
+    f, Pxx = signal.welch(x - x.mean(), fs=1.0 / Ts, nperseg=nper)
+    w = 2.0 * np.pi * f
+    band = (Pxx >= power_floor * Pxx.max()) & (w > 0)
+    if band.sum() < 3:
+        return _undecided(
+            "the excitation has power at fewer than three frequencies: excite a wider band", threshold, assumptions
+        )
+    wb = w[band]
+    lo, hi = float(wb.min()), float(wb.max())
+    # The data must reach past where the loop KĜ crosses over: that is where stability is decided
+    # (and, unexcited, the model itself is guesswork there).
+    crossover = _crossover((np.polymul(K[0], Ng), np.polymul(K[1], Dg)), Ts)
+    if hi < min(2.0 * crossover, 0.8 * np.pi / Ts):
+        return _undecided(
+            f"the excitation stops at {hi:.3g} rad/s, short of twice the loop's crossover ({crossover:.3g} "
+            "rad/s): the data do not cover where stability is decided",
+            threshold,
+            assumptions,
+            (lo, hi),
+        )
     # M_c = KĜ/(1 + KĜ), as polynomials (no spurious cancellations)
     num_c = np.polymul(K[0], Ng)
     den_c = np.polyadd(np.polymul(K[1], Dg), num_c)
@@ -190,51 +212,19 @@ def check(
             float("inf"),
             -float("inf"),
             threshold,
-            nan_band,
+            (lo, hi),
             float("nan"),
             f"the controller destabilises the plant model identified from the data (closed-loop pole "
             f"at |z| = {np.max(np.abs(poles)):.4g})",
             tuple(assumptions),
         )
-    Mc = (num_c, den_c)
     # ε = M_c·u − K·(1 − M_c)·y, and K·(1 − M_c) = K/(1 + KĜ)
-    eps = lfilter(Mc, u) - lfilter((np.polymul(K[0], Dg), den_c), y)
-    x = u if excitation is None else sig["excitation"]
-    nper = int(min(nperseg, max(16, u.size // 8)))
-    f, Pxx = signal.welch(x - x.mean(), fs=1.0 / Ts, nperseg=nper)
+    eps = lfilter((num_c, den_c), u) - lfilter((np.polymul(K[0], Dg), den_c), y)
     _, Pxe = signal.csd(x - x.mean(), eps, fs=1.0 / Ts, nperseg=nper)
     _, Pxu = signal.csd(x - x.mean(), u - u.mean(), fs=1.0 / Ts, nperseg=nper)
-    w = 2.0 * np.pi * f
-    band = (Pxx >= power_floor * Pxx.max()) & (w > 0)
-    if band.sum() < 3:
-        return Certificate(
-            "uncertified",
-            float("nan"),
-            float("nan"),
-            threshold,
-            nan_band,
-            float("nan"),
-            "the excitation has power at fewer than three frequencies: excite a wider band",
-            tuple(assumptions),
-        )
     delta_w = np.abs(Pxe[band] / Pxu[band])
     k = int(np.argmax(delta_w))
     delta = float(delta_w[k])
-    wb = w[band]
-    lo, hi = float(wb.min()), float(wb.max())
-    crossover = _bandwidth(Mc, Ts)
-    if hi < 2.0 * crossover:
-        return Certificate(
-            "uncertified",
-            delta,
-            threshold - delta,
-            threshold,
-            (lo, hi),
-            float(wb[k]),
-            f"the excitation stops at {hi:.3g} rad/s, short of twice the loop's bandwidth "
-            f"({crossover:.3g} rad/s): the data do not cover where stability is decided",
-            tuple(assumptions),
-        )
     if delta < threshold:
         reason = f"estimated ‖Δ‖∞ = {delta:.3f} < {threshold:.2f} (at {wb[k]:.3g} rad/s)"
         status = "pass"
@@ -287,9 +277,13 @@ def uncertified(reason: str, threshold: float = 0.95) -> Certificate:
     return Certificate("uncertified", nan, nan, threshold, (nan, nan), nan, reason)
 
 
-def _bandwidth(poly, Ts: float) -> float:
-    """The −3 dB frequency of a low-pass closed loop [rad/s] (Nyquist when it never drops)."""
-    w = np.linspace(1e-3, np.pi / Ts, 4096)
-    mag = np.abs(freqresp(poly, w, Ts))
-    below = np.flatnonzero(mag < mag[0] / np.sqrt(2.0))
-    return float(w[below[0]]) if below.size else float(np.pi / Ts)
+def _crossover(loop, Ts: float) -> float:
+    """The highest frequency [rad/s] where |loop| crosses 1 (0 when it never reaches 1)."""
+    w = np.linspace(1e-3, np.pi / Ts, 8192)
+    above = np.flatnonzero(np.abs(freqresp(loop, w, Ts)) >= 1.0)
+    return float(w[above[-1]]) if above.size else 0.0
+
+
+def _undecided(reason: str, threshold: float, assumptions, band=(float("nan"), float("nan"))) -> Certificate:
+    nan = float("nan")
+    return Certificate("uncertified", nan, nan, threshold, band, nan, reason, tuple(assumptions))

@@ -191,18 +191,37 @@ def tune(
             break
     delta, rho, norm = chosen
     theta = np.array(pid_from_rho(rho, Ts))
-    cost = float(((1 - delta) * np.sum(data.input_discrepancy(rho) ** 2)
-                  + delta * np.sum(data.output_discrepancy(rho) ** 2)) / u.size)
+    cost = float(
+        ((1 - delta) * np.sum(data.input_discrepancy(rho) ** 2) + delta * np.sum(data.output_discrepancy(rho) ** 2))
+        / u.size
+    )
     cert = Certificate(
-        "pass" if norm < threshold else "fail", norm, threshold - norm, threshold, (np.nan, np.nan), np.nan,
+        "pass" if norm < threshold else "fail",
+        norm,
+        threshold - norm,
+        threshold,
+        (np.nan, np.nan),
+        np.nan,
         f"unfalsification test: ‖QΔ_Q‖∞ ≈ {norm:.3f} at δ = {delta:g}",
-        ("the plant is stable", "Q is the input sensitivity of a controller that stabilises the plant",
-         "the norm estimate errs by less than α"),
+        (
+            "the plant is stable",
+            "Q is the input sensitivity of a controller that stabilises the plant",
+            "the norm estimate errs by less than α",
+        ),
     )
     return UnfalsifiedResult(
-        theta=theta, gains=family.gains(theta), cost=cost, controller=family.controller(theta, Ts), warnings=[],
-        family=family, n_samples=u.size, method=f"unfalsification, δ={delta:g}", certificate=cert,
-        delta=delta, norm=norm, trace=tuple(trace),
+        theta=theta,
+        gains=family.gains(theta),
+        cost=cost,
+        controller=family.controller(theta, Ts),
+        warnings=[],
+        family=family,
+        n_samples=u.size,
+        method=f"unfalsification, δ={delta:g}",
+        certificate=cert,
+        delta=delta,
+        norm=norm,
+        trace=tuple(trace),
     )
 
 

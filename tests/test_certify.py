@@ -1,0 +1,110 @@
+"""The stability gate: no false accepts over many noisy seeds, its verdict rules, and its errors."""
+
+import control
+import numpy as np
+import pytest
+from conftest import prbs, simulate
+
+from tuning import cascade, certify, controllers, px4, reference, validate, vrft
+
+TS = 0.004
+PLANT = px4.thesis_pitch_plant()
+FAMILY = controllers.px4_rate(TS)
+STABLE = [(0.0849, 0.2138, 0.0014), (0.09143, 0.2067, 0.0016), (0.06, 0.1, 0.001), (0.12, 0.2, 0.0025)]
+UNSTABLE = [(0.15, 0.3, 0.003), (0.2, 0.3, 0.004), (0.13, 0.25, 0.0028), (0.3, 0.5, 0.002)]
+SEEDS = range(10)
+
+
+@pytest.fixture(scope="module")
+def verdicts():
+    """Every controller against every seed of open-loop data with 0.03 rad/s rate noise (SNR ≈ 50)."""
+    out = {"stable": [], "unstable": []}
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        u = prbs(15000, 5, 0.05, seed)
+        y = simulate(PLANT, u) + 0.03 * rng.standard_normal(u.size)
+        model = certify.plant_model(u, y, TS)
+        for key, group in (("stable", STABLE), ("unstable", UNSTABLE)):
+            for theta in group:
+                out[key].append(certify.check(u, y, FAMILY, theta, TS, model=model))
+    return out
+
+
+def test_the_controllers_are_what_they_are_said_to_be():
+    for theta in STABLE:
+        assert validate.is_stable(validate.closed_loop(PLANT, FAMILY, theta))
+    for theta in UNSTABLE:
+        assert not validate.is_stable(validate.closed_loop(PLANT, FAMILY, theta))
+
+
+def test_no_false_accepts(verdicts):
+    """40 checks of destabilising controllers: none passes."""
+    assert [c.status for c in verdicts["unstable"]].count("pass") == 0
+
+
+def test_false_rejects_are_few(verdicts):
+    """40 checks of stabilising controllers; observed: 0 rejected (the gate is conservative by design)."""
+    statuses = [c.status for c in verdicts["stable"]]
+    assert statuses.count("pass") >= 36
+    passed = [c for c in verdicts["stable"] if c.passed]
+    assert all(c.delta < c.threshold and c.margin > 0 for c in passed)
+    assert all(c.band[0] < 20.0 and c.band[1] > 200.0 for c in passed)  # PRBS held 5: tens to hundreds of rad/s
+
+
+def test_rules():
+    u = prbs(15000, 5, 0.05, 0)
+    y = simulate(PLANT, u) + 0.03 * np.random.default_rng(0).standard_normal(u.size)
+    c = certify.check(u, y, FAMILY, STABLE[0], TS, plant_integrates=True)
+    assert c.status == "uncertified" and "integrates" in c.reason
+    # a slow excitation never reaches the loop's bandwidth: the data cannot decide
+    lowpass = reference.butterworth(4, 2 * np.pi * 2.0, TS)  # white noise low-passed at 2 Hz
+    slow = simulate(lowpass, np.random.default_rng(5).standard_normal(15000))
+    c = certify.check(slow, simulate(PLANT, slow) + 0.03 * np.random.default_rng(1).standard_normal(15000),
+                      FAMILY, STABLE[2], TS)
+    assert c.status == "uncertified" and "crossover" in c.reason
+
+
+def test_every_result_carries_a_certificate_and_a_status():
+    theta = np.array([0.09143, 0.2067, 0.0016])
+    M = validate.closed_loop(PLANT, FAMILY, theta)
+    u = prbs(15000, 5, 0.05, 2)
+    y = simulate(PLANT, u) + 0.03 * np.random.default_rng(2).standard_normal(u.size)
+    res = vrft.tune(u, y, M, FAMILY, instrument=vrft.OE(5, 5))
+    assert res.certificate.status == "pass" and res.status == "recommended"
+    siso = vrft.tune(u, y, reference.second_order(56.0, 0.6, TS, delay=5, zero=100.0), controllers.pid(TS),
+                     instrument=vrft.OE(5, 5))
+    assert siso.status in ("comparison only", "rejected")  # D on the error: stock PX4 cannot fly it
+    unasked = vrft.tune(u, y, M, FAMILY, instrument=vrft.OE(5, 5), certify=False)
+    assert unasked.status == "uncertified"
+
+
+def test_cascade_certifies_the_outer_loop_against_the_stable_remainder():
+    inner, outer = FAMILY, controllers.proportional()
+    Mi, Mo = validate.cascade_closed_loop(PLANT, px4.integrator(TS), inner, [0.09143, 0.2067, 0.0016], outer, [12.11])
+    rng = np.random.default_rng(3)
+    u = prbs(15000, 5, 0.05, 3)
+    yi0 = simulate(PLANT, u)
+    yi, yo = yi0 + 0.03 * rng.standard_normal(u.size), simulate(px4.integrator(TS), yi0) + 0.003 * rng.standard_normal(u.size)
+    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
+    assert res.inner.certificate.passed and res.outer.certificate.passed
+    none = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5), outer_integrator=None)
+    assert none.outer.status == "uncertified" and "integrates" in none.outer.certificate.reason
+    # an outer output that is not the integral of the inner one: the factorisation is refused
+    other = cascade.tune(u, yi, np.cumsum(yo), Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
+    assert other.outer.status == "uncertified" and "not the integral" in other.outer.certificate.reason
+
+
+def test_closed_loop_data_use_the_excitation():
+    """In closed loop Φ_uε/Φ_u is biased by the fed-back noise; with ū as the spectral instrument it is not."""
+    from tuning import simulation
+
+    n = 15000
+    rng = np.random.default_rng(4)
+    ub = prbs(n, 5, 0.05, 4)
+    exp = simulation.closed_loop_experiment(PLANT, (FAMILY, [0.06, 0.1, 0.001]), ub,
+                                            noise_inner=0.03 * rng.standard_normal(n))
+    c = certify.check(exp.u, exp.y_inner, FAMILY, STABLE[1], TS, excitation=ub)
+    assert c.status == "pass"
+    bad = certify.check(exp.u, exp.y_inner, FAMILY, UNSTABLE[0], TS, excitation=ub)
+    assert bad.status == "fail"
+    assert isinstance(certify.plant_model(exp.u, exp.y_inner, TS, excitation=ub), control.TransferFunction)
