@@ -90,8 +90,17 @@ def test_cascade_cbt_checks_the_minimum_phase_inner_controller():
     u = prbs(15000, 5, 0.05, 1)
     yi = simulate(PLANT, u)
     with pytest.raises(NonMinimumPhaseError, match="Relax M_i"):
-        cascade.tune(u, yi, simulate(px4.integrator(TS), yi), Mi, Mo, inner=fam, outer=controllers.proportional(),
-                     method="cbt", certify=False)
+        cascade.tune(
+            u,
+            yi,
+            simulate(px4.integrator(TS), yi),
+            Mi,
+            Mo,
+            inner=fam,
+            outer=controllers.proportional(),
+            method="cbt",
+            certify=False,
+        )
 
 
 def test_errors():
@@ -102,6 +111,15 @@ def test_errors():
     with pytest.raises(TuningInputError, match="divide_by must be"):
         cbt.tune(u, simulate(PLANT, u), M, controllers.pid(TS), divide_by="both")
     with pytest.raises(TuningInputError, match="CbT needs no instrument"):
-        cascade.tune(u, u, u, M, M, inner=controllers.pid(TS), outer=controllers.proportional(), method="cbt",
-                     instrument=vrft.ARX(5, 5))
+        cascade.tune(
+            u,
+            u,
+            u,
+            M,
+            M,
+            inner=controllers.pid(TS),
+            outer=controllers.proportional(),
+            method="cbt",
+            instrument=vrft.ARX(5, 5),
+        )
     assert cbt.impulse_length(control.tf([1.0], [1.0, 0.0], TS)) == 2

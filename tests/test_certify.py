@@ -59,8 +59,9 @@ def test_rules():
     # a slow excitation never reaches the loop's bandwidth: the data cannot decide
     lowpass = reference.butterworth(4, 2 * np.pi * 2.0, TS)  # white noise low-passed at 2 Hz
     slow = simulate(lowpass, np.random.default_rng(5).standard_normal(15000))
-    c = certify.check(slow, simulate(PLANT, slow) + 0.03 * np.random.default_rng(1).standard_normal(15000),
-                      FAMILY, STABLE[2], TS)
+    c = certify.check(
+        slow, simulate(PLANT, slow) + 0.03 * np.random.default_rng(1).standard_normal(15000), FAMILY, STABLE[2], TS
+    )
     assert c.status == "uncertified" and "crossover" in c.reason
 
 
@@ -71,8 +72,9 @@ def test_every_result_carries_a_certificate_and_a_status():
     y = simulate(PLANT, u) + 0.03 * np.random.default_rng(2).standard_normal(u.size)
     res = vrft.tune(u, y, M, FAMILY, instrument=vrft.OE(5, 5))
     assert res.certificate.status == "pass" and res.status == "recommended"
-    siso = vrft.tune(u, y, reference.second_order(56.0, 0.6, TS, delay=5, zero=100.0), controllers.pid(TS),
-                     instrument=vrft.OE(5, 5))
+    siso = vrft.tune(
+        u, y, reference.second_order(56.0, 0.6, TS, delay=5, zero=100.0), controllers.pid(TS), instrument=vrft.OE(5, 5)
+    )
     assert siso.status in ("comparison only", "rejected")  # D on the error: stock PX4 cannot fly it
     unasked = vrft.tune(u, y, M, FAMILY, instrument=vrft.OE(5, 5), certify=False)
     assert unasked.status == "uncertified"
@@ -84,7 +86,10 @@ def test_cascade_certifies_the_outer_loop_against_the_stable_remainder():
     rng = np.random.default_rng(3)
     u = prbs(15000, 5, 0.05, 3)
     yi0 = simulate(PLANT, u)
-    yi, yo = yi0 + 0.03 * rng.standard_normal(u.size), simulate(px4.integrator(TS), yi0) + 0.003 * rng.standard_normal(u.size)
+    yi, yo = (
+        yi0 + 0.03 * rng.standard_normal(u.size),
+        simulate(px4.integrator(TS), yi0) + 0.003 * rng.standard_normal(u.size),
+    )
     res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
     assert res.inner.certificate.passed and res.outer.certificate.passed
     none = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5), outer_integrator=None)
@@ -101,8 +106,9 @@ def test_closed_loop_data_use_the_excitation():
     n = 15000
     rng = np.random.default_rng(4)
     ub = prbs(n, 5, 0.05, 4)
-    exp = simulation.closed_loop_experiment(PLANT, (FAMILY, [0.06, 0.1, 0.001]), ub,
-                                            noise_inner=0.03 * rng.standard_normal(n))
+    exp = simulation.closed_loop_experiment(
+        PLANT, (FAMILY, [0.06, 0.1, 0.001]), ub, noise_inner=0.03 * rng.standard_normal(n)
+    )
     c = certify.check(exp.u, exp.y_inner, FAMILY, STABLE[1], TS, excitation=ub)
     assert c.status == "pass"
     bad = certify.check(exp.u, exp.y_inner, FAMILY, UNSTABLE[0], TS, excitation=ub)

@@ -1,5 +1,7 @@
 """Controller unfalsification: ρ ↔ PID, Q by the thesis's rule, δ = 0 stabilising, the δ-halving search."""
 
+import itertools
+
 import numpy as np
 import pytest
 from conftest import prbs, simulate
@@ -56,7 +58,7 @@ def test_delta_halving_brings_the_norm_below_the_threshold(data):
     res = unfalsify.tune(u, y, M, unfalsify.build_q(u, y, M))
     norms = [n for d, _, n in res.trace[1:]]
     assert norms[0] >= 0.95 and norms[-1] < 0.95 and len(norms) > 4
-    assert all(b <= a + 1e-3 for a, b in zip(norms, norms[1:], strict=False))  # it falls as δ decreases
+    assert all(b <= a + 1e-3 for a, b in itertools.pairwise(norms))  # it falls as δ decreases
     assert res.delta < 1.0 and res.norm == norms[-1]
     assert res.certificate.passed and res.status == "comparison only"  # D on the error: PX4 cannot fly it
     assert validate.is_stable(validate.closed_loop(PLANT, PID, res.theta))
