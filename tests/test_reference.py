@@ -73,3 +73,33 @@ def test_pure_delay():
 def test_bad_arguments_are_named(call, message):
     with pytest.raises(TuningInputError, match=message):
         call()
+
+
+def test_search_bandwidth_finds_a_certified_and_stable_limit():
+    import numpy as np
+    from conftest import prbs, simulate
+
+    from tuning import certify, controllers, px4, validate, vrft
+
+    plant, fam = px4.thesis_pitch_plant(), controllers.px4_rate(TS)
+    u = prbs(15000, 5, 0.05, 0)
+    y = simulate(plant, u) + 0.03 * np.random.default_rng(0).standard_normal(u.size)
+    model = certify.plant_model(u, y, TS)  # identified once, reused by every step
+
+    def tune(M):
+        return vrft.tune(u, y, M, fam, instrument=vrft.OE(5, 5), plant_model=model)
+
+    search = reference.search_bandwidth(tune, 0.33, TS, bounds=(20.0, 400.0), delay=5)
+    assert 20.0 < search.wn < 400.0
+    assert search.result.certificate.passed
+    assert validate.is_stable(validate.closed_loop(plant, fam, search.result.theta))
+    tried = sorted(step.wn for step in search.trace)
+    assert tried[0] == 20.0 and tried[-1] == 400.0
+    above = [s for s in search.trace if s.wn > search.wn]
+    assert above and not any(s.passed for s in above)
+    assert min(s.wn for s in above) / search.wn <= 1.02
+
+
+def test_search_bandwidth_bounds():
+    with pytest.raises(TuningInputError, match="bounds must be"):
+        reference.search_bandwidth(lambda M: None, 0.5, TS, bounds=(50.0, 10.0))

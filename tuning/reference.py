@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import control
 import numpy as np
 from scipy import signal
 
 from .exceptions import TuningInputError
 
-__all__ = ["butterworth", "pure_delay", "second_order"]
+__all__ = ["BandwidthSearch", "BandwidthStep", "butterworth", "pure_delay", "search_bandwidth", "second_order"]
 
 
 def second_order(
@@ -122,3 +125,120 @@ def butterworth(order: int, cutoff: float, Ts: float) -> control.TransferFunctio
 def _check_Ts(Ts: float) -> None:
     if not (np.isfinite(Ts) and Ts > 0):
         raise TuningInputError(f"Ts must be a positive sample time in seconds, got {Ts!r}")
+
+
+@dataclass(frozen=True)
+class BandwidthStep:
+    """One ω_n tried by :func:`search_bandwidth`."""
+
+    wn: float
+    passed: bool
+    gains: dict
+    margin: float
+    status: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class BandwidthSearch:
+    """Outcome of :func:`search_bandwidth`.
+
+    Attributes
+    ----------
+    wn : float or None
+        The largest ω_n tried whose tuning passed the gate (None when even the lower bound failed).
+    result : object
+        That tuning's result.
+    trace : tuple of BandwidthStep
+        Every ω_n tried, in the order tried, for a report to plot.
+    """
+
+    wn: float | None
+    result: object
+    trace: tuple[BandwidthStep, ...]
+
+
+def search_bandwidth(
+    tune: Callable[[control.TransferFunction], object],
+    zeta: float,
+    Ts: float,
+    *,
+    bounds: tuple[float, float],
+    delay: int = 0,
+    pole: float | None = None,
+    zero: float | None = None,
+    rtol: float = 0.02,
+    max_steps: int = 30,
+) -> BandwidthSearch:
+    """The largest ω_n in ``bounds`` whose tuned controller passes the stability gate, by bisection.
+
+    ``tune(M)`` tunes for the reference model M = :func:`second_order` (ω_n, ζ, …) and returns a
+    result carrying a certificate (:class:`tuning.result.TuningResult`) or two (a cascade's
+    ``inner`` and ``outer``); it passes when every certificate passes. An exception from ``tune``
+    (a non-minimum-phase inner controller, an unfalsification that fails at δ = 0) counts as a
+    failure with its message as the reason. Bisection is geometric (ω_n spans decades) and stops
+    when the bracket is narrower than ``rtol``; it assumes the gate passes below some ω_n and fails
+    above, which the trace lets a reader check.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from tuning import reference
+    >>> def fake_tune(M):  # passes while the model's pole radius shows ω_n below 70 rad/s
+    ...     wn = -np.log(abs(np.roots(M.den[0][0])).max()) / 0.004 / 0.5
+    ...     cert = SimpleNamespace(passed=wn < 70.0, margin=0.95 - wn / 70.0, status="pass" if wn < 70 else "fail",
+    ...                            reason="")
+    ...     return SimpleNamespace(certificate=cert, gains={"kp": wn})
+    >>> search = reference.search_bandwidth(fake_tune, 0.5, 0.004, bounds=(10.0, 200.0))
+    >>> 68.6 < search.wn < 70.0, len(search.trace) < 12
+    (True, True)
+    """
+    lo, hi = (float(b) for b in bounds)
+    if not 0 < lo < hi:
+        raise TuningInputError(f"bounds must be 0 < low < high in rad/s, got {bounds!r}")
+    trace: list[BandwidthStep] = []
+
+    def attempt(wn: float):
+        M = second_order(wn, zeta, Ts, delay=delay, pole=pole, zero=zero)
+        try:
+            result = tune(M)
+        except (TuningInputError, ValueError) as exc:
+            trace.append(BandwidthStep(wn, False, {}, float("nan"), "failed", str(exc)))
+            return False, None
+        certs = _certificates(result)
+        passed = bool(certs) and all(c.passed for c in certs)
+        margin = min(float(c.margin) for c in certs) if certs else float("nan")
+        status = "pass" if passed else next((c.status for c in certs if not c.passed), "uncertified")
+        reason = "; ".join(c.reason for c in certs if not c.passed)
+        trace.append(BandwidthStep(wn, passed, _gains(result), margin, status, reason))
+        return passed, result
+
+    ok, best = attempt(lo)
+    if not ok:
+        return BandwidthSearch(None, None, tuple(trace))
+    ok_hi, res_hi = attempt(hi)
+    if ok_hi:
+        return BandwidthSearch(hi, res_hi, tuple(trace))
+    good = lo
+    for _ in range(max_steps):
+        if hi / good <= 1.0 + rtol:
+            break
+        mid = float(np.sqrt(good * hi))
+        ok, res = attempt(mid)
+        if ok:
+            good, best = mid, res
+        else:
+            hi = mid
+    return BandwidthSearch(good, best, tuple(trace))
+
+
+def _certificates(result) -> list:
+    if hasattr(result, "certificate"):
+        return [result.certificate] if result.certificate is not None else []
+    return [r.certificate for r in (result.inner, result.outer) if r.certificate is not None]
+
+
+def _gains(result) -> dict:
+    if hasattr(result, "gains"):
+        return dict(result.gains)
+    return {"inner": dict(result.inner.gains), "outer": dict(result.outer.gains)}
