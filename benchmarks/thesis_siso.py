@@ -162,6 +162,15 @@ def _bandwidth(u, q, model) -> None:
         else "true limit: none found below 300 rad/s"
     )
     print("trace: " + ", ".join(f"{s.wn:.1f}{'✓' if s.passed else '✗'}" for s in search.trace))
+    # Thesis figures 6.9–6.11: beyond VRFT's limit the unfalsified controller, with Q built once for
+    # the achievable 56 rad/s model, stays stable, and the norm falls below 0.95 as δ is halved.
+    Q = unfalsify.build_q(u, q, M_I, model=model)
+    for wn in (limit or 100.0, 130.0):
+        res = unfalsify.tune(u, q, reference.second_order(wn, 0.6, TS, delay=5, zero=100.0), Q)
+        stable = validate.is_stable(validate.closed_loop(P, PID, res.theta))
+        steps = ", ".join(f"δ={d:g}: {norm:.3f}" for d, _, norm in res.trace)
+        print(f"unfalsification at ω_n = {wn:.0f} rad/s: gains {np.round(res.theta, 5).tolist()}, stable on the true "
+              f"plant: {'yes' if stable else 'NO'}; ‖QΔ_Q‖∞ by δ: {steps}")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import prbs, simulate
 
-from tuning import controllers, px4, reference, unfalsify, validate
+from tuning import controllers, px4, reference, unfalsify, validate, vrft
 from tuning.exceptions import NonMinimumPhaseError
 
 TS = 0.004
@@ -52,7 +52,7 @@ def test_delta_zero_is_stabilising(data):
 
 
 def test_delta_halving_brings_the_norm_below_the_threshold(data):
-    """ω_n = 90 rad/s (thesis figure 6.9's situation): δ = 1 fails; halving δ lowers the norm until it passes."""
+    """ω_n = 90 rad/s with Q built for it: δ = 1 fails; halving δ lowers the norm until it passes."""
     u, y = data
     M = _reference(90.0)
     res = unfalsify.tune(u, y, M, unfalsify.build_q(u, y, M))
@@ -62,6 +62,32 @@ def test_delta_halving_brings_the_norm_below_the_threshold(data):
     assert res.delta < 1.0 and res.norm == norms[-1]
     assert res.certificate.passed and res.status == "comparison only"  # D on the error: PX4 cannot fly it
     assert validate.is_stable(validate.closed_loop(PLANT, PID, res.theta))
+
+
+def test_thesis_demonstration_where_vrft_destabilises(data):
+    """Thesis figures 6.9–6.11 on model (6.5), output noise σ = 0.005 rad/s, VRFT with the OE(5,5) instrument.
+
+    VRFT's first destabilising inner bandwidth (5 rad/s steps) lies near 100 rad/s — not the
+    65 rad/s of the real aircraft. There, and far beyond it, the unfalsified controller (Q built
+    once for the achievable 56 rad/s model, as the thesis kept its Q) is stable, and at 130 rad/s
+    the estimated norm falls below 0.95 only as δ is halved.
+    """
+    u, y = data
+    first_unstable = None
+    for wn in range(60, 160, 5):
+        theta = vrft.tune(u, y, _reference(float(wn)), PID, W=reference.butterworth(9, 500.0, TS),
+                          instrument=vrft.OE(5, 5), certify=False).theta
+        if not validate.is_stable(validate.closed_loop(PLANT, PID, theta)):
+            first_unstable = wn
+            break
+    assert first_unstable is not None and 90 <= first_unstable <= 105
+    Q = unfalsify.build_q(u, y, _reference(56.0))
+    for wn in (first_unstable, 130.0):
+        res = unfalsify.tune(u, y, _reference(float(wn)), Q)
+        assert res.certificate.passed
+        assert validate.is_stable(validate.closed_loop(PLANT, PID, res.theta))
+    norms = [n for _, _, n in res.trace[1:]]
+    assert norms[0] > 0.95 > norms[-1] and res.delta < 1.0
 
 
 def test_unachievable_model_fails_even_at_delta_zero(data):
