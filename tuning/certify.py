@@ -147,17 +147,9 @@ def check(
         "the estimate of ‖Δ‖∞ errs by less than 1 − threshold",
         "the loop's behaviour outside the excited band is no worse than inside it",
     ]
-    nan_band = (float("nan"), float("nan"))
     if plant_integrates and integrator is None:
-        return Certificate(
-            "uncertified",
-            float("nan"),
-            float("nan"),
-            threshold,
-            nan_band,
-            float("nan"),
-            "the plant integrates and no stable remainder was given: small gain does not apply",
-            tuple(assumptions),
+        return _undecided(
+            "the plant integrates and no stable remainder was given: small gain does not apply", threshold, assumptions
         )
     (_, Dc), (Ny, _) = family.paths(theta)
     K = (Ny, Dc)
@@ -169,16 +161,7 @@ def check(
         try:
             model = plant_model(u, y, Ts, excitation=excitation, orders=orders)
         except NotIdentifiableError as exc:
-            return Certificate(
-                "uncertified",
-                float("nan"),
-                float("nan"),
-                threshold,
-                nan_band,
-                float("nan"),
-                f"no plant model could be identified to build M_c: {exc}",
-                tuple(assumptions),
-            )
+            return _undecided(f"no plant model could be identified to build M_c: {exc}", threshold, assumptions)
     Ng, Dg = as_poly(model, "model")
     x = u if excitation is None else sig["excitation"]
     nper = int(min(nperseg, max(16, u.size // 8)))
@@ -273,8 +256,7 @@ def plant_model(
 
 def uncertified(reason: str, threshold: float = 0.95) -> Certificate:
     """A certificate that says the data at hand cannot decide (never read as stable)."""
-    nan = float("nan")
-    return Certificate("uncertified", nan, nan, threshold, (nan, nan), nan, reason)
+    return _undecided(reason, threshold, ())
 
 
 def _crossover(loop, Ts: float) -> float:
