@@ -1,4 +1,4 @@
-"""The ``ddtune`` command line: version, and the commands later issues add."""
+"""The ``ddtune`` command line: the store's commands now, and the commands later issues add."""
 
 from __future__ import annotations
 
@@ -7,19 +7,23 @@ import json
 import sys
 from collections.abc import Sequence
 from importlib import metadata
+from pathlib import Path
 
 __all__ = ["PLANNED_COMMANDS", "main"]
 
-# Commands the architecture promises, in data-flow order; each arrives with its issue.
+# Commands the architecture promises and later issues add, in data-flow order.
 PLANNED_COMMANDS: dict[str, str] = {
     "ingest": "ingest PX4 ULog / MCAP / mocap CSV logs into the Parquet lake",
     "tune": "tune a dataset's loops (VRFT, CbT, unfalsification) and store the run",
+    "report": "HTML report: Bode and step responses against the reference model",
+    "demo": "simulate flights, ingest, tune and report, end to end on the embedded defaults",
+}
+AVAILABLE: dict[str, str] = {
+    "commands": "list the commands, available and still to come",
+    "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
     "export": "write a QGroundControl .params file or PX4 shell lines for a tuning run",
-    "report": "HTML report: Bode and step responses against the reference model",
-    "store": "results-store administration (store upgrade)",
-    "demo": "simulate flights, ingest, tune and report, end to end on the embedded defaults",
 }
 
 
@@ -31,15 +35,45 @@ def version() -> str:
         return "0+unknown"
 
 
+def _common(suppress: bool) -> argparse.ArgumentParser:
+    # The same options before or after the command; after it they must not reset what came before.
+    kw = {"default": argparse.SUPPRESS} if suppress else {}
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", help="machine-readable output", **kw)
+    common.add_argument("--home", help="ddtune's home folder (default $DDTUNE_HOME or ./.ddtune)", **kw)
+    common.add_argument("--store", help="store URL (default $DDTUNE_STORE_URL or sqlite:///<home>/store.db)", **kw)
+    common.add_argument("--lake", help="lake folder (default <home>/lake)", **kw)
+    return common
+
+
 def _parser() -> argparse.ArgumentParser:
+    common = _common(suppress=True)
     parser = argparse.ArgumentParser(
         prog="ddtune",
         description="Data-driven retuning of multirotor cascaded PID loops from their own flight logs.",
+        parents=[_common(suppress=False)],
     )
     parser.add_argument("--version", action="version", version=f"ddtune {version()}")
-    parser.add_argument("--json", action="store_true", help="machine-readable output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.add_parser("commands", help="list the commands, available and still to come")
+    sub.add_parser("commands", help=AVAILABLE["commands"], parents=[common])
+    store = sub.add_parser("store", help=AVAILABLE["store"], parents=[common])
+    store.add_argument("action", choices=["upgrade", "current"])
+    output = argparse.ArgumentParser(add_help=False)
+    output.add_argument("--format", choices=["table", "csv", "parquet"], default="table")
+    output.add_argument("--out", help="write to this file instead of standard output (needed for parquet)")
+    gains = sub.add_parser("gains", help=AVAILABLE["gains"], parents=[common, output])
+    gains.add_argument("--aircraft", help="stable aircraft id or name")
+    gains.add_argument("--config", help="configuration fingerprint")
+    gains.add_argument("--param", help="PX4 parameter name, e.g. MC_PITCHRATE_P")
+    gains.add_argument("--since", help="only logs that started at or after this UTC date (YYYY-MM-DD or ISO 8601)")
+    gains.add_argument("--status", default="recommended", help="run status to show, or 'all'")
+    sql = sub.add_parser("sql", help=AVAILABLE["sql"], parents=[common, output])
+    sql.add_argument("query", help='one SELECT, e.g. "SELECT parameter, avg(value) FROM gain GROUP BY 1"')
+    export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
+    export.add_argument("run_id", type=int)
+    export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")
+    export.add_argument("--vehicle-id", type=int, default=1)
+    export.add_argument("--out", help="write to this file instead of standard output")
     for name, text in PLANNED_COMMANDS.items():
         sub.add_parser(name, help=f"(not yet available) {text}", add_help=False)
     return parser
@@ -47,17 +81,106 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ddtune`` console script; returns the process exit code."""
-    args, _rest = _parser().parse_known_args(argv)
+    args, rest = _parser().parse_known_args(argv)
     if args.command in (None, "commands"):
-        if args.json:
-            print(json.dumps({"version": version(), "available": ["commands"], "planned": PLANNED_COMMANDS}))
-            return 0
-        print(f"ddtune {version()}\n\navailable:\n  commands   list the commands\n\nstill to come:")
-        for name, text in PLANNED_COMMANDS.items():
-            print(f"  {name:<10} {text}")
+        return _commands(args.json)
+    if args.command in PLANNED_COMMANDS:
+        return _fail(
+            args.json, f"ddtune {args.command}: not available yet in ddtune {version()} (see 'ddtune commands')"
+        )
+    if rest:
+        return _fail(args.json, f"ddtune {args.command}: unrecognised arguments {' '.join(rest)}")
+    from store import StoreSchemaError
+    from store.queries import StoreQueryError
+    from store.sql import ReadOnlyError
+
+    try:
+        return _run(args)
+    except (StoreSchemaError, StoreQueryError, ReadOnlyError, LookupError) as exc:
+        return _fail(args.json, f"ddtune {args.command}: {exc}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    import store
+    from store import export, migrate, queries, sql
+
+    if args.command == "store":
+        engine = store.engine.sa.create_engine(store.default_url(args.store, args.home))
+        if args.action == "upgrade":
+            if str(engine.url).startswith("sqlite:///"):
+                Path(str(engine.url).removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+            before = migrate.current(engine)
+            migrate.upgrade(engine)
+            message = {"before": before, "after": migrate.current(engine), "head": migrate.head()}
+        else:
+            message = {"current": migrate.current(engine), "head": migrate.head()}
+        print(json.dumps(message) if args.json else ", ".join(f"{k}: {v}" for k, v in message.items()))
         return 0
-    message = f"ddtune {args.command}: not available yet in ddtune {version()} (see 'ddtune commands')"
+    engine = store.open_engine(args.store, home=args.home)
+    if args.command == "gains":
+        frame = queries.gains_over_time(
+            engine,
+            aircraft=args.aircraft,
+            configuration=args.config,
+            parameter=args.param,
+            since=args.since,
+            status=None if args.status == "all" else args.status,
+        )
+        return _emit(frame, args)
+    if args.command == "sql":
+        lake = args.lake or str(store.default_home(args.home) / "lake")
+        return _emit(sql.run_sql(engine, args.query, lake), args)
+    text = export.export_run(engine, args.run_id, args.format, vehicle_id=args.vehicle_id)
+    if args.out:
+        Path(args.out).write_text(text)
     if args.json:
+        print(
+            json.dumps(
+                {
+                    "run": args.run_id,
+                    "format": args.format,
+                    "out": args.out,
+                    "parameters": dict(export.changed_gains(engine, args.run_id)),
+                }
+            )
+        )
+    elif not args.out:
+        sys.stdout.write(text)
+    return 0
+
+
+def _emit(frame, args: argparse.Namespace) -> int:
+    if args.json:
+        print(frame.to_json(orient="records", date_format="iso"))
+        return 0
+    if args.format == "parquet":
+        if not args.out:
+            return _fail(False, f"ddtune {args.command}: --format parquet needs --out FILE")
+        frame.to_parquet(args.out, index=False)
+        return 0
+    text = frame.to_csv(index=False) if args.format == "csv" else (frame.to_string(index=False) + "\n")
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _commands(as_json: bool) -> int:
+    if as_json:
+        print(json.dumps({"version": version(), "available": AVAILABLE, "planned": PLANNED_COMMANDS}))
+        return 0
+    print(f"ddtune {version()}\n\navailable:")
+    for name, text in AVAILABLE.items():
+        print(f"  {name:<10} {text}")
+    print("\nstill to come:")
+    for name, text in PLANNED_COMMANDS.items():
+        print(f"  {name:<10} {text}")
+    return 0
+
+
+def _fail(as_json: bool, message: str) -> int:
+    if as_json:
         print(json.dumps({"error": message}))
     else:
         print(message, file=sys.stderr)

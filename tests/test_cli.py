@@ -19,7 +19,7 @@ def test_version_flag(capsys):
 def test_lists_planned_commands(capsys):
     assert cli.main([]) == 0
     out = capsys.readouterr().out
-    for name in ("ingest", "tune", "gains", "sql", "export", "demo"):
+    for name in ("ingest", "tune", "gains", "sql", "export", "demo", "store"):
         assert f"  {name} " in out
 
 
@@ -37,3 +37,59 @@ def test_planned_command_exits_2_with_a_message(capsys):
 def test_console_script_is_installed():
     out = subprocess.run([sys.executable, "-m", "flows.cli", "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.startswith("ddtune ")
+
+
+def _ddtune(*args, env_home):
+    import os
+
+    env = {**os.environ, "DDTUNE_HOME": str(env_home)}
+    env.pop("DDTUNE_STORE_URL", None)
+    return subprocess.run([sys.executable, "-m", "flows.cli", *args], capture_output=True, text=True, env=env)
+
+
+def test_store_commands_end_to_end(tmp_path):
+    from datetime import UTC, datetime
+
+    from store import open_engine
+    from store.export import parse_qgc
+    from store.writes import GainRecord, LogRecord, RunRecord, record_log, record_run
+
+    up = _ddtune("store", "upgrade", "--json", env_home=tmp_path)
+    assert up.returncode == 0 and json.loads(up.stdout)["after"] == "0001"
+    engine = open_engine(home=tmp_path)
+    record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC), aircraft_name="Alpha"))
+    run = record_run(
+        engine,
+        RunRecord(
+            "a" * 64,
+            "pitch-attitude",
+            "open-loop",
+            (0, 60),
+            0.004,
+            "vrft",
+            {},
+            "0.1.0",
+            "recommended",
+            gains=(GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15),),
+        ),
+    )
+    engine.dispose()
+    gains = _ddtune("gains", "--aircraft", "Alpha", "--json", env_home=tmp_path)
+    assert gains.returncode == 0 and json.loads(gains.stdout)[0]["value"] == 0.09
+    csv = _ddtune("gains", "--format", "csv", env_home=tmp_path)
+    assert csv.stdout.splitlines()[0] == "time,aircraft,configuration,loop,parameter,value,run,status"
+    out = tmp_path / "g.parquet"
+    assert (
+        _ddtune("gains", "--format", "parquet", "--out", str(out), env_home=tmp_path).returncode == 0 and out.exists()
+    )
+    sql = _ddtune("sql", "SELECT count(*) AS n FROM gain", "--json", env_home=tmp_path)
+    assert json.loads(sql.stdout) == [{"n": 1}]
+    refused = _ddtune("sql", "DELETE FROM gain", env_home=tmp_path)
+    assert refused.returncode == 2 and "only SELECT" in refused.stderr
+    params = tmp_path / "tuned.params"
+    assert _ddtune("export", str(run), "--format", "qgc", "--out", str(params), env_home=tmp_path).returncode == 0
+    assert parse_qgc(params.read_text()) == {"MC_PITCHRATE_P": pytest.approx(0.09, rel=1e-7)}
+    bad = _ddtune("gains", "--aircraft", "Alfa", env_home=tmp_path)
+    assert bad.returncode == 2 and "close matches: Alpha" in bad.stderr
+    since = _ddtune("gains", "--since", "yesterday", "--json", env_home=tmp_path)
+    assert since.returncode == 2 and "YYYY-MM-DD" in json.loads(since.stdout)["error"]

@@ -75,8 +75,15 @@ def test_thesis_demonstration_where_vrft_destabilises(data):
     u, y = data
     first_unstable = None
     for wn in range(60, 160, 5):
-        theta = vrft.tune(u, y, _reference(float(wn)), PID, W=reference.butterworth(9, 500.0, TS),
-                          instrument=vrft.OE(5, 5), certify=False).theta
+        theta = vrft.tune(
+            u,
+            y,
+            _reference(float(wn)),
+            PID,
+            W=reference.butterworth(9, 500.0, TS),
+            instrument=vrft.OE(5, 5),
+            certify=False,
+        ).theta
         if not validate.is_stable(validate.closed_loop(PLANT, PID, theta)):
             first_unstable = wn
             break

@@ -1,0 +1,66 @@
+"""Parameter files of a run's gains: QGroundControl ``.params`` and PX4 shell ``param set`` lines."""
+
+from __future__ import annotations
+
+import numpy as np
+import sqlalchemy as sa
+
+from .queries import StoreQueryError
+from .schema import gain, tuning_run
+
+__all__ = ["changed_gains", "export_run", "float32_text", "parse_qgc"]
+
+_REAL32 = 9  # MAVLink MAV_PARAM_TYPE_REAL32
+
+
+def float32_text(value: float) -> str:
+    """The shortest decimal that reads back as the same float32 (what the autopilot stores)."""
+    return np.format_float_positional(np.float32(value), unique=True, trim="-")
+
+
+def changed_gains(engine: sa.Engine, run_id: int) -> list[tuple[str, float]]:
+    """(parameter, value) of the run's gains that differ, as float32, from the values in its log."""
+    with engine.connect() as conn:
+        run = conn.execute(sa.select(tuning_run.c.id, tuning_run.c.status).where(tuning_run.c.id == run_id)).first()
+        if run is None:
+            raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune gains --json`")
+        rows = conn.execute(
+            sa.select(gain.c.parameter, gain.c.value, gain.c.log_value)
+            .where(gain.c.run_id == run_id)
+            .order_by(gain.c.parameter)
+        ).all()
+    return [(p, float(v)) for p, v, old in rows if old is None or np.float32(v) != np.float32(old)]
+
+
+def export_run(engine: sa.Engine, run_id: int, fmt: str = "qgc", vehicle_id: int = 1, component_id: int = 1) -> str:
+    """The run's changed gains as a QGroundControl ``.params`` file (``"qgc"``) or ``"px4-shell"`` lines.
+
+    QGC lines are ``vehicle_id<TAB>component_id<TAB>NAME<TAB>value<TAB>9`` (9 = REAL32), after
+    ``#`` comment lines (REFERENCES.md section 4).
+    """
+    params = changed_gains(engine, run_id)
+    if fmt == "qgc":
+        lines = [
+            f"# Onboard parameters for Vehicle {vehicle_id}, tuned by ddtune run {run_id}",
+            "#",
+            "# Vehicle-Id Component-Id Name Value Type",
+        ]
+        lines += [f"{vehicle_id}\t{component_id}\t{p}\t{float32_text(v)}\t{_REAL32}" for p, v in params]
+    elif fmt == "px4-shell":
+        lines = [f"# ddtune run {run_id}"] + [f"param set {p} {float32_text(v)}" for p, v in params]
+    else:
+        raise StoreQueryError(f"export format must be 'qgc' or 'px4-shell', got {fmt!r}")
+    return "\n".join(lines) + "\n"
+
+
+def parse_qgc(text: str) -> dict[str, float]:
+    """{NAME: value} from a QGroundControl ``.params`` text (comments skipped; five TAB-separated fields)."""
+    out: dict[str, float] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        fields = line.split("\t")
+        if len(fields) != 5:
+            raise ValueError(f"line {number}: expected 5 TAB-separated fields, got {len(fields)}: {line!r}")
+        out[fields[2]] = float(np.float32(fields[3]))
+    return out

@@ -1,0 +1,197 @@
+"""Analyst queries: gains over time, the gains to fly now, drift across retunes, fleet statistics."""
+
+from __future__ import annotations
+
+import difflib
+from datetime import UTC, datetime
+
+import pandas as pd
+import sqlalchemy as sa
+
+from .schema import aircraft, configuration, dataset, gain, log, tuning_run
+
+__all__ = ["StoreQueryError", "drift", "fleet_summary", "gains_over_time", "latest_recommended", "parse_since"]
+
+_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
+
+
+class StoreQueryError(ValueError):
+    """A query names something the store does not have; the message lists close matches."""
+
+
+def parse_since(since: str | datetime | None) -> datetime | None:
+    """A UTC datetime from ``YYYY-MM-DD`` or an ISO 8601 timestamp (naive means UTC)."""
+    if since is None or isinstance(since, datetime):
+        return since if since is None or since.tzinfo else since.replace(tzinfo=UTC)
+    try:
+        value = datetime.fromisoformat(str(since))
+    except ValueError:
+        raise StoreQueryError(
+            f"--since {since!r} is not a date: use YYYY-MM-DD or an ISO 8601 time such as 2026-03-01T12:00:00Z"
+        ) from None
+    return value if value.tzinfo else value.replace(tzinfo=UTC)
+
+
+def _base():
+    return sa.select(
+        log.c.start_utc.label("time"),
+        log.c.aircraft_id.label("aircraft"),
+        configuration.c.fingerprint.label("configuration"),
+        gain.c.loop,
+        gain.c.parameter,
+        gain.c.value,
+        tuning_run.c.id.label("run"),
+        tuning_run.c.status,
+    ).select_from(
+        gain.join(tuning_run, gain.c.run_id == tuning_run.c.id)
+        .join(dataset, tuning_run.c.dataset_id == dataset.c.id)
+        .join(log, dataset.c.log_id == log.c.id)
+        .outerjoin(configuration, log.c.configuration_id == configuration.c.id)
+    )
+
+
+def _resolve(conn: sa.Connection, column, name: str, what: str, label_column=None) -> list:
+    """Ids whose ``column`` (or ``label_column``) equals ``name``; else an error with close matches."""
+    ids = [r[0] for r in conn.execute(sa.select(column).where(column == name).distinct())]
+    if not ids and label_column is not None:
+        ids = [r[0] for r in conn.execute(sa.select(column).where(label_column == name).distinct())]
+    if ids:
+        return ids
+    known = [str(r[0]) for r in conn.execute(sa.select(column).distinct())]
+    if label_column is not None:
+        known += [str(r[0]) for r in conn.execute(sa.select(label_column).distinct()) if r[0]]
+    close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
+    hint = f"; close matches: {', '.join(close)}" if close else f"; the store has {len(set(known))} {what}s"
+    raise StoreQueryError(f"no {what} {name!r} in the store{hint}")
+
+
+def _frame(conn: sa.Connection, stmt) -> pd.DataFrame:
+    rows = conn.execute(stmt).mappings().all()
+    frame = pd.DataFrame(rows, columns=_COLUMNS)
+    if not frame.empty:
+        frame["time"] = pd.to_datetime(frame["time"], utc=True)
+    return frame
+
+
+def gains_over_time(
+    engine: sa.Engine,
+    aircraft: str | None = None,
+    configuration: str | None = None,
+    parameter: str | None = None,
+    since: str | datetime | None = None,
+    status: str | None = "recommended",
+) -> pd.DataFrame:
+    """Every stored gain, with the UTC start of the log its run tuned, oldest first.
+
+    ``aircraft`` is the stable id or the name; ``configuration`` the fingerprint; ``status`` None
+    for every run. Columns: time, aircraft, configuration, loop, parameter, value, run, status.
+    """
+    since_dt = parse_since(since)
+    stmt = _base()
+    with engine.connect() as conn:
+        if aircraft is not None:
+            ids = _resolve(conn, _aircraft_table().c.id, aircraft, "aircraft", _aircraft_table().c.name)
+            stmt = stmt.where(log.c.aircraft_id.in_(ids))
+        if configuration is not None:
+            _resolve(conn, _config_fp(), configuration, "configuration")
+            stmt = stmt.where(_config_fp() == configuration)
+        if parameter is not None:
+            _resolve(conn, gain.c.parameter, parameter, "parameter")
+            stmt = stmt.where(gain.c.parameter == parameter)
+        if since_dt is not None:
+            stmt = stmt.where(log.c.start_utc >= since_dt)
+        if status is not None:
+            stmt = stmt.where(tuning_run.c.status == status)
+        return _frame(conn, stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter))
+
+
+def _aircraft_table():
+    return aircraft  # the module-level table; the functions' ``aircraft`` argument shadows it
+
+
+def _config_fp():
+    return configuration.c.fingerprint
+
+
+def latest_recommended(
+    engine: sa.Engine, aircraft: str | None = None, configuration: str | None = None
+) -> pd.DataFrame:
+    """The gains to fly now: for each (loop, parameter), the value of the latest recommended run.
+
+    Latest means the run whose log started last (ties: the higher run id). Give an aircraft or a
+    configuration.
+    """
+    if (aircraft is None) == (configuration is None):
+        raise StoreQueryError("latest_recommended takes an aircraft or a configuration (one of them)")
+    frame = gains_over_time(engine, aircraft=aircraft, configuration=configuration)
+    if frame.empty:
+        return frame
+    latest = frame.sort_values(["time", "run"]).groupby(["aircraft", "loop", "parameter"], as_index=False).tail(1)
+    return latest.sort_values(["aircraft", "loop", "parameter"]).reset_index(drop=True)
+
+
+def drift(engine: sa.Engine, aircraft: str, parameter: str, window: str | None = None) -> pd.DataFrame:
+    """How one gain moved across retunes, with the configuration changes that coincide.
+
+    Columns: time, configuration, value, change (from the previous retune), config_changed, and
+    changed_attributes (the attribute names — payload, firmware, airframe… — that differ from the
+    previous retune's configuration). ``window`` limits to the last span (a pandas offset such as
+    ``"90D"``) before the latest retune.
+    """
+    frame = gains_over_time(engine, aircraft=aircraft, parameter=parameter)
+    if frame.empty:
+        return frame.assign(change=[], config_changed=[], changed_attributes=[])
+    with engine.connect() as conn:
+        attrs = {
+            r.fingerprint: dict(r.attributes or {})
+            for r in conn.execute(sa.select(configuration.c.fingerprint, configuration.c.attributes))
+        }
+    frame = frame.sort_values(["time", "run"]).reset_index(drop=True)
+    if window is not None:
+        try:
+            span = pd.Timedelta(window)
+        except ValueError:
+            raise StoreQueryError(f"window {window!r} is not a time span: use e.g. '90D' or '12h'") from None
+        frame = frame[frame["time"] >= frame["time"].max() - span].reset_index(drop=True)
+    frame["change"] = frame["value"].diff()
+    previous = frame["configuration"].shift(1)
+    frame["config_changed"] = (frame["configuration"] != previous) & previous.notna()
+    changed = []
+    for now, before in zip(frame["configuration"], previous, strict=True):
+        if pd.isna(before) or now == before:
+            changed.append("")
+            continue
+        a, b = attrs.get(now, {}), attrs.get(before, {})
+        changed.append(", ".join(sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))))
+    frame["changed_attributes"] = changed
+    return frame[["time", "configuration", "value", "change", "config_changed", "changed_attributes", "run"]]
+
+
+def fleet_summary(engine: sa.Engine, parameter: str) -> pd.DataFrame:
+    """Per configuration, the recommended values of one parameter: count, median, spread, outliers.
+
+    Spread is the interquartile range; outliers are values beyond 1.5 IQR of the quartiles
+    (Tukey's fences), listed with their runs.
+    """
+    frame = gains_over_time(engine, parameter=parameter)
+    rows = []
+    for config, group in frame.groupby("configuration", dropna=False):
+        v = group["value"]
+        q1, q3 = v.quantile(0.25), v.quantile(0.75)
+        iqr = q3 - q1
+        out = group[(v < q1 - 1.5 * iqr) | (v > q3 + 1.5 * iqr)]
+        rows.append(
+            {
+                "configuration": config,
+                "count": int(v.size),
+                "median": float(v.median()),
+                "iqr": float(iqr),
+                "min": float(v.min()),
+                "max": float(v.max()),
+                "outliers": len(out),
+                "outlier_runs": ",".join(str(r) for r in out["run"]),
+            }
+        )
+    return pd.DataFrame(
+        rows, columns=["configuration", "count", "median", "iqr", "min", "max", "outliers", "outlier_runs"]
+    )

@@ -1,0 +1,71 @@
+"""Read-only analyst SQL with DuckDB over the store's tables and the lake's Parquet channels."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import duckdb
+import pandas as pd
+import pyarrow as pa
+import sqlalchemy as sa
+
+from .schema import metadata
+
+__all__ = ["ReadOnlyError", "run_sql"]
+
+
+class ReadOnlyError(ValueError):
+    """The statement would change something, or is not a single query."""
+
+
+def run_sql(engine: sa.Engine, query: str, lake: str | os.PathLike | None = None) -> pd.DataFrame:
+    """Run one SELECT over the store's tables (by name) and the lake's channel groups (as views).
+
+    Read-only by construction, three ways: (1) DuckDB's own parser must find exactly one
+    statement and it must be a SELECT (so no INSERT, COPY, ATTACH, CREATE, SET, PRAGMA…); (2) the
+    store's tables are copied into the in-memory DuckDB as Arrow tables, so nothing a query does
+    can reach the store's database; (3) after the lake's views are made, external access is
+    switched off except for the lake folder and the configuration is locked, so no file outside
+    the lake can be read and settings cannot be changed back.
+
+    Each lake group ``<lake>/channels/<group>/**/*.parquet`` becomes a view named ``<group>``
+    with its Hive partitions (``aircraft_id``, ``log_id``) as columns.
+    """
+    statements = duckdb.extract_statements(query)
+    if len(statements) != 1:
+        raise ReadOnlyError(f"give exactly one SQL statement; got {len(statements)}")
+    if statements[0].type != duckdb.StatementType.SELECT:
+        raise ReadOnlyError(
+            f"only SELECT queries run here (got {statements[0].type.name}): the store and the lake are read-only"
+        )
+    con = duckdb.connect(":memory:")
+    try:
+        with engine.connect() as conn:
+            for table in metadata.sorted_tables:
+                rows = conn.execute(sa.select(table)).mappings().all()
+                frame = pd.DataFrame(rows, columns=[c.name for c in table.columns])
+                for column in table.columns:  # JSON columns reach DuckDB as text (json_extract works on it)
+                    if isinstance(column.type, sa.JSON):
+                        frame[column.name] = frame[column.name].map(lambda v: None if v is None else json.dumps(v))
+                con.register(table.name, pa.Table.from_pandas(frame, preserve_index=False))
+        allowed = []
+        if lake is not None:
+            channels = Path(lake) / "channels"
+            if channels.is_dir():
+                for group in sorted(p for p in channels.iterdir() if p.is_dir()):
+                    if any(group.rglob("*.parquet")):
+                        pattern = str(group / "**" / "*.parquet").replace("'", "''")
+                        view = group.name.replace('"', '""')
+                        con.execute(
+                            f"CREATE VIEW \"{view}\" AS SELECT * FROM "
+                            f"read_parquet('{pattern}', hive_partitioning = true)"
+                        )
+                allowed.append(str(Path(lake).resolve()))
+        con.execute(f"SET allowed_directories = {allowed!r}")
+        con.execute("SET enable_external_access = false")
+        con.execute("SET lock_configuration = true")
+        return con.execute(query).df()
+    finally:
+        con.close()

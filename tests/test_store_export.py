@@ -1,0 +1,68 @@
+"""QGroundControl and PX4-shell export of a run's changed gains; float32 round trip."""
+
+from datetime import UTC, datetime
+
+import numpy as np
+import pytest
+
+from store import open_engine
+from store.export import export_run, float32_text, parse_qgc
+from store.queries import StoreQueryError
+from store.writes import GainRecord, LogRecord, RunRecord, record_log, record_run
+
+GAINS = (
+    GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.0914300012345, 0.15),
+    GainRecord("pitch-rate", "MC_PITCHRATE_I", 0.2067, 0.2067),  # unchanged: not exported
+    GainRecord("pitch-rate", "MC_PITCHRATE_D", 0.0016, 0.003),
+    GainRecord("pitch-attitude", "MC_PITCH_P", 12.11, None),  # not in the log: exported
+)
+
+
+@pytest.fixture
+def run(store_url):
+    engine = open_engine(store_url)
+    record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC)))
+    run_id = record_run(
+        engine,
+        RunRecord(
+            "a" * 64, "pitch-attitude", "open-loop", (0, 60), 0.004, "vrft", {}, "0.1.0", "recommended", gains=GAINS
+        ),
+    )
+    yield engine, run_id
+    engine.dispose()
+
+
+def test_qgc_file_round_trips_through_float32(run):
+    engine, run_id = run
+    text = export_run(engine, run_id, "qgc", vehicle_id=3)
+    lines = [line for line in text.splitlines() if not line.startswith("#")]
+    assert all(len(line.split("\t")) == 5 and line.startswith("3\t1\t") and line.endswith("\t9") for line in lines)
+    params = parse_qgc(text)
+    assert set(params) == {"MC_PITCHRATE_P", "MC_PITCHRATE_D", "MC_PITCH_P"}
+    for g in GAINS:
+        if g.parameter in params:
+            assert np.float32(params[g.parameter]) == np.float32(g.value)
+
+
+def test_px4_shell_lines(run):
+    engine, run_id = run
+    lines = export_run(engine, run_id, "px4-shell").splitlines()[1:]
+    assert lines == [
+        "param set MC_PITCHRATE_D 0.0016",
+        "param set MC_PITCHRATE_P 0.09143",
+        "param set MC_PITCH_P 12.11",
+    ]
+
+
+def test_float32_text_is_the_shortest_round_trip():
+    assert float32_text(0.1) == "0.1"
+    for value in (0.0914300012345, 1e-7, 123456.789, 0.003):
+        assert np.float32(float32_text(value)) == np.float32(value)
+
+
+def test_errors(run):
+    engine, _ = run
+    with pytest.raises(StoreQueryError, match="no tuning run 999"):
+        export_run(engine, 999)
+    with pytest.raises(ValueError, match="line 1: expected 5 TAB-separated fields"):
+        parse_qgc("1 1 MC_X 0.1 9")

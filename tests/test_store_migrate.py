@@ -1,0 +1,46 @@
+"""Store schema migrations on SQLite and PostgreSQL: upgrade from empty, round trip, refusing newer schemas."""
+
+import pytest
+import sqlalchemy as sa
+
+from store import StoreSchemaError, migrate, open_engine
+from store.schema import metadata
+
+
+def test_upgrade_from_empty_creates_every_table(store_url):
+    engine = sa.create_engine(store_url)
+    assert migrate.current(engine) is None
+    migrate.upgrade(engine)
+    assert migrate.current(engine) == migrate.head() == "0001"
+    names = set(sa.inspect(engine).get_table_names())
+    assert {t.name for t in metadata.sorted_tables} <= names
+    engine.dispose()
+
+
+def test_first_migration_round_trip(store_url):
+    engine = sa.create_engine(store_url)
+    migrate.upgrade(engine)
+    migrate.downgrade(engine, "base")
+    assert migrate.current(engine) is None
+    assert not {t.name for t in metadata.sorted_tables} & set(sa.inspect(engine).get_table_names())
+    migrate.upgrade(engine)
+    assert migrate.current(engine) == "0001"
+    engine.dispose()
+
+
+def test_the_migration_matches_the_schema_module(store_url):
+    """The frozen first migration and store/schema.py describe the same columns."""
+    engine = open_engine(store_url)
+    inspector = sa.inspect(engine)
+    for table in metadata.sorted_tables:
+        assert {c["name"] for c in inspector.get_columns(table.name)} == {c.name for c in table.columns}
+    engine.dispose()
+
+
+def test_refuses_a_newer_schema(store_url):
+    engine = open_engine(store_url)
+    with engine.begin() as conn:
+        conn.execute(sa.text("UPDATE alembic_version SET version_num = '9999'"))
+    with pytest.raises(StoreSchemaError, match="revision 9999, newer than this ddtune knows"):
+        open_engine(store_url)
+    engine.dispose()

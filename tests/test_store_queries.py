@@ -1,0 +1,116 @@
+"""Queries on a store filled with a known history: exact rows; errors that list close matches."""
+
+from datetime import UTC, datetime
+
+import numpy as np
+import pytest
+
+from store import open_engine
+from store.queries import StoreQueryError, drift, fleet_summary, gains_over_time, latest_recommended
+from store.writes import ConfigurationRecord, GainRecord, LogRecord, RunRecord, record_log, record_run
+
+NONE_14 = {"payload": "none", "firmware": "v1.14"}
+CAM_14 = {"payload": "camera", "firmware": "v1.14"}
+CAM_15 = {"payload": "camera", "firmware": "v1.15"}
+
+
+def _day(month, day):
+    return datetime(2026, month, day, tzinfo=UTC)
+
+
+# (log sha, aircraft, name, start, configuration, attributes, run status, MC_PITCHRATE_P, MC_PITCH_P)
+# fmt: off
+HISTORY = [
+    ("a1", "AC-1", "Alpha", _day(1, 5), "c1", NONE_14, "recommended", 0.090, 6.0),
+    ("a2", "AC-1", "Alpha", _day(2, 5), "c1", NONE_14, "rejected", 0.200, 9.0),
+    ("a3", "AC-1", "Alpha", _day(3, 5), "c2", CAM_14, "recommended", 0.110, 6.5),
+    ("a4", "AC-1", "Alpha", _day(4, 5), "c3", CAM_15, "recommended", 0.115, 6.6),
+    ("b1", "AC-2", "Bravo", _day(1, 10), "c1b", NONE_14, "recommended", 0.095, 6.1),
+    ("b3", "AC-2", "Bravo", _day(1, 20), "c1b", NONE_14, "recommended", 0.097, 6.1),
+    ("b4", "AC-2", "Bravo", _day(2, 20), "c1b", NONE_14, "recommended", 0.096, 6.1),
+    ("b2", "AC-2", "Bravo", _day(3, 10), "c1b", NONE_14, "recommended", 0.098, 6.2),
+    ("c1", "AC-3", "Charlie", _day(2, 1), "c1b", NONE_14, "recommended", 0.500, 6.0),
+]
+# fmt: on
+
+
+@pytest.fixture
+def history(store_url):
+    engine = open_engine(store_url)
+    for sha, ac, name, start, cfg, attrs, status, rate_p, att_p in HISTORY:
+        sha = sha.ljust(64, "0")
+        record_log(engine, LogRecord(sha, ac, start, "time_ref_utc", name, ConfigurationRecord(cfg, attrs, start)))
+        record_run(
+            engine,
+            RunRecord(
+                sha,
+                "pitch-attitude",
+                "open-loop",
+                (5.0, 65.0),
+                0.004,
+                "vrft",
+                {"wn": 56},
+                "0.1.0",
+                status,
+                gains=(
+                    GainRecord("pitch-rate", "MC_PITCHRATE_P", rate_p, 0.15),
+                    GainRecord("pitch-attitude", "MC_PITCH_P", att_p, 6.5),
+                ),
+            ),
+        )
+    yield engine
+    engine.dispose()
+
+
+def test_gains_over_time_exact_rows(history):
+    frame = gains_over_time(history, aircraft="AC-1", parameter="MC_PITCHRATE_P")
+    assert frame["value"].tolist() == [0.090, 0.110, 0.115]  # the rejected run is not offered
+    assert frame["configuration"].tolist() == ["c1", "c2", "c3"]
+    assert [t.month for t in frame["time"]] == [1, 3, 4]
+    everything = gains_over_time(history, aircraft="Alpha", parameter="MC_PITCHRATE_P", status=None)
+    assert everything["value"].tolist() == [0.090, 0.200, 0.110, 0.115]
+    since = gains_over_time(history, parameter="MC_PITCH_P", since="2026-03-01")
+    assert sorted(since["value"].tolist()) == [6.2, 6.5, 6.6]
+    by_config = gains_over_time(history, configuration="c1b")
+    assert len(by_config) == 10 and set(by_config["aircraft"]) == {"AC-2", "AC-3"}
+
+
+def test_latest_recommended(history):
+    latest = latest_recommended(history, aircraft="AC-1")
+    assert dict(zip(latest["parameter"], latest["value"], strict=True)) == {"MC_PITCH_P": 6.6, "MC_PITCHRATE_P": 0.115}
+    assert latest["run"].nunique() == 1
+    with pytest.raises(StoreQueryError, match="an aircraft or a configuration"):
+        latest_recommended(history)
+
+
+def test_drift_reports_the_configuration_changes(history):
+    d = drift(history, "AC-1", "MC_PITCHRATE_P")
+    assert d["value"].tolist() == [0.090, 0.110, 0.115]
+    np.testing.assert_allclose(d["change"].tolist()[1:], [0.020, 0.005])
+    assert d["config_changed"].tolist() == [False, True, True]
+    assert d["changed_attributes"].tolist() == ["", "payload", "firmware"]
+    recent = drift(history, "AC-1", "MC_PITCHRATE_P", window="40D")
+    assert recent["value"].tolist() == [0.110, 0.115]
+
+
+def test_fleet_summary(history):
+    summary = fleet_summary(history, "MC_PITCHRATE_P").set_index("configuration")
+    assert summary.loc["c1b", "count"] == 5
+    assert summary.loc["c1b", "median"] == pytest.approx(0.097)
+    assert summary.loc["c1b", "iqr"] == pytest.approx(0.002)
+    assert summary.loc["c1b", "outliers"] == 1  # Charlie's 0.5 against Bravo's 0.095–0.098
+    assert summary.loc["c1", "count"] == 1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"aircraft": "Alpah"}, "no aircraft 'Alpah' in the store; close matches: Alpha"),
+        ({"parameter": "MC_PITCHRATE_Q"}, "close matches: MC_PITCHRATE_P"),
+        ({"configuration": "c9"}, "no configuration 'c9'"),
+        ({"since": "2026-13-01"}, "is not a date: use YYYY-MM-DD"),
+    ],
+)
+def test_bad_names_list_close_matches(history, kwargs, message):
+    with pytest.raises(StoreQueryError, match=message):
+        gains_over_time(history, **kwargs)

@@ -1,0 +1,76 @@
+"""Analyst SQL: store tables and lake channels in one DuckDB query, and nothing can be written."""
+
+from datetime import UTC, datetime
+
+import pandas as pd
+import pytest
+
+from store import open_engine
+from store.sql import ReadOnlyError, run_sql
+from store.writes import GainRecord, LogRecord, RunRecord, record_log, record_run
+
+
+@pytest.fixture
+def filled(store_url, tmp_path):
+    engine = open_engine(store_url)
+    record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC), lake_path="logs/L1"))
+    record_run(
+        engine,
+        RunRecord(
+            "a" * 64,
+            "pitch-attitude",
+            "open-loop",
+            (0, 60),
+            0.004,
+            "vrft",
+            {"wn": 56},
+            "0.1.0",
+            "recommended",
+            gains=(GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09),),
+        ),
+    )
+    lake = tmp_path / "lake"
+    part = lake / "channels" / "angular_velocity" / "aircraft_id=AC-1" / "log_id=L1"
+    part.mkdir(parents=True)
+    pd.DataFrame({"t": [0.0, 0.004, 0.008], "q": [0.1, 0.2, 0.3]}).to_parquet(part / "part-0.parquet")
+    yield engine, lake
+    engine.dispose()
+
+
+def test_store_tables_and_lake_views_in_one_query(filled):
+    engine, lake = filled
+    frame = run_sql(engine, "SELECT g.parameter, g.value, r.status FROM gain g JOIN tuning_run r ON g.run_id = r.id")
+    assert frame.to_dict("records") == [{"parameter": "MC_PITCHRATE_P", "value": 0.09, "status": "recommended"}]
+    lake_rows = run_sql(engine, "SELECT aircraft_id, log_id, max(q) AS qmax FROM angular_velocity GROUP BY 1, 2", lake)
+    assert lake_rows.to_dict("records") == [{"aircraft_id": "AC-1", "log_id": "L1", "qmax": 0.3}]
+    joined = run_sql(
+        engine, "SELECT count(*) AS n FROM angular_velocity v JOIN log l ON l.lake_path = 'logs/' || v.log_id", lake
+    )
+    assert int(joined["n"].iloc[0]) == 3
+    spec = run_sql(engine, "SELECT json_extract(spec, '$.wn') AS wn FROM tuning_run")
+    assert float(spec["wn"].iloc[0]) == 56.0
+
+
+@pytest.mark.parametrize(
+    ("query", "message"),
+    [
+        ("DELETE FROM gain", "only SELECT"),
+        ("INSERT INTO gain VALUES (1)", "only SELECT"),
+        ("COPY gain TO 'out.csv'", "only SELECT"),
+        ("ATTACH 'other.db'", "only SELECT"),
+        ("SET enable_external_access = true", "only SELECT"),
+        ("SELECT 1; DROP TABLE gain", "exactly one SQL statement"),
+    ],
+)
+def test_writes_are_refused(filled, query, message):
+    engine, lake = filled
+    with pytest.raises(ReadOnlyError, match=message):
+        run_sql(engine, query, lake)
+
+
+def test_files_outside_the_lake_cannot_be_read(filled, tmp_path):
+    engine, lake = filled
+    outside = tmp_path / "secret.csv"
+    outside.write_text("a\n1\n")
+    with pytest.raises(Exception, match=r"disabled by configuration|Permission"):
+        run_sql(engine, f"SELECT * FROM read_csv('{outside}')", lake)

@@ -1,0 +1,145 @@
+"""Store writes: idempotent on natural keys, one transaction, and safe under concurrent processes."""
+
+import json
+import subprocess
+import sys
+from datetime import UTC, datetime
+
+import pytest
+import sqlalchemy as sa
+
+from store import open_engine
+from store.schema import tables
+from store.writes import (
+    ConfigurationRecord,
+    GainRecord,
+    LogRecord,
+    RunRecord,
+    record_log,
+    record_quarantine,
+    record_run,
+)
+
+T0 = datetime(2026, 3, 1, tzinfo=UTC)
+
+
+def _count(engine, name):
+    with engine.connect() as conn:
+        return conn.execute(sa.select(sa.func.count()).select_from(tables[name])).scalar_one()
+
+
+def _log(sha, aircraft="AC1", fingerprint="cfg-a"):
+    return LogRecord(
+        sha,
+        aircraft,
+        T0,
+        "time_ref_utc",
+        aircraft_name=f"name-{aircraft}",
+        configuration=ConfigurationRecord(fingerprint, {"mass_kg": 1.2}, T0),
+        px4_version="v1.14.0",
+    )
+
+
+def _run(sha, spec, status="recommended"):
+    gains = (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15), GainRecord("pitch-rate", "MC_PITCHRATE_I", 0.2))
+    return RunRecord(
+        sha,
+        "pitch-attitude",
+        "open-loop",
+        (5.0, 65.0),
+        0.004,
+        "vrft",
+        spec,
+        "0.1.0",
+        status,
+        gains=gains,
+        metrics={"J_MR": 0.0076},
+    )
+
+
+def test_idempotent_on_natural_keys(store_url):
+    engine = open_engine(store_url)
+    a = record_log(engine, _log("a" * 64))
+    assert record_log(engine, _log("a" * 64)) == a
+    r1 = record_run(engine, _run("a" * 64, {"wn": 56}))
+    assert record_run(engine, _run("a" * 64, {"wn": 56})) == r1  # same dataset, spec and code: the same run
+    r2 = record_run(engine, _run("a" * 64, {"wn": 60}))
+    assert r2 != r1
+    assert [
+        _count(engine, n) for n in ("aircraft", "configuration", "log", "dataset", "tuning_run", "gain", "metric")
+    ] == [1, 1, 1, 1, 2, 4, 2]
+    record_quarantine(engine, "/logs/bad.ulg", "b" * 64, "not a ULog file")
+    record_quarantine(engine, "/logs/bad.ulg", "b" * 64, "not a ULog file")
+    assert _count(engine, "quarantine") == 1
+    engine.dispose()
+
+
+def test_a_failed_write_leaves_nothing_behind(store_url):
+    engine = open_engine(store_url)
+    with pytest.raises(LookupError, match="ingest it first"):
+        record_run(engine, _run("c" * 64, {"wn": 56}))
+    with pytest.raises(ValueError, match="status must be one of"):
+        record_run(engine, _run("a" * 64, {"wn": 56}, status="great"))
+    assert _count(engine, "dataset") == 0 and _count(engine, "tuning_run") == 0
+    engine.dispose()
+
+
+def test_configuration_valid_from_is_the_earliest_log(store_url):
+    engine = open_engine(store_url)
+    later = LogRecord(
+        "d" * 64, "AC1", T0, configuration=ConfigurationRecord("cfg-a", {}, datetime(2026, 5, 1, tzinfo=UTC))
+    )
+    earlier = LogRecord(
+        "e" * 64, "AC1", T0, configuration=ConfigurationRecord("cfg-a", {}, datetime(2026, 1, 1, tzinfo=UTC))
+    )
+    record_log(engine, later)
+    record_log(engine, earlier)
+    with engine.connect() as conn:
+        valid_from = conn.execute(sa.select(tables["configuration"].c.valid_from)).scalar_one()
+    assert valid_from.replace(tzinfo=UTC) == datetime(2026, 1, 1, tzinfo=UTC)
+    engine.dispose()
+
+
+_WORKER = """
+import json, sys
+from datetime import UTC, datetime
+from store import open_engine
+from store.writes import ConfigurationRecord, GainRecord, LogRecord, RunRecord, record_log, record_run
+url, me = sys.argv[1], int(sys.argv[2])
+engine = open_engine(url)
+t0 = datetime(2026, 3, 1, tzinfo=UTC)
+shared = "f" * 64
+for sha in (shared, f"{me:064d}"):
+    record_log(engine, LogRecord(sha, "AC1", t0, configuration=ConfigurationRecord("cfg", {"mass_kg": 1}, t0)))
+gains = tuple(GainRecord("pitch-rate", f"P{k}", 0.1 * k) for k in range(10))
+for k in range(5):  # the same five runs in every process, then five of its own
+    record_run(engine, RunRecord(shared, "pitch-attitude", "open-loop", (0.0, 60.0), 0.004, "vrft", {"k": k},
+                                 "0.1.0", "recommended", gains=gains))
+    record_run(engine, RunRecord(f"{me:064d}", "pitch-attitude", "open-loop", (0.0, 60.0), 0.004, "vrft",
+                                 {"k": k}, "0.1.0", "recommended", gains=gains))
+print(json.dumps({"ok": me}))
+"""
+
+
+def test_concurrent_processes_neither_lose_nor_duplicate(store_url):
+    engine = open_engine(store_url)  # created once, before the writers start
+    n = 4
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _WORKER, store_url, str(i + 1)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(n)
+    ]
+    outputs = [p.communicate(timeout=300) for p in procs]
+    for p, (out, err) in zip(procs, outputs, strict=True):
+        assert p.returncode == 0, err
+        assert json.loads(out)["ok"] > 0
+    assert _count(engine, "log") == 1 + n
+    assert _count(engine, "dataset") == 1 + n
+    assert _count(engine, "tuning_run") == 5 * (1 + n)
+    assert _count(engine, "gain") == 10 * 5 * (1 + n)
+    assert _count(engine, "aircraft") == 1 and _count(engine, "configuration") == 1
+    engine.dispose()
