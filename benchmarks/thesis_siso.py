@@ -169,8 +169,10 @@ def _bandwidth(u, q, model) -> None:
         res = unfalsify.tune(u, q, reference.second_order(wn, 0.6, TS, delay=5, zero=100.0), Q)
         stable = validate.is_stable(validate.closed_loop(P, PID, res.theta))
         steps = ", ".join(f"δ={d:g}: {norm:.3f}" for d, _, norm in res.trace)
-        print(f"unfalsification at ω_n = {wn:.0f} rad/s: gains {np.round(res.theta, 5).tolist()}, stable on the true "
-              f"plant: {'yes' if stable else 'NO'}; ‖QΔ_Q‖∞ by δ: {steps}")
+        print(
+            f"unfalsification at ω_n = {wn:.0f} rad/s: gains {np.round(res.theta, 5).tolist()}, stable on the true "
+            f"plant: {'yes' if stable else 'NO'}; ‖QΔ_Q‖∞ by δ: {steps}"
+        )
 
 
 if __name__ == "__main__":

@@ -174,24 +174,19 @@ def fleet_summary(engine: sa.Engine, parameter: str) -> pd.DataFrame:
     (Tukey's fences), listed with their runs.
     """
     frame = gains_over_time(engine, parameter=parameter)
-    rows = []
-    for config, group in frame.groupby("configuration", dropna=False):
-        v = group["value"]
-        q1, q3 = v.quantile(0.25), v.quantile(0.75)
-        iqr = q3 - q1
-        out = group[(v < q1 - 1.5 * iqr) | (v > q3 + 1.5 * iqr)]
-        rows.append(
-            {
-                "configuration": config,
-                "count": int(v.size),
-                "median": float(v.median()),
-                "iqr": float(iqr),
-                "min": float(v.min()),
-                "max": float(v.max()),
-                "outliers": len(out),
-                "outlier_runs": ",".join(str(r) for r in out["run"]),
-            }
-        )
-    return pd.DataFrame(
-        rows, columns=["configuration", "count", "median", "iqr", "min", "max", "outliers", "outlier_runs"]
-    )
+    columns = ["configuration", "count", "median", "iqr", "min", "max", "outliers", "outlier_runs"]
+    if frame.empty:
+        return pd.DataFrame(columns=columns)
+    frame["configuration"] = frame["configuration"].fillna("(none)")
+    grouped = frame.groupby("configuration")["value"]
+    quartiles = grouped.quantile([0.25, 0.75]).unstack()  # one vectorised pass, not a lambda per group
+    summary = grouped.agg(["size", "median", "min", "max"]).rename(columns={"size": "count"})
+    summary["iqr"] = quartiles[0.75] - quartiles[0.25]
+    q1 = frame["configuration"].map(quartiles[0.25])
+    q3 = frame["configuration"].map(quartiles[0.75])
+    iqr = q3 - q1
+    frame["outlier"] = (frame["value"] < q1 - 1.5 * iqr) | (frame["value"] > q3 + 1.5 * iqr)
+    outliers = frame[frame["outlier"]].groupby("configuration")["run"]
+    summary["outliers"] = outliers.size().reindex(summary.index, fill_value=0)
+    summary["outlier_runs"] = outliers.agg(lambda r: ",".join(str(x) for x in r)).reindex(summary.index, fill_value="")
+    return summary.reset_index()[columns]

@@ -59,7 +59,7 @@ def run_sql(engine: sa.Engine, query: str, lake: str | os.PathLike | None = None
                         pattern = str(group / "**" / "*.parquet").replace("'", "''")
                         view = group.name.replace('"', '""')
                         con.execute(
-                            f"CREATE VIEW \"{view}\" AS SELECT * FROM "
+                            f'CREATE VIEW "{view}" AS SELECT * FROM '
                             f"read_parquet('{pattern}', hive_partitioning = true)"
                         )
                 allowed.append(str(Path(lake).resolve()))

@@ -20,8 +20,10 @@ __all__ = [
     "LogRecord",
     "RunRecord",
     "record_log",
+    "record_logs",
     "record_quarantine",
     "record_run",
+    "record_runs",
     "spec_hash",
 ]
 
@@ -218,6 +220,168 @@ def record_run(engine: sa.Engine, run: RunRecord) -> int:
             return run_id
 
     return retrying(work)
+
+
+def _insert_many(conn: sa.Connection, table: sa.Table, rows: list[dict], keys: list[str]) -> None:
+    if not rows:
+        return
+    dialect = conn.dialect.name
+    module = postgresql if dialect == "postgresql" else sqlite
+    conn.execute(module.insert(table).on_conflict_do_nothing(index_elements=keys), rows)
+
+
+def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) -> None:
+    """Bulk :func:`record_log`: one transaction per ``batch`` logs, same idempotency (for backfills)."""
+    for start in range(0, len(records), batch):
+        chunk = records[start : start + batch]
+
+        def work(chunk=chunk) -> None:
+            with engine.begin() as conn:
+                now = _now()
+                _insert_many(
+                    conn,
+                    aircraft,
+                    [
+                        {"id": r.aircraft_id, "name": r.aircraft_name, "created_at": now}
+                        for r in {r.aircraft_id: r for r in chunk}.values()
+                    ],
+                    ["id"],
+                )
+                configs = {
+                    (r.aircraft_id, r.configuration.fingerprint): r.configuration
+                    for r in chunk
+                    if r.configuration is not None
+                }
+                _insert_many(
+                    conn,
+                    configuration,
+                    [
+                        {
+                            "aircraft_id": a,
+                            "fingerprint": f,
+                            "attributes": dict(c.attributes),
+                            "valid_from": c.valid_from,
+                        }
+                        for (a, f), c in configs.items()
+                    ],
+                    ["aircraft_id", "fingerprint"],
+                )
+                ids = {}
+                if configs:
+                    aircraft_ids = sorted({a for a, _ in configs})
+                    for cid, a, f in conn.execute(
+                        sa.select(configuration.c.id, configuration.c.aircraft_id, configuration.c.fingerprint).where(
+                            configuration.c.aircraft_id.in_(aircraft_ids)
+                        )
+                    ):
+                        ids[(a, f)] = cid
+                _insert_many(
+                    conn,
+                    log,
+                    [
+                        {
+                            "sha256": r.sha256,
+                            "lake_path": r.lake_path,
+                            "aircraft_id": r.aircraft_id,
+                            "configuration_id": ids.get((r.aircraft_id, r.configuration.fingerprint))
+                            if r.configuration
+                            else None,
+                            "px4_version": r.px4_version,
+                            "vehicle": r.vehicle,
+                            "start_utc": r.start_utc,
+                            "start_utc_source": r.start_utc_source,
+                            "quality": dict(r.quality),
+                            "ingested_at": now,
+                        }
+                        for r in chunk
+                    ],
+                    ["sha256"],
+                )
+
+        retrying(work)
+
+
+def record_runs(engine: sa.Engine, runs: list[RunRecord], batch: int = 1000) -> None:
+    """Bulk :func:`record_run`: one transaction per ``batch`` runs, same idempotency (for backfills)."""
+    for run in runs:
+        if run.status not in RUN_STATUSES:
+            raise ValueError(f"status must be one of {', '.join(RUN_STATUSES)}; got {run.status!r}")
+    for start in range(0, len(runs), batch):
+        chunk = runs[start : start + batch]
+
+        def work(chunk=chunk) -> None:
+            with engine.begin() as conn:
+                shas = sorted({r.log_sha256 for r in chunk})
+                log_ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(shas))).all())
+                missing = [s for s in shas if s not in log_ids]
+                if missing:
+                    raise LookupError(f"no log with sha256 {missing[0]} in the store: ingest it first")
+
+                def dkey(r: RunRecord) -> tuple:
+                    return (
+                        log_ids[r.log_sha256],
+                        r.loop,
+                        r.kind,
+                        float(r.window[0]),
+                        float(r.window[1]),
+                        float(r.sample_time),
+                    )
+
+                names = ["log_id", "loop", "kind", "window_start", "window_end", "sample_time"]
+                _insert_many(conn, dataset, [dict(zip(names, k, strict=True)) for k in {dkey(r) for r in chunk}], names)
+                dataset_ids = {
+                    tuple(row[1:]): row[0]
+                    for row in conn.execute(
+                        sa.select(dataset.c.id, *(dataset.c[n] for n in names)).where(
+                            dataset.c.log_id.in_(sorted(set(log_ids.values())))
+                        )
+                    )
+                }
+                now = _now()
+                rows, keys = [], []
+                for r in chunk:
+                    key = (dataset_ids[dkey(r)], spec_hash(r.spec), r.code_version)
+                    keys.append(key)
+                    rows.append(
+                        {
+                            "dataset_id": key[0],
+                            "spec_hash": key[1],
+                            "code_version": key[2],
+                            "method": r.method,
+                            "spec": dict(r.spec),
+                            "status": r.status,
+                            "reason": r.reason,
+                            "started_at": r.started_at or now,
+                            "finished_at": r.finished_at or now,
+                        }
+                    )
+                _insert_many(conn, tuning_run, rows, ["dataset_id", "spec_hash", "code_version"])
+                run_ids = {
+                    (d, h, v): i
+                    for i, d, h, v in conn.execute(
+                        sa.select(
+                            tuning_run.c.id, tuning_run.c.dataset_id, tuning_run.c.spec_hash, tuning_run.c.code_version
+                        ).where(tuning_run.c.dataset_id.in_(sorted({k[0] for k in keys})))
+                    )
+                }
+                gains_rows, metric_rows = [], []
+                for r, key in zip(chunk, keys, strict=True):
+                    rid = run_ids[key]
+                    gains_rows += [
+                        {
+                            "run_id": rid,
+                            "loop": g.loop,
+                            "parameter": g.parameter,
+                            "value": float(g.value),
+                            "log_value": g.log_value,
+                        }
+                        for g in r.gains
+                    ]
+                    metric_rows += [{"run_id": rid, "name": n, "value": float(v)} for n, v in r.metrics.items()]
+                _insert_many(conn, gain, gains_rows, ["run_id", "loop", "parameter"])
+                _insert_many(conn, metric, metric_rows, ["run_id", "name"])
+
+        retrying(work)
 
 
 def record_quarantine(engine: sa.Engine, path: str, sha256: str, error: str) -> None:

@@ -143,3 +143,21 @@ def test_concurrent_processes_neither_lose_nor_duplicate(store_url):
     assert _count(engine, "gain") == 10 * 5 * (1 + n)
     assert _count(engine, "aircraft") == 1 and _count(engine, "configuration") == 1
     engine.dispose()
+
+
+def test_bulk_writes_match_single_writes_and_are_idempotent(store_url):
+    from store.writes import record_logs, record_runs
+
+    engine = open_engine(store_url)
+    logs = [_log(f"{i:064d}", aircraft=f"AC{i % 3}", fingerprint=f"cfg-{i % 2}") for i in range(10)]
+    runs = [_run(f"{i:064d}", {"wn": w}) for i in range(10) for w in (50, 56)]
+    for _ in range(2):  # the second pass writes nothing
+        record_logs(engine, logs, batch=4)
+        record_runs(engine, runs, batch=7)
+    names = ("aircraft", "configuration", "log", "dataset", "tuning_run", "gain", "metric")
+    assert [_count(engine, n) for n in names] == [3, 6, 10, 10, 20, 40, 20]
+    record_run(engine, _run(f"{3:064d}", {"wn": 56}))  # the single path agrees: nothing new
+    assert _count(engine, "tuning_run") == 20
+    with pytest.raises(LookupError, match="ingest it first"):
+        record_runs(engine, [_run("9" * 64, {"wn": 1})])
+    engine.dispose()
