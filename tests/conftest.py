@@ -63,3 +63,22 @@ def store_url(request, tmp_path):
     with admin.begin() as conn:
         conn.execute(sa.text(f'DROP SCHEMA "{schema}" CASCADE'))
     admin.dispose()
+
+
+def run_record(sha, gains=(), spec=None, status="recommended", metrics=None):
+    """A pitch-attitude VRFT run on the open-loop window 5–65 s at 250 Hz: the store tests' usual run."""
+    from store.writes import RunRecord
+
+    return RunRecord(
+        sha,
+        "pitch-attitude",
+        "open-loop",
+        (5.0, 65.0),
+        0.004,
+        "vrft",
+        {} if spec is None else spec,
+        "0.1.0",
+        status,
+        gains=tuple(gains),
+        metrics=metrics or {},
+    )

@@ -50,29 +50,17 @@ def _ddtune(*args, env_home):
 def test_store_commands_end_to_end(tmp_path):
     from datetime import UTC, datetime
 
+    from conftest import run_record
+
     from store import open_engine
     from store.export import parse_qgc
-    from store.writes import GainRecord, LogRecord, RunRecord, record_log, record_run
+    from store.writes import GainRecord, LogRecord, record_log, record_run
 
     up = _ddtune("store", "upgrade", "--json", env_home=tmp_path)
     assert up.returncode == 0 and json.loads(up.stdout)["after"] == "0001"
     engine = open_engine(home=tmp_path)
     record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC), aircraft_name="Alpha"))
-    run = record_run(
-        engine,
-        RunRecord(
-            "a" * 64,
-            "pitch-attitude",
-            "open-loop",
-            (0, 60),
-            0.004,
-            "vrft",
-            {},
-            "0.1.0",
-            "recommended",
-            gains=(GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15),),
-        ),
-    )
+    run = record_run(engine, run_record("a" * 64, (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15),)))
     engine.dispose()
     gains = _ddtune("gains", "--aircraft", "Alpha", "--json", env_home=tmp_path)
     assert gains.returncode == 0 and json.loads(gains.stdout)[0]["value"] == 0.09

@@ -4,11 +4,12 @@ from datetime import UTC, datetime
 
 import numpy as np
 import pytest
+from conftest import run_record
 
 from store import open_engine
 from store.export import export_run, float32_text, parse_qgc
 from store.queries import StoreQueryError
-from store.writes import GainRecord, LogRecord, RunRecord, record_log, record_run
+from store.writes import GainRecord, LogRecord, record_log, record_run
 
 GAINS = (
     GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.0914300012345, 0.15),
@@ -22,12 +23,7 @@ GAINS = (
 def run(store_url):
     engine = open_engine(store_url)
     record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC)))
-    run_id = record_run(
-        engine,
-        RunRecord(
-            "a" * 64, "pitch-attitude", "open-loop", (0, 60), 0.004, "vrft", {}, "0.1.0", "recommended", gains=GAINS
-        ),
-    )
+    run_id = record_run(engine, run_record("a" * 64, GAINS))
     yield engine, run_id
     engine.dispose()
 

@@ -4,10 +4,11 @@ from datetime import UTC, datetime
 
 import numpy as np
 import pytest
+from conftest import run_record
 
 from store import open_engine
 from store.queries import StoreQueryError, drift, fleet_summary, gains_over_time, latest_recommended
-from store.writes import ConfigurationRecord, GainRecord, LogRecord, RunRecord, record_log, record_run
+from store.writes import ConfigurationRecord, GainRecord, LogRecord, record_log, record_run
 
 NONE_14 = {"payload": "none", "firmware": "v1.14"}
 CAM_14 = {"payload": "camera", "firmware": "v1.14"}
@@ -40,24 +41,11 @@ def history(store_url):
     for sha, ac, name, start, cfg, attrs, status, rate_p, att_p in HISTORY:
         sha = sha.ljust(64, "0")
         record_log(engine, LogRecord(sha, ac, start, "time_ref_utc", name, ConfigurationRecord(cfg, attrs, start)))
-        record_run(
-            engine,
-            RunRecord(
-                sha,
-                "pitch-attitude",
-                "open-loop",
-                (5.0, 65.0),
-                0.004,
-                "vrft",
-                {"wn": 56},
-                "0.1.0",
-                status,
-                gains=(
-                    GainRecord("pitch-rate", "MC_PITCHRATE_P", rate_p, 0.15),
-                    GainRecord("pitch-attitude", "MC_PITCH_P", att_p, 6.5),
-                ),
-            ),
+        gains = (
+            GainRecord("pitch-rate", "MC_PITCHRATE_P", rate_p, 0.15),
+            GainRecord("pitch-attitude", "MC_PITCH_P", att_p, 6.5),
         )
+        record_run(engine, run_record(sha, gains, {"wn": 56}, status))
     yield engine
     engine.dispose()
 

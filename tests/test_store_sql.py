@@ -4,31 +4,18 @@ from datetime import UTC, datetime
 
 import pandas as pd
 import pytest
+from conftest import run_record
 
 from store import open_engine
 from store.sql import ReadOnlyError, run_sql
-from store.writes import GainRecord, LogRecord, RunRecord, record_log, record_run
+from store.writes import GainRecord, LogRecord, record_log, record_run
 
 
 @pytest.fixture
 def filled(store_url, tmp_path):
     engine = open_engine(store_url)
     record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC), lake_path="logs/L1"))
-    record_run(
-        engine,
-        RunRecord(
-            "a" * 64,
-            "pitch-attitude",
-            "open-loop",
-            (0, 60),
-            0.004,
-            "vrft",
-            {"wn": 56},
-            "0.1.0",
-            "recommended",
-            gains=(GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09),),
-        ),
-    )
+    record_run(engine, run_record("a" * 64, (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09),), {"wn": 56}))
     lake = tmp_path / "lake"
     part = lake / "channels" / "angular_velocity" / "aircraft_id=AC-1" / "log_id=L1"
     part.mkdir(parents=True)

@@ -7,6 +7,7 @@ from datetime import UTC, datetime
 
 import pytest
 import sqlalchemy as sa
+from conftest import run_record
 
 from store import open_engine
 from store.schema import tables
@@ -14,7 +15,6 @@ from store.writes import (
     ConfigurationRecord,
     GainRecord,
     LogRecord,
-    RunRecord,
     record_log,
     record_quarantine,
     record_run,
@@ -42,19 +42,7 @@ def _log(sha, aircraft="AC1", fingerprint="cfg-a"):
 
 def _run(sha, spec, status="recommended"):
     gains = (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15), GainRecord("pitch-rate", "MC_PITCHRATE_I", 0.2))
-    return RunRecord(
-        sha,
-        "pitch-attitude",
-        "open-loop",
-        (5.0, 65.0),
-        0.004,
-        "vrft",
-        spec,
-        "0.1.0",
-        status,
-        gains=gains,
-        metrics={"J_MR": 0.0076},
-    )
+    return run_record(sha, gains, spec, status, metrics={"J_MR": 0.0076})
 
 
 def test_idempotent_on_natural_keys(store_url):
