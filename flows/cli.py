@@ -13,13 +13,13 @@ __all__ = ["PLANNED_COMMANDS", "main"]
 
 # Commands the architecture promises and later issues add, in data-flow order.
 PLANNED_COMMANDS: dict[str, str] = {
-    "ingest": "ingest PX4 ULog / MCAP / mocap CSV logs into the Parquet lake",
     "tune": "tune a dataset's loops (VRFT, CbT, unfalsification) and store the run",
     "report": "HTML report: Bode and step responses against the reference model",
     "demo": "simulate flights, ingest, tune and report, end to end on the embedded defaults",
 }
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
+    "ingest": "ingest PX4 ULog files (MCAP and mocap CSV to come) into the lake and register them in the store",
     "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     gains.add_argument("--status", default="recommended", help="run status to show, or 'all'")
     sql = sub.add_parser("sql", help=AVAILABLE["sql"], parents=[common, output])
     sql.add_argument("query", help='one SELECT, e.g. "SELECT parameter, avg(value) FROM gain GROUP BY 1"')
+    ingest = sub.add_parser("ingest", help=AVAILABLE["ingest"], parents=[common])
+    ingest.add_argument("paths", nargs="+", help="files, or folders searched for .ulg/.mcap/.csv")
+    ingest.add_argument("--aircraft", help="aircraft id for logs without sys_uuid (SITL)")
     export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
     export.add_argument("run_id", type=int)
     export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")
@@ -116,6 +119,8 @@ def _run(args: argparse.Namespace) -> int:
             message = {"current": migrate.current(engine), "head": migrate.head()}
         print(json.dumps(message) if args.json else ", ".join(f"{k}: {v}" for k, v in message.items()))
         return 0
+    if args.command == "ingest":
+        return _ingest(args)
     engine = store.open_engine(args.store, home=args.home)
     if args.command == "gains":
         frame = queries.gains_over_time(
@@ -147,6 +152,72 @@ def _run(args: argparse.Namespace) -> int:
     elif not args.out:
         sys.stdout.write(text)
     return 0
+
+
+def _ingest(args: argparse.Namespace) -> int:
+    """Exit 0 when every input was ingested (damaged ones included), 1 when some could not be."""
+    from datetime import datetime
+
+    import store
+    from ingest import IngestError, ingest_ulog
+    from ingest import lake as ingest_lake
+    from ingest.ulog import file_sha256
+    from store.writes import LogRecord, record_log, record_quarantine
+
+    lake = Path(args.lake) if args.lake else store.default_home(args.home) / "lake"
+    inputs: list[Path] = []
+    for raw in args.paths:
+        p = Path(raw)
+        if p.is_dir():
+            inputs += sorted(q for q in p.rglob("*") if q.suffix.lower() in (".ulg", ".mcap", ".csv"))
+        else:
+            inputs.append(p)
+    engine = store.open_engine(args.store, home=args.home)
+    done, failed = [], []
+    for path in inputs:
+        if path.suffix.lower() != ".ulg":
+            failed.append({"path": str(path), "error": f"{path.suffix} files are not supported yet (ULog only)"})
+            continue
+        try:
+            res = ingest_ulog(path, lake, aircraft_id=args.aircraft)
+        except (IngestError, OSError) as exc:
+            failed.append({"path": str(path), "error": str(exc)})
+            if path.is_file():
+                record_quarantine(engine, str(path), file_sha256(path), str(exc))
+            continue
+        meta = ingest_lake.read_meta(lake, res.log_id)
+        record_log(
+            engine,
+            LogRecord(
+                res.sha256,
+                res.aircraft_id,
+                datetime.fromisoformat(meta["start_utc"]),
+                meta["start_utc_source"],
+                lake_path=str(Path("logs") / res.log_id),
+                px4_version=meta["px4_version"],
+                quality=res.quality,
+            ),
+        )
+        done.append(
+            {
+                "path": str(path),
+                "log_id": res.log_id,
+                "aircraft_id": res.aircraft_id,
+                "groups": sorted(res.groups),
+                "already_ingested": res.already_ingested,
+                "quality": res.quality,
+            }
+        )
+    if args.json:
+        print(json.dumps({"lake": str(lake), "ingested": done, "failed": failed}))
+    else:
+        for d in done:
+            state = "already in the lake" if d["already_ingested"] else f"{len(d['groups'])} channel groups"
+            damage = " (damaged: recorded)" if d["quality"].get("file_corruption") else ""
+            print(f"{d['path']}: log {d['log_id']}, aircraft {d['aircraft_id']}, {state}{damage}")
+        for f in failed:
+            print(f"{f['path']}: not ingested: {f['error']}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _emit(frame, args: argparse.Namespace) -> int:

@@ -81,3 +81,31 @@ def test_store_commands_end_to_end(tmp_path):
     assert bad.returncode == 2 and "close matches: Alpha" in bad.stderr
     since = _ddtune("gains", "--since", "yesterday", "--json", env_home=tmp_path)
     assert since.returncode == 2 and "YYYY-MM-DD" in json.loads(since.stdout)["error"]
+
+
+def test_ingest_command(tmp_path):
+    from pathlib import Path
+
+    data = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ulog"
+    if not data.is_dir():
+        pytest.skip(f"the shared test logs are not at {data}")
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(b"not a log at all")
+    ok = _ddtune("ingest", str(data / "auterion_v1.9_esc_status_log.ulg"), str(bad), "--json", env_home=tmp_path)
+    assert ok.returncode == 1
+    report = json.loads(ok.stdout)
+    assert (
+        report["ingested"][0]["aircraft_id"].startswith("uuid-") and "not a ULog file" in report["failed"][0]["error"]
+    )
+    again = _ddtune("ingest", str(data / "auterion_v1.9_esc_status_log.ulg"), "--json", env_home=tmp_path)
+    assert again.returncode == 0 and json.loads(again.stdout)["ingested"][0]["already_ingested"] is True
+    sitl = _ddtune("ingest", str(data / "auterion_v1.8_sitl_6ba1abc7.ulg"), env_home=tmp_path)
+    assert sitl.returncode == 1 and "--aircraft" in sitl.stderr
+    named = _ddtune("ingest", str(data / "auterion_v1.8_sitl_6ba1abc7.ulg"), "--aircraft", "sitl-1", env_home=tmp_path)
+    assert named.returncode == 0 and "aircraft sitl-1" in named.stdout
+    rows = _ddtune("sql", "SELECT count(*) AS n FROM log", "--json", env_home=tmp_path)
+    assert json.loads(rows.stdout) == [{"n": 2}]
+    lake_rows = _ddtune("sql", "SELECT count(DISTINCT log_id) AS n FROM attitude", "--json", env_home=tmp_path)
+    assert json.loads(lake_rows.stdout) == [{"n": 2}]
+    quarantined = _ddtune("sql", "SELECT count(*) AS n FROM quarantine", "--json", env_home=tmp_path)
+    assert json.loads(quarantined.stdout) == [{"n": 2}]  # the bad file, and the SITL log before it had an id

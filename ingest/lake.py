@@ -1,0 +1,76 @@
+"""The Parquet lake: atomic, idempotent writes of canonical channels, raw topics and per-log metadata."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+__all__ = ["channel_path", "log_id_of", "meta_path", "read_channel", "read_meta", "write_json_atomic", "write_table"]
+
+
+def log_id_of(sha256: str) -> str:
+    """The lake's log id: the first 16 hex digits of the file's sha256."""
+    return sha256[:16]
+
+
+def channel_path(lake: str | os.PathLike, group: str, aircraft_id: str, log_id: str, raw: bool = False) -> Path:
+    """``<lake>/channels|raw/<group>/aircraft_id=<id>/log_id=<id>/part-0.parquet`` (Hive partitions)."""
+    root = Path(lake) / ("raw" if raw else "channels") / group
+    return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / "part-0.parquet"
+
+
+def meta_path(lake: str | os.PathLike, log_id: str) -> Path:
+    return Path(lake) / "logs" / log_id / "meta.json"
+
+
+def _atomic(path: Path, write) -> None:
+    """Write to a temporary name in the same folder, fsync, rename: readers see all of it or nothing."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_table(path: Path, table: pa.Table) -> None:
+    """Atomically write one Parquet file."""
+    _atomic(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def write_json_atomic(path: Path, document: dict) -> None:
+    """Atomically write a JSON document (sorted keys, UTF-8)."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(document, f, indent=2, sort_keys=True, default=str)
+
+    _atomic(path, write)
+
+
+def read_meta(lake: str | os.PathLike, log_id: str) -> dict | None:
+    """A log's meta.json, or None when the lake does not have the log."""
+    p = meta_path(lake, log_id)
+    return json.loads(p.read_text(encoding="utf-8")) if p.is_file() else None
+
+
+def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None) -> pd.DataFrame:
+    """A canonical group as a DataFrame (all logs, or one), with the partition columns."""
+    root = Path(lake) / "channels" / group
+    if not root.is_dir():
+        raise FileNotFoundError(f"the lake at {lake} has no channel group {group!r}")
+    frame = pq.read_table(root, partitioning="hive").to_pandas()
+    if log_id is not None:
+        frame = frame[frame["log_id"].astype(str) == log_id].reset_index(drop=True)
+    return frame

@@ -1,0 +1,145 @@
+"""Ingesting one log into the lake: identity, canonical channels, raw topics, and metadata."""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from . import lake
+from .topics import GROUPS, RULES, map_topic
+from .ulog import IngestError, ULogFile, parse_version, read_ulog, start_time_utc
+
+__all__ = ["IngestResult", "aircraft_id_of", "ingest_ulog"]
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    """What ingesting one file did."""
+
+    path: Path
+    sha256: str
+    log_id: str
+    aircraft_id: str
+    groups: dict[str, str] = field(default_factory=dict)  # canonical group → the topic it came from
+    raw_topics: tuple[str, ...] = ()
+    quality: dict[str, object] = field(default_factory=dict)
+    already_ingested: bool = False
+    warnings: tuple[str, ...] = ()
+
+
+def aircraft_id_of(info: dict[str, object], user_id: str | None) -> str:
+    """The stable aircraft id: ``user_id`` when given, else ``uuid-<sys_uuid>``.
+
+    Raises IngestError when neither exists (SITL logs have no ``sys_uuid``).
+    """
+    if user_id:
+        if not re.fullmatch(r"[A-Za-z0-9._-]{1,64}", user_id):
+            raise IngestError(f"aircraft id {user_id!r} must be 1–64 letters, digits, '.', '_' or '-'")
+        return user_id
+    uuid = str(info.get("sys_uuid") or "").strip().lower()
+    if not uuid:
+        raise IngestError("the log has no sys_uuid (a SITL or old log): give the aircraft an id with --aircraft")
+    return f"uuid-{re.sub(r'[^0-9a-z]', '', uuid)}"
+
+
+def ingest_ulog(
+    path: str | os.PathLike,
+    lake_root: str | os.PathLike,
+    *,
+    aircraft_id: str | None = None,
+    start_utc: datetime | None = None,
+) -> IngestResult:
+    """Ingest a ULog into the lake; ingesting the same bytes again is a no-op.
+
+    Canonical groups come from the topic map (:mod:`ingest.topics`, instance 0 of each topic).
+    Every topic and instance is also kept whole under ``<lake>/raw/<topic>[_<instance>]`` (fields
+    ``a[0]`` become ``a_0``), mapped ones included, so that no parsed field is lost. Times: ``t`` in
+    seconds since the log's first timestamp, ``timestamp_us`` as logged, ``timestamp_sample_us``
+    where the topic has it. ``meta.json`` is written last, so a log without it is incomplete and
+    is ingested again.
+    """
+    log = read_ulog(path)
+    log_id = lake.log_id_of(log.sha256)
+    existing = lake.read_meta(lake_root, log_id)
+    if existing is not None and existing.get("sha256") == log.sha256:
+        return IngestResult(
+            log.path,
+            log.sha256,
+            log_id,
+            existing["aircraft_id"],
+            existing.get("groups", {}),
+            tuple(existing.get("raw_topics", ())),
+            existing.get("quality", {}),
+            True,
+        )
+    aid = aircraft_id_of(log.info, aircraft_id)
+    groups: dict[str, str] = {}
+    for group in GROUPS:
+        for rule in (r for r in RULES if r.group == group):
+            data = _dataset(log, rule.topic, 0)
+            if data is None:
+                continue
+            columns = map_topic(rule, data)
+            if columns is None:
+                continue
+            lake.write_table(lake.channel_path(lake_root, group, aid, log_id), _table(log, data, columns))
+            groups[group] = rule.topic
+            break
+    raw = []
+    for d in log.ulog.data_list:
+        name = d.name if d.multi_id == 0 else f"{d.name}_{d.multi_id}"
+        raw.append(name)
+        columns = {k.replace("[", "_").replace("]", ""): np.asarray(v) for k, v in d.data.items() if k != "timestamp"}
+        lake.write_table(lake.channel_path(lake_root, name, aid, log_id, raw=True), _table(log, d.data, columns))
+    start, source = start_time_utc(log, start_utc)
+    meta = {
+        "sha256": log.sha256,
+        "log_id": log_id,
+        "aircraft_id": aid,
+        "source_path": str(log.path),
+        "format": "ulog",
+        "px4_version": parse_version(log.info),
+        "start_utc": start.isoformat(),
+        "start_utc_source": source,
+        "start_timestamp_us": log.start_us,
+        "quality": log.quality,
+        "warnings": log.warnings,
+        "info": log.info,
+        "parameters": log.parameters,
+        "changed_parameters": log.changed_parameters,
+        "default_parameters": log.default_parameters,
+        "logged_messages": [
+            {"timestamp_us": int(m.timestamp), "level": m.log_level_str(), "message": m.message}
+            for m in log.ulog.logged_messages
+        ],
+        "dropouts": [{"timestamp_us": int(d.timestamp), "duration_ms": int(d.duration)} for d in log.ulog.dropouts],
+        "groups": groups,
+        "raw_topics": raw,
+    }
+    lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
+    return IngestResult(log.path, log.sha256, log_id, aid, groups, tuple(raw), log.quality, False, tuple(log.warnings))
+
+
+def _dataset(log: ULogFile, topic: str, instance: int) -> dict | None:
+    for d in log.ulog.data_list:
+        if d.name == topic and d.multi_id == instance:
+            return d.data
+    return None
+
+
+def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Table:
+    ts = np.asarray(data["timestamp"], dtype=np.int64)
+    out = {"t": (ts - log.start_us) / 1e6, "timestamp_us": ts}
+    if "timestamp_sample" in data:
+        out["timestamp_sample_us"] = np.asarray(data["timestamp_sample"], dtype=np.int64)
+    out.update({k: v for k, v in columns.items() if k not in out})
+    return pa.table(out)
+
+
+__all__ += ["IngestError"]

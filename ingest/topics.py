@@ -1,0 +1,169 @@
+"""The PX4 topic map: from (topic, fields a log has) to the lake's canonical channel groups.
+
+ULog is self-describing, so every rule is keyed on the fields a log actually carries; the first
+rule of a group whose topic and required fields are present wins. Columns follow ARCHITECTURE.md
+(SI units; NED world, FRD body). Each rule documents the PX4 generations it covers (REFERENCES.md
+section 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .frames import euler_from_quaternion, normalise_quaternion
+
+__all__ = ["GROUPS", "RULES", "Rule", "map_topic"]
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One way a topic fills a canonical group.
+
+    Attributes
+    ----------
+    group, topic : str
+        Canonical group and the ULog topic it comes from.
+    columns : dict
+        Canonical column → ULog field (required).
+    optional : dict
+        Canonical column → ULog field, taken when present.
+    negate : tuple of str
+        Columns whose sign flips (e.g. thrust positive up → NED z).
+    quaternion : tuple of str, optional
+        Four fields (w, x, y, z) turned into the group's quaternion and Euler columns.
+    generations : str
+        Which PX4 versions log it this way.
+    """
+
+    group: str
+    topic: str
+    columns: dict[str, str] = field(default_factory=dict)
+    optional: dict[str, str] = field(default_factory=dict)
+    negate: tuple[str, ...] = ()
+    quaternion: tuple[str, ...] | None = None
+    suffix: str = ""
+    generations: str = ""
+
+
+def _xyz(prefix: str, names: tuple[str, str, str]) -> dict[str, str]:
+    return {n: f"{prefix}[{i}]" for i, n in enumerate(names)}
+
+
+RULES: tuple[Rule, ...] = (
+    Rule(
+        "angular_velocity",
+        "vehicle_angular_velocity",
+        _xyz("xyz", ("p", "q", "r")),
+        optional=_xyz("xyz_derivative", ("p_dot", "q_dot", "r_dot")),
+        generations="v1.10+ (derivative v1.14+)",
+    ),
+    Rule(
+        "angular_velocity",
+        "vehicle_attitude",
+        {"p": "rollspeed", "q": "pitchspeed", "r": "yawspeed"},
+        generations="≤ v1.9",
+    ),
+    Rule(
+        "angular_acceleration",
+        "vehicle_angular_acceleration",
+        _xyz("xyz", ("p_dot", "q_dot", "r_dot")),
+        generations="v1.11–v1.13",
+    ),
+    Rule("torque_setpoint", "vehicle_torque_setpoint", _xyz("xyz", ("tau_x", "tau_y", "tau_z")), generations="v1.13+"),
+    Rule("torque_setpoint", "actuator_controls_0", _xyz("control", ("tau_x", "tau_y", "tau_z")), generations="≤ v1.13"),
+    Rule(
+        "thrust_setpoint",
+        "vehicle_thrust_setpoint",
+        _xyz("xyz", ("thrust_x", "thrust_y", "thrust_z")),
+        generations="v1.13+",
+    ),
+    Rule(
+        "thrust_setpoint",
+        "actuator_controls_0",
+        {"thrust_z": "control[3]"},
+        negate=("thrust_z",),
+        generations="≤ v1.13 (thrust positive up, so NED z is its negative)",
+    ),
+    Rule(
+        "rates_setpoint", "vehicle_rates_setpoint", {"p_sp": "roll", "q_sp": "pitch", "r_sp": "yaw"}, generations="all"
+    ),
+    Rule("attitude", "vehicle_attitude", quaternion=("q[0]", "q[1]", "q[2]", "q[3]"), generations="all"),
+    Rule(
+        "attitude_setpoint",
+        "vehicle_attitude_setpoint",
+        quaternion=("q_d[0]", "q_d[1]", "q_d[2]", "q_d[3]"),
+        suffix="_sp",
+        generations="all with q_d (Euler fields removed in v1.16)",
+    ),
+    Rule(
+        "local_position",
+        "vehicle_local_position",
+        {"x": "x", "y": "y", "z": "z", "vx": "vx", "vy": "vy", "vz": "vz"},
+        optional={"ax": "ax", "ay": "ay", "az": "az"},
+        generations="all",
+    ),
+    Rule(
+        "local_position_setpoint",
+        "trajectory_setpoint",
+        {**_xyz("position", ("x_sp", "y_sp", "z_sp")), **_xyz("velocity", ("vx_sp", "vy_sp", "vz_sp"))},
+        optional=_xyz("acceleration", ("ax_sp", "ay_sp", "az_sp")),
+        generations="v1.14+ layout",
+    ),
+    Rule(
+        "local_position_setpoint",
+        "vehicle_local_position_setpoint",
+        {"x_sp": "x", "y_sp": "y", "z_sp": "z"},
+        optional={
+            "vx_sp": "vx",
+            "vy_sp": "vy",
+            "vz_sp": "vz",
+            **_xyz("acceleration", ("ax_sp", "ay_sp", "az_sp")),
+            "ax_sp ": "acc_x",
+        },
+        generations="≤ v1.13",
+    ),
+    Rule(
+        "local_position_setpoint",
+        "trajectory_setpoint",
+        {"x_sp": "x", "y_sp": "y", "z_sp": "z"},
+        optional={"vx_sp": "vx", "vy_sp": "vy", "vz_sp": "vz", **_xyz("acceleration", ("ax_sp", "ay_sp", "az_sp"))},
+        generations="≤ v1.13 layout",
+    ),
+)
+
+GROUPS = tuple(dict.fromkeys(r.group for r in RULES))
+
+
+def map_topic(rule: Rule, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
+    """The rule's canonical columns from a topic's fields, or None when a required field is missing."""
+    needed = list(rule.columns.values()) + list(rule.quaternion or ())
+    if any(f not in fields for f in needed):
+        return None
+    out = {col: np.asarray(fields[f], dtype=float) for col, f in rule.columns.items()}
+    out.update(
+        {
+            col.strip(): np.asarray(fields[f], dtype=float)
+            for col, f in rule.optional.items()
+            if f in fields and col.strip() not in out
+        }
+    )
+    for col in rule.negate:
+        out[col] = -out[col]
+    if rule.quaternion is not None:
+        q = normalise_quaternion(np.column_stack([np.asarray(fields[f], dtype=float) for f in rule.quaternion]))
+        euler = euler_from_quaternion(q)
+        s = rule.suffix
+        out.update(
+            {
+                f"qw{s}": q[:, 0],
+                f"qx{s}": q[:, 1],
+                f"qy{s}": q[:, 2],
+                f"qz{s}": q[:, 3],
+                f"roll{s}": euler[:, 0],
+                f"pitch{s}": euler[:, 1],
+                f"yaw{s}": euler[:, 2],
+            }
+        )
+    return out
