@@ -162,7 +162,7 @@ def _ingest(args: argparse.Namespace) -> int:
     from ingest import IngestError, ingest_ulog
     from ingest import lake as ingest_lake
     from ingest.ulog import file_sha256
-    from store.writes import LogRecord, record_log, record_quarantine
+    from store.writes import ConfigurationRecord, LogRecord, record_log, record_quarantine
 
     lake = Path(args.lake) if args.lake else store.default_home(args.home) / "lake"
     inputs: list[Path] = []
@@ -196,6 +196,11 @@ def _ingest(args: argparse.Namespace) -> int:
                 lake_path=str(Path("logs") / res.log_id),
                 px4_version=meta["px4_version"],
                 quality=res.quality,
+                configuration=ConfigurationRecord(
+                    meta["configuration"]["fingerprint"],
+                    meta["configuration"]["attributes"],
+                    datetime.fromisoformat(meta["start_utc"]),
+                ),
             ),
         )
         done.append(

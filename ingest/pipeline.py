@@ -12,6 +12,7 @@ import numpy as np
 import pyarrow as pa
 
 from . import lake
+from .identity import configuration_attributes, fingerprint
 from .topics import GROUPS, RULES, map_topic
 from .ulog import IngestError, ULogFile, parse_version, read_ulog, start_time_utc
 
@@ -54,6 +55,7 @@ def ingest_ulog(
     *,
     aircraft_id: str | None = None,
     start_utc: datetime | None = None,
+    attributes: dict[str, object] | None = None,
 ) -> IngestResult:
     """Ingest a ULog into the lake; ingesting the same bytes again is a no-op.
 
@@ -98,7 +100,9 @@ def ingest_ulog(
         columns = {k.replace("[", "_").replace("]", ""): np.asarray(v) for k, v in d.data.items() if k != "timestamp"}
         lake.write_table(lake.channel_path(lake_root, name, aid, log_id, raw=True), _table(log, d.data, columns))
     start, source = start_time_utc(log, start_utc)
+    config = configuration_attributes(log.parameters, log.info, attributes)
     meta = {
+        "configuration": {"fingerprint": fingerprint(config), "attributes": config},
         "sha256": log.sha256,
         "log_id": log_id,
         "aircraft_id": aid,
