@@ -1,0 +1,192 @@
+"""From a log in the lake to a tuning dataset: one experiment's channels on one uniform grid."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import lake
+
+__all__ = ["CHANNELS", "Dataset", "DatasetError", "LakeLog", "extract"]
+
+
+class DatasetError(ValueError):
+    """A window that cannot make a dataset; the message says what the log lacks and what to do."""
+
+
+@dataclass(frozen=True)
+class LakeLog:
+    """A log in the lake, by its lake folder and log id."""
+
+    lake: str | os.PathLike
+    log_id: str
+
+
+# loop pair → role → (group, column, "measurement" (interpolated) or "command" (held))
+CHANNELS: dict[str, dict[str, tuple[str, str, str]]] = {
+    f"{axis}-attitude": {
+        "u": ("torque_setpoint", f"tau_{tau}", "command"),
+        "y_inner": ("angular_velocity", rate, "measurement"),
+        "y_outer": ("attitude", axis, "measurement"),
+        "r_inner": ("rates_setpoint", f"{rate}_sp", "command"),
+        "r_outer": ("attitude_setpoint", f"{axis}_sp", "command"),
+    }
+    for axis, rate, tau in (("roll", "p", "x"), ("pitch", "q", "y"), ("yaw", "r", "z"))
+}
+CHANNELS.update(
+    {
+        f"{axis}-position": {
+            "u": (group, column, "command"),
+            "y_inner": ("local_position", f"v{axis}", "measurement"),
+            "y_outer": ("local_position", axis, "measurement"),
+            "r_inner": ("local_position_setpoint", f"v{axis}_sp", "command"),
+            "r_outer": ("local_position_setpoint", f"{axis}_sp", "command"),
+        }
+        for axis, group, column in (
+            ("x", "attitude_setpoint", "pitch_sp"),
+            ("y", "attitude_setpoint", "roll_sp"),
+            ("z", "thrust_setpoint", "thrust_z"),
+        )
+    }
+)
+# what each experiment kind needs beyond u, y_inner, y_outer
+_KIND_NEEDS = {"open-loop": (), "closed-loop-input": (), "closed-loop-reference": ("r_inner",)}
+# the logging profile bits that log each group at full rate (REFERENCES.md section 2)
+_PROFILE_HINT = {
+    "angular_velocity": "SYSTEM_IDENTIFICATION (bit 8) or HIGH_RATE (bit 16)",
+    "torque_setpoint": "SYSTEM_IDENTIFICATION (bit 8) or HIGH_RATE (bit 16)",
+    "rates_setpoint": "HIGH_RATE (bit 16)",
+    "attitude": "HIGH_RATE (bit 16)",
+    "attitude_setpoint": "HIGH_RATE (bit 16)",
+}
+_GAIN_PREFIXES = {"roll": "MC_ROLL", "pitch": "MC_PITCH", "yaw": "MC_YAW", "x": "MPC_XY", "y": "MPC_XY", "z": "MPC_Z"}
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart)."""
+
+    log_id: str
+    loop: str
+    kind: str
+    window: tuple[float, float]
+    sample_time: float
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    gains_in_force: dict[str, float] = field(default_factory=dict)
+    gaps: tuple[tuple[str, float, float], ...] = ()
+    warnings: tuple[str, ...] = ()
+
+
+def extract(
+    log: LakeLog,
+    loop: str,
+    kind: str,
+    *,
+    window: tuple[float, float] | None = None,
+    sample_time: float | None = None,
+    gap_limit: float | None = None,
+) -> Dataset:
+    """The dataset of one experiment in a log: its window resampled onto one grid, never upsampled.
+
+    Measurements (rates, angles, velocities, positions) are interpolated linearly; commands and
+    setpoints are held (zero-order hold, the value in force at each grid time). A channel logged
+    more coarsely than the grid (median interval > 1.5 × ``sample_time``) refuses the window
+    with the ``SDLOG_PROFILE`` bits that would log it at full rate. Gaps (intervals > 3 ×
+    ``sample_time``) and the logger's dropouts inside the window are reported; one longer than
+    ``gap_limit`` (default 10 × ``sample_time``) refuses the window. The gains in force are the
+    log's initial parameters plus every change before the window ends (C_d for closed-loop
+    tuning). ``window`` is in seconds of the log's ``t``; automatic detection comes later, so it
+    is required. ``sample_time`` defaults to the median interval of the loop's command channel.
+    """
+    if loop not in CHANNELS:
+        raise DatasetError(f"unknown loop {loop!r}; expected one of {', '.join(CHANNELS)}")
+    if kind not in _KIND_NEEDS:
+        raise DatasetError(f"unknown experiment kind {kind!r}; expected one of {', '.join(_KIND_NEEDS)}")
+    if window is None:
+        raise DatasetError("give the experiment's window (start, end) in seconds: automatic detection is not there yet")
+    t0, t1 = (float(w) for w in window)
+    if not t1 > t0:
+        raise DatasetError(f"window {window!r}: the end must come after the start")
+    meta = lake.read_meta(log.lake, log.log_id)
+    if meta is None:
+        raise DatasetError(f"log {log.log_id} is not in the lake at {log.lake}: ingest it first")
+    roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
+    optional = [r for r in ("r_inner", "r_outer") if r not in roles]
+    frames = {}
+    for role in roles + optional:
+        group, column, _ = CHANNELS[loop][role]
+        try:
+            frame = lake.read_channel(log.lake, group, log.log_id)
+        except FileNotFoundError:
+            frame = None
+        if frame is None or frame.empty or column not in frame:
+            if role in roles:
+                raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
+            continue
+        frames[role] = frame[["t", column]].dropna()
+    if sample_time is None:
+        sample_time = float(np.median(np.diff(frames["u"]["t"].to_numpy())))
+    Ts = float(sample_time)
+    limit = 10 * Ts if gap_limit is None else float(gap_limit)
+    grid = t0 + Ts * np.arange(int(np.floor((t1 - t0) / Ts + 1e-9)) + 1)
+    signals, gaps, warnings = {}, [], []
+    for role, frame in frames.items():
+        group, column, nature = CHANNELS[loop][role]
+        t = frame["t"].to_numpy()
+        v = frame[column].to_numpy(dtype=float)
+        inside = (t >= t0) & (t <= t1)
+        if inside.sum() < 2 or t[0] > t0 or t[-1] < t1:
+            message = f"{group}.{column} does not cover the window {t0:g}–{t1:g} s (logged {t[0]:.3f}–{t[-1]:.3f} s)"
+            if role in roles:
+                raise DatasetError(message)
+            warnings.append(message + f": {role} left out")
+            continue
+        dt = np.diff(t[inside])
+        median = float(np.median(dt))
+        if median > 1.5 * Ts:
+            message = (
+                f"{group}.{column} is logged every {1e3 * median:.1f} ms, coarser than the {1e3 * Ts:.1f} ms "
+                f"grid: it cannot be upsampled; log with SDLOG_PROFILE {_PROFILE_HINT.get(group, 'HIGH_RATE')}"
+            )
+            if role in roles:
+                raise DatasetError(message)
+            warnings.append(message + f" ({role} left out)")
+            continue
+        for k in np.flatnonzero(dt > 3 * Ts):
+            start = float(t[inside][k])
+            gaps.append((f"{group}.{column}", start, start + float(dt[k])))
+        if nature == "measurement":
+            signals[role] = np.interp(grid, t, v)
+        else:
+            signals[role] = v[np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(v) - 1)]
+    start_us = meta["start_timestamp_us"]
+    for d in meta.get("dropouts", []):
+        ts = (d["timestamp_us"] - start_us) / 1e6
+        if t0 <= ts <= t1:
+            gaps.append(("logger dropout", ts, ts + d["duration_ms"] / 1e3))
+    worst = max((b - a for _, a, b in gaps), default=0.0)
+    if worst > limit:
+        where = next(g for g in gaps if g[2] - g[1] == worst)
+        raise DatasetError(
+            f"a {1e3 * worst:.0f} ms gap in {where[0]} at {where[1]:.3f} s exceeds the "
+            f"{1e3 * limit:.0f} ms limit: choose a window around it or raise gap_limit"
+        )
+    return Dataset(
+        log.log_id, loop, kind, (t0, t1), Ts, grid, signals, _gains(meta, loop, t1), tuple(gaps), tuple(warnings)
+    )
+
+
+def _gains(meta: dict, loop: str, t_end: float) -> dict[str, float]:
+    """Parameters of the loop's controllers (and the D-term filter) in force when the window ends."""
+    axis = loop.split("-")[0]
+    prefix = _GAIN_PREFIXES[axis]
+    params = dict(meta.get("parameters", {}))
+    start_us = meta["start_timestamp_us"]
+    for ts, name, value in meta.get("changed_parameters", []):
+        if (ts - start_us) / 1e6 <= t_end:
+            params[name] = value
+    keep = ("IMU_DGYRO_CUTOFF", "IMU_GYRO_RATEMAX", "MPC_THR_HOVER")
+    return {k: float(v) for k, v in sorted(params.items()) if k.startswith(prefix) or k in keep}
