@@ -19,7 +19,7 @@ PLANNED_COMMANDS: dict[str, str] = {
 }
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
-    "ingest": "ingest PX4 ULog files (MCAP and mocap CSV to come) into the lake and register them in the store",
+    "ingest": "ingest PX4 ULog files and ROS 2 MCAP pose bags (mocap CSV to come) into the lake and the store",
     "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
@@ -161,6 +161,7 @@ def _ingest(args: argparse.Namespace) -> int:
     import store
     from ingest import IngestError, ingest_ulog
     from ingest import lake as ingest_lake
+    from ingest.pipeline import ingest_mcap
     from ingest.ulog import file_sha256
     from store.writes import ConfigurationRecord, LogRecord, record_log, record_quarantine
 
@@ -175,10 +176,26 @@ def _ingest(args: argparse.Namespace) -> int:
     engine = store.open_engine(args.store, home=args.home)
     done, failed = [], []
     for path in inputs:
-        if path.suffix.lower() != ".ulg":
-            failed.append({"path": str(path), "error": f"{path.suffix} files are not supported yet (ULog only)"})
+        suffix = path.suffix.lower()
+        if suffix not in (".ulg", ".mcap"):
+            failed.append({"path": str(path), "error": f"{path.suffix} files are not supported yet (ULog and MCAP)"})
             continue
         try:
+            if suffix == ".mcap":
+                if not args.aircraft:
+                    raise IngestError(f"{path}: a bag carries no vehicle identity: give it one with --aircraft")
+                res = ingest_mcap(path, lake, aircraft_id=args.aircraft)
+                done.append(
+                    {
+                        "path": str(path),
+                        "log_id": res.log_id,
+                        "aircraft_id": res.aircraft_id,
+                        "groups": sorted(res.groups),
+                        "already_ingested": res.already_ingested,
+                        "quality": res.quality,
+                    }
+                )
+                continue
             res = ingest_ulog(path, lake, aircraft_id=args.aircraft)
         except (IngestError, OSError) as exc:
             failed.append({"path": str(path), "error": str(exc)})

@@ -9,14 +9,16 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 
 from . import lake
 from .identity import configuration_attributes, fingerprint
+from .rosbag import read_mcap_poses
 from .topics import GROUPS, RULES, map_topic
-from .ulog import IngestError, ULogFile, parse_version, read_ulog, start_time_utc
+from .ulog import IngestError, ULogFile, file_sha256, parse_version, read_ulog, start_time_utc
 
-__all__ = ["IngestResult", "aircraft_id_of", "ingest_ulog"]
+__all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_ulog"]
 
 
 @dataclass(frozen=True)
@@ -128,6 +130,78 @@ def ingest_ulog(
     }
     lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
     return IngestResult(log.path, log.sha256, log_id, aid, groups, tuple(raw), log.quality, False, tuple(log.warnings))
+
+
+def ingest_mcap(
+    path: str | os.PathLike,
+    lake_root: str | os.PathLike,
+    *,
+    aircraft_id: str,
+    frame_pair: tuple[str, str] | None = None,
+) -> IngestResult:
+    """Ingest a ROS 2 bag's pose streams into the lake's ``mocap_pose`` group (NED/FRD, one ``source`` each).
+
+    ``t`` counts seconds from the bag's first message (log time); ``timestamp_us`` is the log
+    time, ``timestamp_sample_us`` the message's header stamp (often another clock: aligning it
+    to a flight log is a later step, so ``time_offset_s`` is 0 here). Bags carry no vehicle
+    identity: ``aircraft_id`` is required. Idempotent on the file's sha256.
+    """
+    p = Path(path)
+    sha = file_sha256(p) if p.is_file() else ""
+    log_id = lake.log_id_of(sha) if sha else ""
+    existing = lake.read_meta(lake_root, log_id) if sha else None
+    if existing is not None and existing.get("sha256") == sha:
+        return IngestResult(
+            p, sha, log_id, existing["aircraft_id"], existing.get("groups", {}), (), existing.get("quality", {}), True
+        )
+    aid = aircraft_id_of({}, aircraft_id)
+    poses = read_mcap_poses(p, frame_pair)
+    if not poses.sources:
+        seen = ", ".join(poses.quality.get("ignored_channels", [])) or "none"
+        raise IngestError(
+            f"{p}: no pose stream (PoseStamped, Odometry, /tf, RigidBodies, VehicleOdometry); its channels: {seen}"
+        )
+    first = min(int(f["log_time_ns"].iloc[0]) for f in poses.sources.values())
+    parts = []
+    for source, f in poses.sources.items():
+        parts.append(
+            pd.DataFrame(
+                {
+                    "t": (f["log_time_ns"].to_numpy() - first) / 1e9,
+                    "timestamp_us": f["log_time_ns"].to_numpy() // 1000,
+                    "timestamp_sample_us": f["stamp_ns"].to_numpy() // 1000,
+                    "x": f["x"],
+                    "y": f["y"],
+                    "z": f["z"],
+                    "qw": f["qw"],
+                    "qx": f["qx"],
+                    "qy": f["qy"],
+                    "qz": f["qz"],
+                    "source": source,
+                    "time_offset_s": 0.0,
+                }
+            )
+        )
+    table = pa.Table.from_pandas(pd.concat(parts, ignore_index=True), preserve_index=False)
+    lake.write_table(lake.channel_path(lake_root, "mocap_pose", aid, log_id), table)
+    quality = {**poses.quality, "warnings": len(poses.warnings)}
+    meta = {
+        "sha256": sha,
+        "log_id": log_id,
+        "aircraft_id": aid,
+        "source_path": str(p),
+        "format": "mcap",
+        "start_timestamp_us": first // 1000,
+        "quality": quality,
+        "warnings": poses.warnings,
+        "sources": {s: len(f) for s, f in poses.sources.items()},
+        "groups": {"mocap_pose": "mcap"},
+        "dropouts": [],
+        "parameters": {},
+        "changed_parameters": [],
+    }
+    lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
+    return IngestResult(p, sha, log_id, aid, {"mocap_pose": "mcap"}, (), quality, False, tuple(poses.warnings))
 
 
 def _dataset(log: ULogFile, topic: str, instance: int) -> dict | None:

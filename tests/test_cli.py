@@ -109,3 +109,17 @@ def test_ingest_command(tmp_path):
     assert json.loads(lake_rows.stdout) == [{"n": 2}]
     quarantined = _ddtune("sql", "SELECT count(*) AS n FROM quarantine", "--json", env_home=tmp_path)
     assert json.loads(quarantined.stdout) == [{"n": 2}]  # the bad file, and the SITL log before it had an id
+
+
+def test_ingest_command_takes_bags(tmp_path):
+    from pathlib import Path
+
+    bag = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mcap" / "evo_nav2_turtlebot.mcap"
+    if not bag.is_file():
+        pytest.skip(f"the shared test bags are not at {bag.parent}")
+    anonymous = _ddtune("ingest", str(bag), env_home=tmp_path)
+    assert anonymous.returncode == 1 and "--aircraft" in anonymous.stderr
+    named = _ddtune("ingest", str(bag), "--aircraft", "turtlebot", "--json", env_home=tmp_path)
+    assert named.returncode == 0 and json.loads(named.stdout)["ingested"][0]["groups"] == ["mocap_pose"]
+    rows = _ddtune("sql", "SELECT count(*) AS n FROM mocap_pose WHERE source = '/odom'", "--json", env_home=tmp_path)
+    assert json.loads(rows.stdout) == [{"n": 2639}]
