@@ -33,6 +33,8 @@ class Rule:
         Columns whose sign flips (e.g. thrust positive up → NED z).
     quaternion : tuple of str, optional
         Four fields (w, x, y, z) turned into the group's quaternion and Euler columns.
+    constants : dict
+        Columns filled with one value (e.g. ``source``: the topic).
     generations : str
         Which PX4 versions log it this way.
     """
@@ -44,6 +46,7 @@ class Rule:
     negate: tuple[str, ...] = ()
     quaternion: tuple[str, ...] | None = None
     suffix: str = ""
+    constants: dict[str, object] = field(default_factory=dict)
     generations: str = ""
 
 
@@ -133,6 +136,43 @@ RULES: tuple[Rule, ...] = (
     ),
 )
 
+_ODOMETRY = ("vehicle_mocap_odometry", "vehicle_visual_odometry")
+RULES += (
+    tuple(
+        Rule(
+            "mocap_pose",
+            topic,
+            _xyz("position", ("x", "y", "z")),
+            optional={"pose_frame": "pose_frame"},
+            quaternion=("q[0]", "q[1]", "q[2]", "q[3]"),
+            constants={"source": topic, "time_offset_s": 0.0},
+            generations="v1.14+ layout: position[3], q[4], pose_frame (1 NED, 2 FRD)",
+        )
+        for topic in _ODOMETRY
+    )
+    + tuple(
+        Rule(
+            "mocap_pose",
+            topic,
+            {"x": "x", "y": "y", "z": "z"},
+            quaternion=("q[0]", "q[1]", "q[2]", "q[3]"),
+            constants={"source": topic, "time_offset_s": 0.0},
+            generations="v1.10–v1.13 layout: x, y, z, q[4]",
+        )
+        for topic in _ODOMETRY
+    )
+    + (
+        Rule(
+            "mocap_pose",
+            "att_pos_mocap",
+            {"x": "x", "y": "y", "z": "z"},
+            quaternion=("q[0]", "q[1]", "q[2]", "q[3]"),
+            constants={"source": "att_pos_mocap", "time_offset_s": 0.0},
+            generations="v1.8",
+        ),
+    )
+)
+
 GROUPS = tuple(dict.fromkeys(r.group for r in RULES))
 
 
@@ -151,6 +191,9 @@ def map_topic(rule: Rule, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray
     )
     for col in rule.negate:
         out[col] = -out[col]
+    n = len(np.asarray(fields[needed[0]])) if needed else 0
+    for col, value in rule.constants.items():
+        out[col] = np.full(n, value, dtype=object if isinstance(value, str) else float)
     if rule.quaternion is not None:
         q = normalise_quaternion(np.column_stack([np.asarray(fields[f], dtype=float) for f in rule.quaternion]))
         euler = euler_from_quaternion(q)
