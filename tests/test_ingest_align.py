@@ -8,14 +8,14 @@ from scipy.spatial.transform import Rotation
 from ingest.align import AlignmentError, angular_speed, estimate_offset
 
 
-def _flight(seed, duration=30.0, fs=1000.0):
+def _flight(seed, duration=30.0, fs=500.0):
     """Smooth random body rates and the attitude they integrate to, on a fine clock."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, duration, 1.0 / fs)
     b, a = signal.butter(2, 2.0, fs=fs)
     w = signal.filtfilt(b, a, rng.standard_normal((t.size, 3)), axis=0) * 5.0
     attitude = [Rotation.identity()]
-    for step in Rotation.from_rotvec(w[:-1] / fs):
+    for step in Rotation.from_rotvec(0.5 * (w[:-1] + w[1:]) / fs):  # centred: |ω| of a step is at its midpoint
         attitude.append(attitude[-1] * step)
     return t, w, np.array([r.as_quat(scalar_first=True) for r in attitude]), rng
 
