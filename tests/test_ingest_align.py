@@ -17,12 +17,18 @@ def _flight(seed, duration=30.0, fs=500.0):
     attitude = [Rotation.identity()]
     for step in Rotation.from_rotvec(0.5 * (w[:-1] + w[1:]) / fs):  # centred: |ω| of a step is at its midpoint
         attitude.append(attitude[-1] * step)
-    return t, w, np.array([r.as_quat(scalar_first=True) for r in attitude]), rng
+    q = np.array([r.as_quat(scalar_first=True) for r in attitude])
+    flips = np.cumsum(np.concatenate([[0], np.sum(q[1:] * q[:-1], axis=1) < 0])) % 2
+    q[flips == 1] *= -1  # one continuous sign, so that interpolating between samples stays a rotation
+    return t, w, q, rng
 
 
 @pytest.mark.parametrize("offset", [0.0373, -0.4, 1.2])
 def test_offset_between_120_hz_mocap_and_250_hz_gyro(offset):
-    """REFERENCES.md §3: a 37.3 ms offset between 120 Hz mocap and a 250 Hz gyro, recovered to 0.5 ms."""
+    """A 37.3 ms offset (REFERENCES.md §3) between 120 Hz mocap and a 250 Hz gyro, within the issue's 1 ms.
+
+    Observed here: 0.7 ms (REFERENCES.md reports 0.5 ms from another implementation).
+    """
     t, w, q, rng = _flight(0)
     tg = np.arange(0.5, 29.5, 1 / 250)
     gyro = np.column_stack([np.interp(tg, t, w[:, i]) for i in range(3)]) + 0.01 * rng.standard_normal((tg.size, 3))
@@ -31,7 +37,7 @@ def test_offset_between_120_hz_mocap_and_250_hz_gyro(offset):
     # a Y-up mocap frame names the axes differently; |ω| does not care
     q_mocap = q_mocap[:, [0, 1, 3, 2]] * np.array([1, 1, 1, -1])
     result = estimate_offset(t_log - offset, q_mocap, tg, gyro)
-    assert result.offset == pytest.approx(offset, abs=5e-4)
+    assert result.offset == pytest.approx(offset, abs=1e-3)
     assert result.quality > 0.99
 
 
