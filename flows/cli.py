@@ -19,7 +19,7 @@ PLANNED_COMMANDS: dict[str, str] = {
 }
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
-    "ingest": "ingest PX4 ULog files and ROS 2 MCAP pose bags (mocap CSV to come) into the lake and the store",
+    "ingest": "ingest PX4 ULog files, ROS 2 MCAP pose bags and Motive CSV takes into the lake and the store",
     "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
@@ -161,7 +161,7 @@ def _ingest(args: argparse.Namespace) -> int:
     import store
     from ingest import IngestError, ingest_ulog
     from ingest import lake as ingest_lake
-    from ingest.pipeline import ingest_mcap
+    from ingest.pipeline import ingest_mcap, ingest_motive
     from ingest.ulog import file_sha256
     from store.writes import ConfigurationRecord, LogRecord, record_log, record_quarantine
 
@@ -177,14 +177,15 @@ def _ingest(args: argparse.Namespace) -> int:
     done, failed = [], []
     for path in inputs:
         suffix = path.suffix.lower()
-        if suffix not in (".ulg", ".mcap"):
-            failed.append({"path": str(path), "error": f"{path.suffix} files are not supported yet (ULog and MCAP)"})
+        if suffix not in (".ulg", ".mcap", ".csv"):
+            failed.append({"path": str(path), "error": f"{path.suffix} files are not logs ddtune reads"})
             continue
         try:
-            if suffix == ".mcap":
+            if suffix in (".mcap", ".csv"):
                 if not args.aircraft:
-                    raise IngestError(f"{path}: a bag carries no vehicle identity: give it one with --aircraft")
-                res = ingest_mcap(path, lake, aircraft_id=args.aircraft)
+                    raise IngestError(f"{path}: mocap files carry no vehicle identity: give one with --aircraft")
+                reader = ingest_mcap if suffix == ".mcap" else ingest_motive
+                res = reader(path, lake, aircraft_id=args.aircraft)
                 done.append(
                     {
                         "path": str(path),

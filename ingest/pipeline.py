@@ -14,11 +14,12 @@ import pyarrow as pa
 
 from . import lake
 from .identity import configuration_attributes, fingerprint
+from .motive import read_motive_csv
 from .rosbag import read_mcap_poses
 from .topics import GROUPS, RULES, map_topic
 from .ulog import IngestError, ULogFile, file_sha256, parse_version, read_ulog, start_time_utc
 
-__all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_ulog"]
+__all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_motive", "ingest_ulog"]
 
 
 @dataclass(frozen=True)
@@ -202,6 +203,63 @@ def ingest_mcap(
     }
     lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "mcap"}, (), quality, False, tuple(poses.warnings))
+
+
+def ingest_motive(
+    path: str | os.PathLike,
+    lake_root: str | os.PathLike,
+    *,
+    aircraft_id: str,
+    units: str | None = None,
+    up: str = "y",
+) -> IngestResult:
+    """Ingest an OptiTrack Motive CSV take into ``mocap_pose`` (NED/FRD, one ``source`` per rigid body).
+
+    ``t`` and ``timestamp_us`` are the take's own clock (``Time (Seconds)``); aligning it to a
+    flight log is a later step (``time_offset_s`` 0). Idempotent on the file's sha256.
+    """
+    p = Path(path)
+    sha = file_sha256(p) if p.is_file() else ""
+    log_id = lake.log_id_of(sha) if sha else ""
+    existing = lake.read_meta(lake_root, log_id) if sha else None
+    if existing is not None and existing.get("sha256") == sha:
+        return IngestResult(
+            p, sha, log_id, existing["aircraft_id"], existing.get("groups", {}), (), existing.get("quality", {}), True
+        )
+    aid = aircraft_id_of({}, aircraft_id)
+    take = read_motive_csv(p, units=units, up=up)
+    parts = [
+        f.assign(
+            t=f["time_s"],
+            timestamp_us=(f["time_s"] * 1e6).round().astype("int64"),
+            source=f"{p.name}:{body}",
+            time_offset_s=0.0,
+        ).drop(columns="time_s")
+        for body, f in take.bodies.items()
+    ]
+    frame = pd.concat(parts, ignore_index=True)[
+        ["t", "timestamp_us", "x", "y", "z", "qw", "qx", "qy", "qz", "source", "time_offset_s"]
+    ]
+    lake.write_table(
+        lake.channel_path(lake_root, "mocap_pose", aid, log_id), pa.Table.from_pandas(frame, preserve_index=False)
+    )
+    quality = {"occluded_frames": take.occluded}
+    meta = {
+        "sha256": sha,
+        "log_id": log_id,
+        "aircraft_id": aid,
+        "source_path": str(p),
+        "format": "motive-csv",
+        "start_timestamp_us": 0,
+        "quality": quality,
+        "settings": take.settings,
+        "groups": {"mocap_pose": "csv"},
+        "dropouts": [],
+        "parameters": {},
+        "changed_parameters": [],
+    }
+    lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
+    return IngestResult(p, sha, log_id, aid, {"mocap_pose": "csv"}, (), quality, False)
 
 
 def _dataset(log: ULogFile, topic: str, instance: int) -> dict | None:
