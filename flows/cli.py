@@ -186,16 +186,7 @@ def _ingest(args: argparse.Namespace) -> int:
                     raise IngestError(f"{path}: mocap files carry no vehicle identity: give one with --aircraft")
                 reader = ingest_mcap if suffix == ".mcap" else ingest_motive
                 res = reader(path, lake, aircraft_id=args.aircraft)
-                done.append(
-                    {
-                        "path": str(path),
-                        "log_id": res.log_id,
-                        "aircraft_id": res.aircraft_id,
-                        "groups": sorted(res.groups),
-                        "already_ingested": res.already_ingested,
-                        "quality": res.quality,
-                    }
-                )
+                done.append(_ingested(path, res))
                 continue
             res = ingest_ulog(path, lake, aircraft_id=args.aircraft)
         except (IngestError, OSError) as exc:
@@ -221,16 +212,7 @@ def _ingest(args: argparse.Namespace) -> int:
                 ),
             ),
         )
-        done.append(
-            {
-                "path": str(path),
-                "log_id": res.log_id,
-                "aircraft_id": res.aircraft_id,
-                "groups": sorted(res.groups),
-                "already_ingested": res.already_ingested,
-                "quality": res.quality,
-            }
-        )
+        done.append(_ingested(path, res))
     if args.json:
         print(json.dumps({"lake": str(lake), "ingested": done, "failed": failed}))
     else:
@@ -241,6 +223,17 @@ def _ingest(args: argparse.Namespace) -> int:
         for f in failed:
             print(f"{f['path']}: not ingested: {f['error']}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _ingested(path: Path, res) -> dict:
+    return {
+        "path": str(path),
+        "log_id": res.log_id,
+        "aircraft_id": res.aircraft_id,
+        "groups": sorted(res.groups),
+        "already_ingested": res.already_ingested,
+        "quality": res.quality,
+    }
 
 
 def _emit(frame, args: argparse.Namespace) -> int:

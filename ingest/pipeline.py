@@ -148,13 +148,9 @@ def ingest_mcap(
     identity: ``aircraft_id`` is required. Idempotent on the file's sha256.
     """
     p = Path(path)
-    sha = file_sha256(p) if p.is_file() else ""
-    log_id = lake.log_id_of(sha) if sha else ""
-    existing = lake.read_meta(lake_root, log_id) if sha else None
-    if existing is not None and existing.get("sha256") == sha:
-        return IngestResult(
-            p, sha, log_id, existing["aircraft_id"], existing.get("groups", {}), (), existing.get("quality", {}), True
-        )
+    sha, log_id, done = _identity(p, lake_root)
+    if done is not None:
+        return done
     aid = aircraft_id_of({}, aircraft_id)
     poses = read_mcap_poses(p, frame_pair)
     if not poses.sources:
@@ -219,13 +215,9 @@ def ingest_motive(
     flight log is a later step (``time_offset_s`` 0). Idempotent on the file's sha256.
     """
     p = Path(path)
-    sha = file_sha256(p) if p.is_file() else ""
-    log_id = lake.log_id_of(sha) if sha else ""
-    existing = lake.read_meta(lake_root, log_id) if sha else None
-    if existing is not None and existing.get("sha256") == sha:
-        return IngestResult(
-            p, sha, log_id, existing["aircraft_id"], existing.get("groups", {}), (), existing.get("quality", {}), True
-        )
+    sha, log_id, done = _identity(p, lake_root)
+    if done is not None:
+        return done
     aid = aircraft_id_of({}, aircraft_id)
     take = read_motive_csv(p, units=units, up=up)
     parts = [
@@ -260,6 +252,19 @@ def ingest_motive(
     }
     lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "csv"}, (), quality, False)
+
+
+def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:
+    """(sha256, log id, the earlier result when the lake already has these bytes)."""
+    sha = file_sha256(p) if p.is_file() else ""
+    log_id = lake.log_id_of(sha) if sha else ""
+    existing = lake.read_meta(lake_root, log_id) if sha else None
+    if existing is not None and existing.get("sha256") == sha:
+        earlier = IngestResult(
+            p, sha, log_id, existing["aircraft_id"], existing.get("groups", {}), (), existing.get("quality", {}), True
+        )
+        return sha, log_id, earlier
+    return sha, log_id, None
 
 
 def _dataset(log: ULogFile, topic: str, instance: int) -> dict | None:
