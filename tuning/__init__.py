@@ -1,9 +1,29 @@
-"""ddtune's numerics: data-driven tuning of cascaded PID loops (VRFT, instruments, PX4 mapping).
+"""ddtune's numerics: data-driven tuning of cascaded PID loops, certified from data, mapped to PX4.
 
 Pure numerics on numpy, scipy and python-control: no files, no database, no orchestration.
+VRFT (``vrft``, ``cascade``), correlation-based tuning (``cbt``), controller unfalsification
+(``unfalsify``), instruments (``instruments``), identification (``identify``: ARX, OE, PBSID), the
+stability gate (``certify``), reference models (``reference``), controller families
+(``controllers``), closed-loop simulation (``simulation``), model-based checks (``validate``) and
+PX4's control laws and parameters (``px4``).
 """
 
-from . import cascade, controllers, exceptions, identify, px4, reference, validate, vrft
+from . import (
+    cascade,
+    cbt,
+    certify,
+    controllers,
+    exceptions,
+    identify,
+    instruments,
+    px4,
+    reference,
+    result,
+    simulation,
+    unfalsify,
+    validate,
+    vrft,
+)
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 
 __all__ = [
@@ -11,11 +31,17 @@ __all__ = [
     "NotIdentifiableError",
     "TuningInputError",
     "cascade",
+    "cbt",
+    "certify",
     "controllers",
     "exceptions",
     "identify",
+    "instruments",
     "px4",
     "reference",
+    "result",
+    "simulation",
+    "unfalsify",
     "validate",
     "vrft",
 ]
