@@ -104,11 +104,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    import sqlalchemy as sa
+
     import store
     from store import export, migrate, queries, sql
 
     if args.command == "store":
-        engine = store.engine.sa.create_engine(store.default_url(args.store, args.home))
+        engine = sa.create_engine(store.default_url(args.store, args.home))
         if args.action == "upgrade":
             if str(engine.url).startswith("sqlite:///"):
                 Path(str(engine.url).removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,8 @@ import hashlib
 import json
 from collections.abc import Mapping
 
+from .ulog import release_version
+
 __all__ = ["CONFIGURATION_PARAMETERS", "configuration_attributes", "fingerprint"]
 
 # Parameters that define the airframe, its geometry and the rate loop's filters. CA_* (control
@@ -41,9 +43,9 @@ def configuration_attributes(
     """
     attrs: dict[str, object] = {k: parameters[k] for k in CONFIGURATION_PARAMETERS if k in parameters}
     attrs.update({k: v for k, v in parameters.items() if k.startswith("CA_")})
-    raw = info.get("ver_sw_release")
-    if isinstance(raw, int) and raw > 0:
-        attrs["firmware"] = f"v{(raw >> 24) & 0xFF}.{(raw >> 16) & 0xFF}.{(raw >> 8) & 0xFF}"
+    firmware = release_version(info.get("ver_sw_release"))
+    if firmware is not None:
+        attrs["firmware"] = firmware
     if info.get("ver_hw"):
         attrs["hardware"] = str(info["ver_hw"])
     attrs.update(dict(user or {}))

@@ -281,6 +281,3 @@ def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Tabl
         out["timestamp_sample_us"] = np.asarray(data["timestamp_sample"], dtype=np.int64)
     out.update({k: v for k, v in columns.items() if k not in out})
     return pa.table(out)
-
-
-__all__ += ["IngestError"]

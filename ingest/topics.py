@@ -28,7 +28,7 @@ class Rule:
     columns : dict
         Canonical column → ULog field (required).
     optional : dict
-        Canonical column → ULog field, taken when present.
+        Canonical column → ULog field (or fields, the first present wins), taken when present.
     negate : tuple of str
         Columns whose sign flips (e.g. thrust positive up → NED z).
     quaternion : tuple of str, optional
@@ -42,7 +42,7 @@ class Rule:
     group: str
     topic: str
     columns: dict[str, str] = field(default_factory=dict)
-    optional: dict[str, str] = field(default_factory=dict)
+    optional: dict[str, str | tuple[str, ...]] = field(default_factory=dict)
     negate: tuple[str, ...] = ()
     quaternion: tuple[str, ...] | None = None
     suffix: str = ""
@@ -123,7 +123,7 @@ RULES: tuple[Rule, ...] = (
             "vy_sp": "vy",
             "vz_sp": "vz",
             **_xyz("acceleration", ("ax_sp", "ay_sp", "az_sp")),
-            "ax_sp ": "acc_x",
+            "ax_sp": ("acceleration[0]", "acc_x"),
         },
         generations="≤ v1.13",
     ),
@@ -182,13 +182,10 @@ def map_topic(rule: Rule, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray
     if any(f not in fields for f in needed):
         return None
     out = {col: np.asarray(fields[f], dtype=float) for col, f in rule.columns.items()}
-    out.update(
-        {
-            col.strip(): np.asarray(fields[f], dtype=float)
-            for col, f in rule.optional.items()
-            if f in fields and col.strip() not in out
-        }
-    )
+    for col, names in rule.optional.items():
+        present = [f for f in ((names,) if isinstance(names, str) else names) if f in fields]
+        if present and col not in out:
+            out[col] = np.asarray(fields[present[0]], dtype=float)
     for col in rule.negate:
         out[col] = -out[col]
     n = len(np.asarray(fields[needed[0]])) if needed else 0

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from pyulog import ULog
 
-__all__ = ["IngestError", "ULogFile", "file_sha256", "parse_version", "read_ulog"]
+__all__ = ["IngestError", "ULogFile", "file_sha256", "parse_version", "read_ulog", "release_version"]
 
 
 class IngestError(ValueError):
@@ -116,11 +116,18 @@ def read_ulog(path: str | os.PathLike) -> ULogFile:
     )
 
 
-def parse_version(info: dict[str, object]) -> str | None:
-    """``vMAJOR.MINOR.PATCH`` from ``ver_sw_release`` ((major<<24)|(minor<<16)|(patch<<8)|type)."""
-    raw = info.get("ver_sw_release")
+def release_version(raw: object) -> str | None:
+    """``vMAJOR.MINOR.PATCH`` from a ``ver_sw_release`` value ((major<<24)|(minor<<16)|(patch<<8)|type)."""
     if isinstance(raw, int) and raw > 0:
         return f"v{(raw >> 24) & 0xFF}.{(raw >> 16) & 0xFF}.{(raw >> 8) & 0xFF}"
+    return None
+
+
+def parse_version(info: dict[str, object]) -> str | None:
+    """The firmware version: :func:`release_version` of ``ver_sw_release``, else the ``ver_sw`` tag."""
+    release = release_version(info.get("ver_sw_release"))
+    if release is not None:
+        return release
     tag = str(info.get("ver_sw", ""))
     m = re.match(r"v?(\d+\.\d+\.\d+)", tag)
     return f"v{m.group(1)}" if m else None

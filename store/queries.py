@@ -8,7 +8,9 @@ from datetime import UTC, datetime
 import pandas as pd
 import sqlalchemy as sa
 
-from .schema import aircraft, configuration, dataset, gain, log, tuning_run
+from .schema import aircraft as aircraft_table
+from .schema import configuration as configuration_table
+from .schema import dataset, gain, log, tuning_run
 
 __all__ = ["StoreQueryError", "drift", "fleet_summary", "gains_over_time", "latest_recommended", "parse_since"]
 
@@ -36,7 +38,7 @@ def _base():
     return sa.select(
         log.c.start_utc.label("time"),
         log.c.aircraft_id.label("aircraft"),
-        configuration.c.fingerprint.label("configuration"),
+        configuration_table.c.fingerprint.label("configuration"),
         gain.c.loop,
         gain.c.parameter,
         gain.c.value,
@@ -46,7 +48,7 @@ def _base():
         gain.join(tuning_run, gain.c.run_id == tuning_run.c.id)
         .join(dataset, tuning_run.c.dataset_id == dataset.c.id)
         .join(log, dataset.c.log_id == log.c.id)
-        .outerjoin(configuration, log.c.configuration_id == configuration.c.id)
+        .outerjoin(configuration_table, log.c.configuration_id == configuration_table.c.id)
     )
 
 
@@ -90,11 +92,11 @@ def gains_over_time(
     stmt = _base()
     with engine.connect() as conn:
         if aircraft is not None:
-            ids = _resolve(conn, _aircraft_table().c.id, aircraft, "aircraft", _aircraft_table().c.name)
+            ids = _resolve(conn, aircraft_table.c.id, aircraft, "aircraft", aircraft_table.c.name)
             stmt = stmt.where(log.c.aircraft_id.in_(ids))
         if configuration is not None:
-            _resolve(conn, _config_fp(), configuration, "configuration")
-            stmt = stmt.where(_config_fp() == configuration)
+            _resolve(conn, configuration_table.c.fingerprint, configuration, "configuration")
+            stmt = stmt.where(configuration_table.c.fingerprint == configuration)
         if parameter is not None:
             _resolve(conn, gain.c.parameter, parameter, "parameter")
             stmt = stmt.where(gain.c.parameter == parameter)
@@ -103,14 +105,6 @@ def gains_over_time(
         if status is not None:
             stmt = stmt.where(tuning_run.c.status == status)
         return _frame(conn, stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter))
-
-
-def _aircraft_table():
-    return aircraft  # the module-level table; the functions' ``aircraft`` argument shadows it
-
-
-def _config_fp():
-    return configuration.c.fingerprint
 
 
 def latest_recommended(
@@ -144,7 +138,7 @@ def drift(engine: sa.Engine, aircraft: str, parameter: str, window: str | None =
     with engine.connect() as conn:
         attrs = {
             r.fingerprint: dict(r.attributes or {})
-            for r in conn.execute(sa.select(configuration.c.fingerprint, configuration.c.attributes))
+            for r in conn.execute(sa.select(configuration_table.c.fingerprint, configuration_table.c.attributes))
         }
     frame = frame.sort_values(["time", "run"]).reset_index(drop=True)
     if window is not None:

@@ -56,3 +56,11 @@ def test_zero_quaternion_setpoints_become_nan():
     fields = {f"q_d[{i}]": np.zeros(2) for i in range(4)}
     out = map_topic(rule, fields)
     assert np.isnan(out["qw_sp"]).all() and np.isnan(out["pitch_sp"]).all()
+
+
+def test_older_setpoint_layout_falls_back_to_acc_x():
+    rule = next(r for r in RULES if r.topic == "vehicle_local_position_setpoint")
+    base = {"x": np.array([1.0]), "y": np.array([2.0]), "z": np.array([3.0])}
+    assert map_topic(rule, {**base, "acc_x": np.array([0.5])})["ax_sp"][0] == 0.5
+    both = map_topic(rule, {**base, "acc_x": np.array([0.5]), "acceleration[0]": np.array([0.7])})
+    assert both["ax_sp"][0] == 0.7  # the named layout first
