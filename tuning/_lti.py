@@ -162,3 +162,22 @@ def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-8) -> li
         return []
     weight = np.sqrt((vt[small] ** 2).sum(axis=0))
     return [names[i] for i in np.flatnonzero(weight > 0.1)]
+
+
+def welch_segment(n: int, nperseg: int = 512) -> int:
+    """Welch segment length for a record of n samples: ``nperseg``, or an eighth of the record."""
+    return int(min(nperseg, max(16, n // 8)))
+
+
+def excited_band(x: np.ndarray, Ts: float, power_floor: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """(ω [rad/s], mask) of the Welch bins where x's spectrum is at least ``power_floor`` of its peak (ω > 0)."""
+    f, Pxx = signal.welch(x - x.mean(), fs=1.0 / Ts, nperseg=nperseg)
+    return 2.0 * np.pi * f, (Pxx >= power_floor * Pxx.max()) & (f > 0)
+
+
+def spectral_gain(x: np.ndarray, out: np.ndarray, inp: np.ndarray, Ts: float, nperseg: int) -> np.ndarray:
+    """|Φ_x,out / Φ_x,inp| per Welch bin: the gain inp → out seen through the exogenous x."""
+    xc = x - x.mean()
+    _, Pxo = signal.csd(xc, out, fs=1.0 / Ts, nperseg=nperseg)
+    _, Pxi = signal.csd(xc, inp - inp.mean(), fs=1.0 / Ts, nperseg=nperseg)
+    return np.abs(Pxo / Pxi)

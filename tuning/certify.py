@@ -24,10 +24,9 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
-from scipy import signal
 
 from . import identify
-from ._lti import as_poly, check_signals, freqresp, lfilter
+from ._lti import as_poly, check_signals, excited_band, freqresp, lfilter, spectral_gain, welch_segment
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError
 
@@ -164,10 +163,8 @@ def check(
             return _undecided(f"no plant model could be identified to build M_c: {exc}", threshold, assumptions)
     Ng, Dg = as_poly(model, "model")
     x = u if excitation is None else sig["excitation"]
-    nper = int(min(nperseg, max(16, u.size // 8)))
-    f, Pxx = signal.welch(x - x.mean(), fs=1.0 / Ts, nperseg=nper)
-    w = 2.0 * np.pi * f
-    band = (Pxx >= power_floor * Pxx.max()) & (w > 0)
+    nper = welch_segment(u.size, nperseg)
+    w, band = excited_band(x, Ts, power_floor, nper)
     if band.sum() < 3:
         return _undecided(
             "the excitation has power at fewer than three frequencies: excite a wider band", threshold, assumptions
@@ -203,9 +200,7 @@ def check(
         )
     # ε = M_c·u − K·(1 − M_c)·y, and K·(1 − M_c) = K/(1 + KĜ)
     eps = lfilter((num_c, den_c), u) - lfilter((np.polymul(K[0], Dg), den_c), y)
-    _, Pxe = signal.csd(x - x.mean(), eps, fs=1.0 / Ts, nperseg=nper)
-    _, Pxu = signal.csd(x - x.mean(), u - u.mean(), fs=1.0 / Ts, nperseg=nper)
-    delta_w = np.abs(Pxe[band] / Pxu[band])
+    delta_w = spectral_gain(x, eps, u, Ts, nper)[band]
     k = int(np.argmax(delta_w))
     delta = float(delta_w[k])
     if delta < threshold:

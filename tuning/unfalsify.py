@@ -9,7 +9,16 @@ import numpy as np
 from scipy import optimize, signal
 
 from . import identify
-from ._lti import as_poly, check_causal_stable, check_signals, dt_of, lfilter
+from ._lti import (
+    as_poly,
+    check_causal_stable,
+    check_signals,
+    dt_of,
+    excited_band,
+    lfilter,
+    spectral_gain,
+    welch_segment,
+)
 from .certify import Certificate
 from .controllers import pid
 from .exceptions import NonMinimumPhaseError, TuningInputError
@@ -232,11 +241,9 @@ def discrepancy_norm(u: np.ndarray, discrepancy: np.ndarray, Ts: float, power_fl
     carries −Q·noise, and Q ≈ M/P̂ grows with frequency, so bins where u is weak return noise
     (with −20 dB, 2 % output noise on plant (6.5) already pushed δ = 0 over the threshold).
     """
-    nper = int(min(512, max(16, u.size // 8)))
-    _, Puu = signal.welch(u - u.mean(), fs=1.0 / Ts, nperseg=nper)
-    f, Pud = signal.csd(u - u.mean(), discrepancy, fs=1.0 / Ts, nperseg=nper)
-    band = (Puu >= power_floor * Puu.max()) & (f > 0)
-    return float(np.max(np.abs(Pud[band] / Puu[band])))
+    nper = welch_segment(u.size)
+    _, band = excited_band(u, Ts, power_floor, nper)
+    return float(np.max(spectral_gain(u, discrepancy, u, Ts, nper)[band]))
 
 
 class _Signals:

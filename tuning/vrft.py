@@ -22,6 +22,7 @@ from ._lti import (
     poly_sub_one,
     require_identifiable,
     settling_samples,
+    welch_segment,
 )
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
@@ -326,7 +327,7 @@ def _excitation_notes(u: np.ndarray, Mp: Poly, Ts: float, floor: float = 0.1) ->
     ``floor`` times its median means the tuning is extrapolated (e.g. a PRBS held so long that
     its first spectral null falls near M's bandwidth).
     """
-    nperseg = int(min(512, max(16, u.size // 8)))
+    nperseg = welch_segment(u.size)
     f, power = signal.welch(u - np.mean(u), fs=1.0 / Ts, nperseg=nperseg)
     w = 2.0 * np.pi * f
     weight = np.abs(freqresp(poly_sub_one(Mp), w, Ts) * freqresp(Mp, w, Ts))
