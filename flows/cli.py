@@ -20,6 +20,7 @@ PLANNED_COMMANDS: dict[str, str] = {
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
     "ingest": "ingest PX4 ULog files, ROS 2 MCAP pose bags and Motive CSV takes into the lake and the store",
+    "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
@@ -72,6 +73,19 @@ def _parser() -> argparse.ArgumentParser:
     ingest = sub.add_parser("ingest", help=AVAILABLE["ingest"], parents=[common])
     ingest.add_argument("paths", nargs="+", help="files, or folders searched for .ulg/.mcap/.csv")
     ingest.add_argument("--aircraft", help="aircraft id for logs without sys_uuid (SITL)")
+    from simulate.flight import SCENARIOS
+
+    simulate = sub.add_parser("simulate", help=AVAILABLE["simulate"], parents=[common])
+    simulate.add_argument("scenario", choices=sorted(SCENARIOS), help="the experiment to simulate")
+    simulate.add_argument("--out", required=True, help="folder for <scenario>.ulg, .mcap and .truth.json")
+    simulate.add_argument("--seed", type=int, default=0, help="seeds the excitation and the noise (default 0)")
+    simulate.add_argument("--duration", type=float, help="seconds of excitation (default the scenario's)")
+    simulate.add_argument(
+        "--profile", choices=["high-rate", "default"], default="high-rate", help="SDLOG_PROFILE to log with"
+    )
+    simulate.add_argument(
+        "--mocap-offset", type=float, default=0.0373, help="seconds the mocap recording starts after the log"
+    )
     export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
     export.add_argument("run_id", type=int)
     export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")
@@ -123,6 +137,8 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.command == "ingest":
         return _ingest(args)
+    if args.command == "simulate":
+        return _simulate(args)
     engine = store.open_engine(args.store, home=args.home)
     if args.command == "gains":
         frame = queries.gains_over_time(
@@ -225,6 +241,25 @@ def _ingest(args: argparse.Namespace) -> int:
         for f in failed:
             print(f"{f['path']}: not ingested: {f['error']}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from simulate.logs import write_scenario
+
+    if args.duration is not None and not args.duration > 0:
+        return _fail(args.json, f"ddtune simulate: --duration {args.duration:g}: must be > 0 seconds")
+    logs = write_scenario(
+        args.scenario, args.out, seed=args.seed, duration=args.duration, profile=args.profile,
+        offset_s=args.mocap_offset,
+    )
+    written = {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
+    if args.json:
+        print(json.dumps({**written, "mocap_offset_s": logs.mocap_offset_s}))
+    else:
+        for kind, path in written.items():
+            if path:
+                print(f"{kind}: {path}")
+    return 0
 
 
 def _ingested(path: Path, res) -> dict:

@@ -161,7 +161,9 @@ def extract(
         if nature == "measurement":
             signals[role] = np.interp(grid, t, v)
         else:
-            signals[role] = v[np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(v) - 1)]
+            # held: the last value logged at or before each grid time; clocks tick in µs, so a value
+            # stamped within half a µs of a grid time is in force there (float rounding of t)
+            signals[role] = v[np.clip(np.searchsorted(t, grid + 0.5e-6, side="right") - 1, 0, len(v) - 1)]
     start_us = meta["start_timestamp_us"]
     for d in meta.get("dropouts", []):
         ts = (d["timestamp_us"] - start_us) / 1e6

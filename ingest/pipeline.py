@@ -65,8 +65,9 @@ def ingest_ulog(
     Canonical groups come from the topic map (:mod:`ingest.topics`, instance 0 of each topic).
     Every topic and instance is also kept whole under ``<lake>/raw/<topic>[_<instance>]`` (fields
     ``a[0]`` become ``a_0``), mapped ones included, so that no parsed field is lost. Times: ``t`` in
-    seconds since the log's first timestamp, ``timestamp_us`` as logged, ``timestamp_sample_us``
-    where the topic has it. ``meta.json`` is written last, so a log without it is incomplete and
+    seconds since the log's start, from ``timestamp_sample`` where the topic has it (when the
+    value was true: a torque setpoint carries its gyro sample's) and ``timestamp`` otherwise;
+    ``timestamp_us`` as logged, ``timestamp_sample_us`` where the topic has it. ``meta.json`` is written last, so a log without it is incomplete and
     is ingested again.
     """
     log = read_ulog(path)
@@ -276,8 +277,13 @@ def _dataset(log: ULogFile, topic: str, instance: int) -> dict | None:
 
 def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Table:
     ts = np.asarray(data["timestamp"], dtype=np.int64)
-    out = {"t": (ts - log.start_us) / 1e6, "timestamp_us": ts}
+    when = ts
+    out = {"timestamp_us": ts}
     if "timestamp_sample" in data:
-        out["timestamp_sample_us"] = np.asarray(data["timestamp_sample"], dtype=np.int64)
+        sample = np.asarray(data["timestamp_sample"], dtype=np.int64)
+        out["timestamp_sample_us"] = sample
+        # the sample time is when the value was true (a torque setpoint carries its gyro sample's)
+        when = np.where(sample > 0, sample, ts)
+    out = {"t": (when - log.start_us) / 1e6, **out}
     out.update({k: v for k, v in columns.items() if k not in out})
     return pa.table(out)

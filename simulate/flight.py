@@ -1,0 +1,374 @@
+"""Synthetic flights: a plant model flown by PX4's control laws, sample by sample, with excitation and noise.
+
+The pitch axis is simulated (roll and yaw stay level): torque → pitch rate through a discrete
+plant (default the thesis's identified ANT-1 plant (6.5) at 4 ms), the ZOH integrator to the
+pitch angle, and for the position scenario the first-principles longitudinal model of thesis
+section 6.3.3, v̇ₓ = −g·tan θ − c·vₓ (c = 0 is the thesis's model; c > 0 adds linear drag).
+The controllers are :mod:`tuning.px4`'s step laws: the attitude P law on quaternions and the
+rate PID with its integrator clamp and D on the filtered derivative of the measured rate.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+from scipy import signal
+
+from tuning import px4
+
+__all__ = ["SCENARIOS", "Flight", "Scenario", "prbs", "simulate_flight", "step_train"]
+
+BOOT_US = 20_000_000  # the log starts 20 s after boot, as a real flight's would
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One kind of tuning experiment.
+
+    Attributes
+    ----------
+    name, description : str
+    loop : str
+        The loop pair it tunes (``pitch-attitude`` or ``x-position``).
+    kind : str
+        ``open-loop``, ``closed-loop-input`` or ``closed-loop-reference``.
+    excitation_at : str
+        Where the excitation enters: ``torque``, ``rate_setpoint`` or ``pitch_setpoint``.
+    signal : str
+        ``prbs`` or ``steps``.
+    amplitude : float
+        PRBS level or step height (normalised torque, rad/s or rad).
+    hold : float
+        Seconds a PRBS level (or a step) is held.
+    duration : float
+        Seconds of excitation; the log has 2 s of hover before and after.
+    controllers : bool
+        Whether PX4's rate and attitude controllers fly the aircraft.
+    mocap : bool
+        Whether a motion-capture bag is recorded alongside.
+    """
+
+    name: str
+    description: str
+    loop: str
+    kind: str
+    excitation_at: str
+    signal: str
+    amplitude: float
+    hold: float
+    duration: float
+    controllers: bool = True
+    mocap: bool = False
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "testbed-open-loop",
+            "test bed, controllers off, PRBS pitching moment (thesis 6.1.1)",
+            "pitch-attitude",
+            "open-loop",
+            "torque",
+            "prbs",
+            0.05,
+            0.02,
+            60.0,
+            controllers=False,
+        ),
+        Scenario(
+            "inflight-torque",
+            "hover with PX4's attitude and rate loops, PRBS added to the pitch torque (thesis 6.2.1)",
+            "pitch-attitude",
+            "closed-loop-input",
+            "torque",
+            "prbs",
+            0.03,
+            0.02,
+            60.0,
+        ),
+        Scenario(
+            "inflight-rate-setpoint",
+            "hover with PX4's loops, a step train added to the pitch-rate setpoint (PX4 autotune style)",
+            "pitch-attitude",
+            "closed-loop-reference",
+            "rate_setpoint",
+            "steps",
+            0.5,
+            0.4,
+            40.0,
+        ),
+        Scenario(
+            "position-open-loop",
+            "hover with the attitude loops, position loops off, PRBS ±5° pitch setpoint, mocap bag (thesis 6.3.1)",
+            "x-position",
+            "open-loop",
+            "pitch_setpoint",
+            "prbs",
+            float(np.radians(5.0)),
+            0.5,
+            20.0,
+            mocap=True,
+        ),
+    )
+}
+
+# PX4 v1.15 defaults for a generic quad X and the thesis hover point (MPC_THR_HOVER 0.5), except the pitch
+# gains: PX4's defaults (0.15, 0.2, 0.003; 6.5) and the thesis's table 6.8 gains both oscillate on plant (6.5)
+# once D acts on the 30 Hz filtered derivative, so C_d here is a stable, conservative pitch tuning.
+DEFAULT_PARAMETERS: dict[str, int | float] = {
+    "SYS_AUTOSTART": 4001,
+    "MAV_TYPE": 2,
+    "CA_AIRFRAME": 0,
+    "CA_ROTOR_COUNT": 4,
+    "IMU_DGYRO_CUTOFF": 30.0,
+    "IMU_GYRO_CUTOFF": 40.0,
+    "SDLOG_PROFILE": 1 + 8 + 16,  # default + system identification + high rate
+    "MC_ROLLRATE_P": 0.15,
+    "MC_ROLLRATE_I": 0.2,
+    "MC_ROLLRATE_D": 0.003,
+    "MC_ROLLRATE_FF": 0.0,
+    "MC_ROLLRATE_K": 1.0,
+    "MC_PITCHRATE_P": 0.06,
+    "MC_PITCHRATE_I": 0.08,
+    "MC_PITCHRATE_D": 0.0015,
+    "MC_PITCHRATE_FF": 0.0,
+    "MC_PITCHRATE_K": 1.0,
+    "MC_PR_INT_LIM": 0.3,
+    "MC_YAWRATE_P": 0.2,
+    "MC_YAWRATE_I": 0.1,
+    "MC_YAWRATE_D": 0.0,
+    "MC_YAWRATE_K": 1.0,
+    "MC_ROLL_P": 6.5,
+    "MC_PITCH_P": 5.0,
+    "MC_YAW_P": 2.8,
+    "MPC_XY_P": 0.95,
+    "MPC_XY_VEL_P_ACC": 1.8,
+    "MPC_XY_VEL_I_ACC": 0.4,
+    "MPC_XY_VEL_D_ACC": 0.2,
+    "MPC_Z_P": 1.0,
+    "MPC_Z_VEL_P_ACC": 4.0,
+    "MPC_Z_VEL_I_ACC": 2.0,
+    "MPC_Z_VEL_D_ACC": 0.0,
+    "MPC_THR_HOVER": 0.5,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Flight:
+    """A simulated flight on its simulation grid.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    sample_time : float
+        The simulation (and logging) period [s].
+    timestamp_us : ndarray
+        Sample times on the flight controller's clock (µs since boot).
+    signals : dict
+        Canonical channels as ARCHITECTURE.md names them (``q``, ``q_dot``, ``tau_y``,
+        ``q_sp``, ``qw`` … ``qz``, ``qw_sp`` …, ``pitch``, ``pitch_sp``, ``x``, ``vx``, ``ax``,
+        ``z``, ``thrust_z``, …) plus ``excitation`` and ``q_true`` (the rate without noise).
+    parameters : dict
+        The parameters in force (what the log records).
+    plant : control.TransferFunction
+        The torque → rate plant that was flown.
+    """
+
+    scenario: Scenario
+    sample_time: float
+    timestamp_us: np.ndarray
+    signals: dict[str, np.ndarray]
+    parameters: dict[str, int | float]
+    plant: control.TransferFunction
+    seed: int = 0
+    drag: float = 0.0
+    notes: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Seconds since the first sample."""
+        return (self.timestamp_us - self.timestamp_us[0]) / 1e6
+
+    @property
+    def excitation_window(self) -> tuple[float, float]:
+        """(start, end) of the excitation in seconds since the first sample."""
+        return _LEAD, _LEAD + self.scenario.duration
+
+
+_LEAD = 2.0  # seconds of hover before and after the excitation
+
+
+def prbs(n: int, hold: int, amplitude: float, rng: np.random.Generator) -> np.ndarray:
+    """A random binary sequence of ±``amplitude``, each level held ``hold`` samples (zero mean).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from simulate.flight import prbs
+    >>> x = prbs(8, 2, 0.5, np.random.default_rng(0))
+    >>> sorted(set(x.tolist())), len(x)
+    ([-0.5, 0.5], 8)
+    """
+    levels = rng.choice([-1.0, 1.0], size=-(-n // max(hold, 1)))
+    return amplitude * np.repeat(levels, max(hold, 1))[:n]
+
+
+def step_train(n: int, hold: int, amplitude: float) -> np.ndarray:
+    """PX4 autotune-style steps: +a, 0, −a, 0, … each held ``hold`` samples.
+
+    Examples
+    --------
+    >>> from simulate.flight import step_train
+    >>> step_train(8, 2, 1.0).tolist()
+    [1.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0]
+    """
+    pattern = np.repeat([1.0, 0.0, -1.0, 0.0], max(hold, 1))
+    return amplitude * np.resize(pattern, n)
+
+
+def simulate_flight(
+    scenario: str | Scenario,
+    *,
+    plant: control.TransferFunction | None = None,
+    duration: float | None = None,
+    seed: int = 0,
+    gyro_noise: float = 0.005,
+    drag: float = 0.0,
+    parameters: dict[str, int | float] | None = None,
+) -> Flight:
+    """Fly a scenario and return every channel on the simulation grid.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        A key of :data:`SCENARIOS` or a custom :class:`Scenario`.
+    plant : control.TransferFunction, optional
+        Discrete, strictly proper torque → pitch-rate model; its ``dt`` is the simulation and
+        logging period (``IMU_GYRO_RATEMAX`` = 1/dt). Default: thesis plant (6.5) at 4 ms.
+    duration : float, optional
+        Seconds of excitation (default the scenario's).
+    seed : int
+        Seeds the excitation and the noise.
+    gyro_noise : float
+        Standard deviation of the white gyro noise [rad/s].
+    drag : float
+        Linear drag coefficient c [1/s] of the longitudinal model (0: the thesis's model).
+    parameters : dict, optional
+        Overrides of :data:`DEFAULT_PARAMETERS` (e.g. other rate gains).
+
+    Examples
+    --------
+    >>> from simulate.flight import simulate_flight
+    >>> f = simulate_flight("testbed-open-loop", duration=1.0)
+    >>> f.sample_time, f.parameters["IMU_GYRO_RATEMAX"], len(f.timestamp_us)
+    (0.004, 250, 1250)
+    """
+    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    G = px4.thesis_pitch_plant() if plant is None else plant
+    Ts = float(G.dt)
+    if not Ts or Ts <= 0:
+        raise ValueError("the plant must be discrete (control.TransferFunction with dt > 0)")
+    num = np.atleast_1d(np.squeeze(G.num[0][0])).astype(float)
+    den = np.atleast_1d(np.squeeze(G.den[0][0])).astype(float)
+    if len(num) >= len(den) and abs(num[0]) > 0:
+        raise ValueError("the plant must be strictly proper (the rate cannot react to the torque of the same sample)")
+    b = np.concatenate([np.zeros(len(den) - len(num)), num]) / den[0]
+    a = den / den[0]
+    params = {**DEFAULT_PARAMETERS, **(parameters or {}), "IMU_GYRO_RATEMAX": int(round(1.0 / Ts))}
+    if sc.mocap:
+        params["SDLOG_PROFILE"] = int(params["SDLOG_PROFILE"]) | 128
+    rng = np.random.default_rng(seed)
+    n_exc = int(round((sc.duration if duration is None else duration) / Ts))
+    lead = int(round(_LEAD / Ts))
+    n = n_exc + 2 * lead
+    hold = max(1, int(round(sc.hold / Ts)))
+    shape = prbs(n_exc, hold, sc.amplitude, rng) if sc.signal == "prbs" else step_train(n_exc, hold, sc.amplitude)
+    excitation = np.zeros(n)
+    excitation[lead : lead + n_exc] = shape
+    noise = gyro_noise * rng.standard_normal(n)
+
+    gains = px4.RateGains(
+        p=float(params["MC_PITCHRATE_P"]),
+        i=float(params["MC_PITCHRATE_I"]),
+        d=float(params["MC_PITCHRATE_D"]),
+        ff=float(params["MC_PITCHRATE_FF"]),
+        k=float(params["MC_PITCHRATE_K"]),
+        int_lim=float(params["MC_PR_INT_LIM"]),
+    )
+    att_gains = (float(params["MC_ROLL_P"]), float(params["MC_PITCH_P"]), float(params["MC_YAW_P"]))
+    # PX4 differentiates the filtered gyro and low-passes the derivative (2nd order) at IMU_DGYRO_CUTOFF.
+    cutoff = min(float(params["IMU_DGYRO_CUTOFF"]), 0.45 / Ts)
+    lp_b, lp_a = signal.butter(2, cutoff, fs=1.0 / Ts)
+    g = px4.GRAVITY
+    hover = float(params["MPC_THR_HOVER"])
+
+    out = {k: np.zeros(n) for k in ("q", "q_true", "q_dot", "tau_y", "q_sp", "pitch", "pitch_sp", "x", "vx", "ax")}
+    u_hist = deque([0.0] * len(b), maxlen=len(b))  # u[k], u[k-1], ...
+    y_hist = deque([0.0] * len(a), maxlen=len(a))  # y[k], y[k-1], ...
+    d_in = deque([0.0, 0.0, 0.0], maxlen=3)
+    d_out = deque([0.0, 0.0, 0.0], maxlen=3)
+    state = px4.RateState()
+    theta = vx = x = 0.0
+    prev_meas = 0.0
+    saturated = 0
+    for k in range(n):
+        # plant output from past torques: y[k] = Σ b_j u[k−j] − Σ_{i≥1} a_i y[k−i]
+        y = sum(b[j] * u_hist[j - 1] for j in range(1, len(b))) - sum(a[i] * y_hist[i - 1] for i in range(1, len(a)))
+        meas = y + noise[k]
+        d_raw = (meas - prev_meas) / Ts if k else 0.0
+        prev_meas = meas
+        d_in.appendleft(d_raw)
+        q_dot = lp_b[0] * d_in[0] + lp_b[1] * d_in[1] + lp_b[2] * d_in[2] - lp_a[1] * d_out[0] - lp_a[2] * d_out[1]
+        d_out.appendleft(q_dot)
+        theta_sp = excitation[k] if sc.excitation_at == "pitch_setpoint" else 0.0
+        if sc.controllers:
+            q_now = (np.cos(theta / 2), 0.0, np.sin(theta / 2), 0.0)
+            q_d = (np.cos(theta_sp / 2), 0.0, np.sin(theta_sp / 2), 0.0)
+            rate_sp = float(px4.attitude_step(q_now, q_d, att_gains)[1])
+            if sc.excitation_at == "rate_setpoint":
+                rate_sp += excitation[k]
+            tau, state = px4.rate_step(
+                state, rate_sp, meas, q_dot, gains, Ts,
+                saturated_positive=saturated > 0,
+                saturated_negative=saturated < 0,
+            )
+            tau = float(tau)
+        else:
+            rate_sp, tau = 0.0, 0.0
+        if sc.excitation_at == "torque":
+            tau += excitation[k]
+        saturated = 1 if tau >= 1.0 else -1 if tau <= -1.0 else 0  # the allocator's report, seen next step
+        tau = min(1.0, max(-1.0, tau))
+        ax = -g * np.tan(theta) - drag * vx if sc.controllers else 0.0  # a test bed does not translate
+        for key, value in (
+            ("q", meas), ("q_true", y), ("q_dot", q_dot), ("tau_y", tau), ("q_sp", rate_sp),
+            ("pitch", theta), ("pitch_sp", theta_sp), ("x", x), ("vx", vx), ("ax", ax),
+        ):
+            out[key][k] = value
+        # advance: the angle and the position integrate (ZOH, Ts/(z−1)); the plant takes this torque
+        theta += Ts * y
+        x += Ts * vx
+        vx += Ts * ax
+        u_hist.appendleft(tau)
+        y_hist.appendleft(y)
+    half, half_sp = out["pitch"] / 2, out["pitch_sp"] / 2
+    zeros = np.zeros(n)
+    out.update(
+        p=gyro_noise * rng.standard_normal(n),
+        r=gyro_noise * rng.standard_normal(n),
+        p_dot=zeros, r_dot=zeros, tau_x=zeros, tau_z=zeros, p_sp=zeros, r_sp=zeros,
+        qw=np.cos(half), qx=zeros, qy=np.sin(half), qz=zeros,
+        qw_sp=np.cos(half_sp), qx_sp=zeros, qy_sp=np.sin(half_sp), qz_sp=zeros,
+        roll=zeros, yaw=zeros, roll_sp=zeros, yaw_sp=zeros,
+        y=zeros, z=np.full(n, -1.5), vy=zeros, vz=zeros, ay=zeros, az=zeros,
+        x_sp=np.full(n, np.nan), y_sp=np.full(n, np.nan), z_sp=np.full(n, -1.5),
+        vx_sp=np.full(n, np.nan), vy_sp=np.full(n, np.nan), vz_sp=zeros,
+        thrust_x=zeros, thrust_y=zeros, thrust_z=np.full(n, -hover),
+        excitation=excitation,
+    )
+    stamps = BOOT_US + np.round(np.arange(n) * Ts * 1e6).astype(np.int64)
+    return Flight(sc, Ts, stamps, out, params, G, seed, drag)
