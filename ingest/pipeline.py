@@ -67,8 +67,8 @@ def ingest_ulog(
     ``a[0]`` become ``a_0``), mapped ones included, so that no parsed field is lost. Times: ``t`` in
     seconds since the log's start, from ``timestamp_sample`` where the topic has it (when the
     value was true: a torque setpoint carries its gyro sample's) and ``timestamp`` otherwise;
-    ``timestamp_us`` as logged, ``timestamp_sample_us`` where the topic has it. ``meta.json`` is written last, so a log without it is incomplete and
-    is ingested again.
+    ``timestamp_us`` as logged, ``timestamp_sample_us`` where the topic has it. ``meta.json`` is
+    written last, so a log without it is incomplete and is ingested again.
     """
     log = read_ulog(path)
     log_id = lake.log_id_of(log.sha256)

@@ -278,14 +278,14 @@ def simulate_flight(
         raise ValueError("the plant must be strictly proper (the rate cannot react to the torque of the same sample)")
     b = np.concatenate([np.zeros(len(den) - len(num)), num]) / den[0]
     a = den / den[0]
-    params = {**DEFAULT_PARAMETERS, **(parameters or {}), "IMU_GYRO_RATEMAX": int(round(1.0 / Ts))}
+    params = {**DEFAULT_PARAMETERS, **(parameters or {}), "IMU_GYRO_RATEMAX": round(1.0 / Ts)}
     if sc.mocap:
         params["SDLOG_PROFILE"] = int(params["SDLOG_PROFILE"]) | 128
     rng = np.random.default_rng(seed)
-    n_exc = int(round((sc.duration if duration is None else duration) / Ts))
-    lead = int(round(_LEAD / Ts))
+    n_exc = round((sc.duration if duration is None else duration) / Ts)
+    lead = round(_LEAD / Ts)
     n = n_exc + 2 * lead
-    hold = max(1, int(round(sc.hold / Ts)))
+    hold = max(1, round(sc.hold / Ts))
     shape = prbs(n_exc, hold, sc.amplitude, rng) if sc.signal == "prbs" else step_train(n_exc, hold, sc.amplitude)
     excitation = np.zeros(n)
     excitation[lead : lead + n_exc] = shape
@@ -332,7 +332,12 @@ def simulate_flight(
             if sc.excitation_at == "rate_setpoint":
                 rate_sp += excitation[k]
             tau, state = px4.rate_step(
-                state, rate_sp, meas, q_dot, gains, Ts,
+                state,
+                rate_sp,
+                meas,
+                q_dot,
+                gains,
+                Ts,
                 saturated_positive=saturated > 0,
                 saturated_negative=saturated < 0,
             )
@@ -345,8 +350,16 @@ def simulate_flight(
         tau = min(1.0, max(-1.0, tau))
         ax = -g * np.tan(theta) - drag * vx if sc.controllers else 0.0  # a test bed does not translate
         for key, value in (
-            ("q", meas), ("q_true", y), ("q_dot", q_dot), ("tau_y", tau), ("q_sp", rate_sp),
-            ("pitch", theta), ("pitch_sp", theta_sp), ("x", x), ("vx", vx), ("ax", ax),
+            ("q", meas),
+            ("q_true", y),
+            ("q_dot", q_dot),
+            ("tau_y", tau),
+            ("q_sp", rate_sp),
+            ("pitch", theta),
+            ("pitch_sp", theta_sp),
+            ("x", x),
+            ("vx", vx),
+            ("ax", ax),
         ):
             out[key][k] = value
         # advance: the angle and the position integrate (ZOH, Ts/(z−1)); the plant takes this torque
@@ -360,14 +373,39 @@ def simulate_flight(
     out.update(
         p=gyro_noise * rng.standard_normal(n),
         r=gyro_noise * rng.standard_normal(n),
-        p_dot=zeros, r_dot=zeros, tau_x=zeros, tau_z=zeros, p_sp=zeros, r_sp=zeros,
-        qw=np.cos(half), qx=zeros, qy=np.sin(half), qz=zeros,
-        qw_sp=np.cos(half_sp), qx_sp=zeros, qy_sp=np.sin(half_sp), qz_sp=zeros,
-        roll=zeros, yaw=zeros, roll_sp=zeros, yaw_sp=zeros,
-        y=zeros, z=np.full(n, -1.5), vy=zeros, vz=zeros, ay=zeros, az=zeros,
-        x_sp=np.full(n, np.nan), y_sp=np.full(n, np.nan), z_sp=np.full(n, -1.5),
-        vx_sp=np.full(n, np.nan), vy_sp=np.full(n, np.nan), vz_sp=zeros,
-        thrust_x=zeros, thrust_y=zeros, thrust_z=np.full(n, -hover),
+        p_dot=zeros,
+        r_dot=zeros,
+        tau_x=zeros,
+        tau_z=zeros,
+        p_sp=zeros,
+        r_sp=zeros,
+        qw=np.cos(half),
+        qx=zeros,
+        qy=np.sin(half),
+        qz=zeros,
+        qw_sp=np.cos(half_sp),
+        qx_sp=zeros,
+        qy_sp=np.sin(half_sp),
+        qz_sp=zeros,
+        roll=zeros,
+        yaw=zeros,
+        roll_sp=zeros,
+        yaw_sp=zeros,
+        y=zeros,
+        z=np.full(n, -1.5),
+        vy=zeros,
+        vz=zeros,
+        ay=zeros,
+        az=zeros,
+        x_sp=np.full(n, np.nan),
+        y_sp=np.full(n, np.nan),
+        z_sp=np.full(n, -1.5),
+        vx_sp=np.full(n, np.nan),
+        vy_sp=np.full(n, np.nan),
+        vz_sp=zeros,
+        thrust_x=zeros,
+        thrust_y=zeros,
+        thrust_z=np.full(n, -hover),
         excitation=excitation,
     )
     stamps = BOOT_US + np.round(np.arange(n) * Ts * 1e6).astype(np.int64)

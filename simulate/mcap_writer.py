@@ -69,7 +69,8 @@ def write_pose_bag(
     >>> import tempfile, numpy as np
     >>> from simulate.mcap_writer import write_pose_bag
     >>> with tempfile.TemporaryDirectory() as d:
-    ...     p = write_pose_bag(f"{d}/m.mcap", np.array([0, 8_333_333]), np.zeros((2, 3)), np.array([[1.0, 0, 0, 0]] * 2))
+    ...     level = np.array([[1.0, 0, 0, 0]] * 2)
+    ...     p = write_pose_bag(f"{d}/m.mcap", np.array([0, 8_333_333]), np.zeros((2, 3)), level)
     ...     p.stat().st_size > 0
     True
     """

@@ -169,8 +169,10 @@ def _interleave(stamps: list[np.ndarray], blocks: list[np.ndarray], extras: list
     """All records in timestamp order (stable: topics in their given order at equal times)."""
     keys = np.concatenate([*stamps, np.array([t for t, _ in extras], dtype=np.uint64)])
     sizes = np.concatenate(
-        [*(np.full(len(s), b.shape[1], np.int64) for s, b in zip(stamps, blocks, strict=True)),
-         np.array([len(m) for _, m in extras], dtype=np.int64)]
+        [
+            *(np.full(len(s), b.shape[1], np.int64) for s, b in zip(stamps, blocks, strict=True)),
+            np.array([len(m) for _, m in extras], dtype=np.int64),
+        ]
     )
     order = np.argsort(keys, kind="stable")
     offsets = np.empty_like(sizes)
