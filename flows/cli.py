@@ -72,7 +72,13 @@ def _parser() -> argparse.ArgumentParser:
     sql.add_argument("query", help='one SELECT, e.g. "SELECT parameter, avg(value) FROM gain GROUP BY 1"')
     ingest = sub.add_parser("ingest", help=AVAILABLE["ingest"], parents=[common])
     ingest.add_argument("paths", nargs="+", help="files, or folders searched for .ulg/.mcap/.csv")
-    ingest.add_argument("--aircraft", help="aircraft id for logs without sys_uuid (SITL)")
+    ingest.add_argument("--aircraft", help="aircraft id for logs without sys_uuid (SITL) and for mocap files")
+    ingest.add_argument(
+        "--pair-with", metavar="LOG", help="flight log (.ulg path or lake log id) to align the mocap files to"
+    )
+    ingest.add_argument("--body", help="the mocap rigid body (or topic) to pair, when the file has several")
+    ingest.add_argument("--units", choices=["m", "mm"], help="mocap length units (default: the file's, else m)")
+    ingest.add_argument("--up", choices=["z", "y"], help="mocap up axis of CSV takes (default y, Motive's)")
     from simulate.flight import SCENARIOS
 
     simulate = sub.add_parser("simulate", help=AVAILABLE["simulate"], parents=[common])
@@ -174,73 +180,133 @@ def _run(args: argparse.Namespace) -> int:
 
 def _ingest(args: argparse.Namespace) -> int:
     """Exit 0 when every input was ingested (damaged ones included), 1 when some could not be."""
-    from datetime import datetime
-
     import store
-    from ingest import IngestError, ingest_ulog
-    from ingest import lake as ingest_lake
-    from ingest.pipeline import ingest_mcap, ingest_motive
+    from ingest import IngestError
     from ingest.ulog import file_sha256
-    from store.writes import ConfigurationRecord, LogRecord, record_log, record_quarantine
+    from store.writes import record_quarantine
 
     lake = Path(args.lake) if args.lake else store.default_home(args.home) / "lake"
     inputs: list[Path] = []
     for raw in args.paths:
         p = Path(raw)
         if p.is_dir():
-            inputs += sorted(q for q in p.rglob("*") if q.suffix.lower() in (".ulg", ".mcap", ".csv"))
+            inputs += sorted(q for q in p.rglob("*") if q.suffix.lower() in _LOG_SUFFIXES)
         else:
             inputs.append(p)
     engine = store.open_engine(args.store, home=args.home)
     done, failed = [], []
+    flight = None
+    if args.pair_with:
+        try:
+            flight = _flight_log(args.pair_with, lake, engine, args.aircraft)
+        except (IngestError, OSError) as exc:
+            return _fail(args.json, f"ddtune ingest: --pair-with {args.pair_with}: {exc}")
     for path in inputs:
         suffix = path.suffix.lower()
-        if suffix not in (".ulg", ".mcap", ".csv"):
-            failed.append({"path": str(path), "error": f"{path.suffix} files are not logs ddtune reads"})
-            continue
         try:
-            if suffix in (".mcap", ".csv"):
-                if not args.aircraft:
-                    raise IngestError(f"{path}: mocap files carry no vehicle identity: give one with --aircraft")
-                reader = ingest_mcap if suffix == ".mcap" else ingest_motive
-                res = reader(path, lake, aircraft_id=args.aircraft)
-                done.append(_ingested(path, res))
-                continue
-            res = ingest_ulog(path, lake, aircraft_id=args.aircraft)
+            if suffix not in _LOG_SUFFIXES:
+                raise IngestError(
+                    f"{path.suffix or 'extensionless'} files are not logs ddtune reads (.ulg, .mcap, .csv)"
+                )
+            if suffix == ".ulg":
+                done.append(_ingested(path, _ingest_ulog(path, lake, engine, args.aircraft)))
+            else:
+                done.append(_ingest_mocap(path, lake, args, flight))
         except (IngestError, OSError) as exc:
             failed.append({"path": str(path), "error": str(exc)})
-            if path.is_file():
+            if path.is_file() and suffix in _LOG_SUFFIXES:
                 record_quarantine(engine, str(path), file_sha256(path), str(exc))
-            continue
-        meta = ingest_lake.read_meta(lake, res.log_id)
-        record_log(
-            engine,
-            LogRecord(
-                res.sha256,
-                res.aircraft_id,
-                datetime.fromisoformat(meta["start_utc"]),
-                meta["start_utc_source"],
-                lake_path=str(Path("logs") / res.log_id),
-                px4_version=meta["px4_version"],
-                quality=res.quality,
-                configuration=ConfigurationRecord(
-                    meta["configuration"]["fingerprint"],
-                    meta["configuration"]["attributes"],
-                    datetime.fromisoformat(meta["start_utc"]),
-                ),
-            ),
-        )
-        done.append(_ingested(path, res))
     if args.json:
         print(json.dumps({"lake": str(lake), "ingested": done, "failed": failed}))
     else:
         for d in done:
             state = "already in the lake" if d["already_ingested"] else f"{len(d['groups'])} channel groups"
             damage = " (damaged: recorded)" if d["quality"].get("file_corruption") else ""
+            paired = d.get("paired")
+            if paired:
+                state += (
+                    f"; aligned to log {paired['flight_log_id']}: offset {1e3 * paired['offset_s']:.1f} ms,"
+                    f" correlation {paired['quality']:.2f}"
+                )
             print(f"{d['path']}: log {d['log_id']}, aircraft {d['aircraft_id']}, {state}{damage}")
         for f in failed:
             print(f"{f['path']}: not ingested: {f['error']}", file=sys.stderr)
     return 1 if failed else 0
+
+
+_LOG_SUFFIXES = (".ulg", ".mcap", ".csv")
+
+
+def _ingest_ulog(path: Path, lake: Path, engine, aircraft: str | None):
+    """Ingest one ULog into the lake and register it and its configuration in the store."""
+    from datetime import datetime
+
+    from ingest import ingest_ulog
+    from ingest import lake as ingest_lake
+    from store.writes import ConfigurationRecord, LogRecord, record_log
+
+    res = ingest_ulog(path, lake, aircraft_id=aircraft)
+    meta = ingest_lake.read_meta(lake, res.log_id)
+    start = datetime.fromisoformat(meta["start_utc"])
+    record_log(
+        engine,
+        LogRecord(
+            res.sha256,
+            res.aircraft_id,
+            start,
+            meta["start_utc_source"],
+            lake_path=str(Path("logs") / res.log_id),
+            px4_version=meta["px4_version"],
+            quality=res.quality,
+            configuration=ConfigurationRecord(
+                meta["configuration"]["fingerprint"], meta["configuration"]["attributes"], start
+            ),
+        ),
+    )
+    return res
+
+
+def _flight_log(ref: str, lake: Path, engine, aircraft: str | None) -> dict:
+    """The flight log to pair with: a .ulg path (ingested if needed) or a log id already in the lake."""
+    from ingest import IngestError
+    from ingest import lake as ingest_lake
+
+    if Path(ref).suffix.lower() == ".ulg":
+        res = _ingest_ulog(Path(ref), lake, engine, aircraft)
+        return ingest_lake.read_meta(lake, res.log_id)
+    meta = ingest_lake.read_meta(lake, ref)
+    if meta is None:
+        raise IngestError(
+            f"no log {ref!r} in the lake at {lake}: give a .ulg path or the log id 'ddtune ingest' printed"
+        )
+    return meta
+
+
+def _ingest_mocap(path: Path, lake: Path, args: argparse.Namespace, flight: dict | None) -> dict:
+    from ingest import IngestError
+    from ingest.pairing import pair_mocap
+    from ingest.pipeline import ingest_mcap, ingest_mocap_csv
+
+    aircraft = args.aircraft or (flight["aircraft_id"] if flight else None)
+    if not aircraft:
+        raise IngestError(f"{path}: mocap files carry no vehicle identity: give one with --aircraft or --pair-with")
+    if path.suffix.lower() == ".mcap":
+        if args.up == "y":
+            raise IngestError(f"{path}: ROS bags are ENU, z up (REP 103); --up applies to CSV takes")
+        res = ingest_mcap(path, lake, aircraft_id=aircraft, units=args.units or "m")
+    else:
+        res = ingest_mocap_csv(path, lake, aircraft_id=aircraft, units=args.units, up=args.up or "y")
+    out = _ingested(path, res)
+    if flight is not None:
+        pairing = pair_mocap(lake, flight["log_id"], res.log_id, body=args.body)
+        out["paired"] = {
+            "flight_log_id": pairing.flight_log_id,
+            "source": pairing.source,
+            "offset_s": pairing.alignment.offset,
+            "quality": pairing.alignment.quality,
+            "checks": pairing.checks,
+        }
+    return out
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -249,7 +315,11 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         return _fail(args.json, f"ddtune simulate: --duration {args.duration:g}: must be > 0 seconds")
     logs = write_scenario(
-        args.scenario, args.out, seed=args.seed, duration=args.duration, profile=args.profile,
+        args.scenario,
+        args.out,
+        seed=args.seed,
+        duration=args.duration,
+        profile=args.profile,
         offset_s=args.mocap_offset,
     )
     written = {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}

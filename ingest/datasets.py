@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import lake
+from .pairing import aligned_poses
+from .ulog import IngestError
 
 __all__ = ["CHANNELS", "Dataset", "DatasetError", "LakeLog", "extract"]
 
@@ -88,6 +90,8 @@ def extract(
     window: tuple[float, float] | None = None,
     sample_time: float | None = None,
     gap_limit: float | None = None,
+    source: str = "px4",
+    mocap: str | None = None,
 ) -> Dataset:
     """The dataset of one experiment in a log: its window resampled onto one grid, never upsampled.
 
@@ -100,6 +104,10 @@ def extract(
     log's initial parameters plus every change before the window ends (C_d for closed-loop
     tuning). ``window`` is in seconds of the log's ``t``; automatic detection comes later, so it
     is required. ``sample_time`` defaults to the median interval of the loop's command channel.
+
+    ``source="mocap"`` (position loops) takes the position from the motion-capture stream paired
+    with this log (:func:`ingest.pairing.pair_mocap`; ``mocap`` names it when there are several)
+    and the velocity from its central differences, instead of PX4's estimate.
     """
     if loop not in CHANNELS:
         raise DatasetError(f"unknown loop {loop!r}; expected one of {', '.join(CHANNELS)}")
@@ -110,14 +118,26 @@ def extract(
     t0, t1 = (float(w) for w in window)
     if not t1 > t0:
         raise DatasetError(f"window {window!r}: the end must come after the start")
+    if source not in ("px4", "mocap"):
+        raise DatasetError(f"unknown source {source!r}; expected 'px4' (the log's estimate) or 'mocap'")
+    if source == "mocap" and not loop.endswith("-position"):
+        raise DatasetError(f"source 'mocap' is for position loops; {loop} takes its signals from the flight log")
     meta = lake.read_meta(log.lake, log.log_id)
     if meta is None:
         raise DatasetError(f"log {log.log_id} is not in the lake at {log.lake}: ingest it first")
     roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
     optional = [r for r in ("r_inner", "r_outer") if r not in roles]
     frames = {}
+    channels = dict(CHANNELS[loop])
+    if source == "mocap":
+        frames.update(_mocap_frames(log, loop, mocap))
+        axis = loop.split("-")[0]
+        channels["y_inner"] = ("mocap_pose", f"v{axis}", "measurement")
+        channels["y_outer"] = ("mocap_pose", axis, "measurement")
     for role in roles + optional:
-        group, column, _ = CHANNELS[loop][role]
+        group, column, _ = channels[role]
+        if role in frames:
+            continue
         try:
             frame = lake.read_channel(log.lake, group, log.log_id)
         except FileNotFoundError:
@@ -134,7 +154,7 @@ def extract(
     grid = t0 + Ts * np.arange(int(np.floor((t1 - t0) / Ts + 1e-9)) + 1)
     signals, gaps, warnings = {}, [], []
     for role, frame in frames.items():
-        group, column, nature = CHANNELS[loop][role]
+        group, column, nature = channels[role]
         t = frame["t"].to_numpy()
         v = frame[column].to_numpy(dtype=float)
         inside = (t >= t0) & (t <= t1)
@@ -179,6 +199,22 @@ def extract(
     return Dataset(
         log.log_id, loop, kind, (t0, t1), Ts, grid, signals, _gains(meta, loop, t1), tuple(gaps), tuple(warnings)
     )
+
+
+def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
+    """Position and velocity (central differences) of the loop's axis from the paired mocap stream."""
+    axis = loop.split("-")[0]
+    try:
+        pose = aligned_poses(log.lake, log.log_id, name)
+    except (IngestError, FileNotFoundError) as exc:
+        raise DatasetError(str(exc)) from exc
+    t = pose["t"].to_numpy()
+    position = pose[axis].to_numpy(dtype=float)
+    velocity = np.gradient(position, t)
+    return {
+        "y_outer": pose[["t", axis]],
+        "y_inner": pose[["t"]].assign(**{f"v{axis}": velocity}),
+    }
 
 
 def _gains(meta: dict, loop: str, t_end: float) -> dict[str, float]:

@@ -19,10 +19,15 @@ def log_id_of(sha256: str) -> str:
     return sha256[:16]
 
 
-def channel_path(lake: str | os.PathLike, group: str, aircraft_id: str, log_id: str, raw: bool = False) -> Path:
-    """``<lake>/channels|raw/<group>/aircraft_id=<id>/log_id=<id>/part-0.parquet`` (Hive partitions)."""
+def channel_path(
+    lake: str | os.PathLike, group: str, aircraft_id: str, log_id: str, raw: bool = False, part: str = "0"
+) -> Path:
+    """``<lake>/channels|raw/<group>/aircraft_id=<id>/log_id=<id>/part-<part>.parquet`` (Hive partitions).
+
+    A log's own channels are ``part-0``; streams added to it later (a paired mocap log) get their own part.
+    """
     root = Path(lake) / ("raw" if raw else "channels") / group
-    return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / "part-0.parquet"
+    return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / f"part-{part}.parquet"
 
 
 def meta_path(lake: str | os.PathLike, log_id: str) -> Path:
@@ -70,7 +75,18 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None)
     root = Path(lake) / "channels" / group
     if not root.is_dir():
         raise FileNotFoundError(f"the lake at {lake} has no channel group {group!r}")
-    frame = pq.read_table(root, partitioning="hive").to_pandas()
-    if log_id is not None:
-        frame = frame[frame["log_id"].astype(str) == log_id].reset_index(drop=True)
-    return frame
+    if log_id is None:
+        return pq.read_table(root, partitioning="hive").to_pandas()
+    # one log: read its partition folder only, not the whole group
+    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"))
+    if not folders:
+        raise FileNotFoundError(f"the lake at {lake} has no {group!r} for log {log_id}")
+    frames = []
+    for folder in folders:
+        for part in sorted(folder.glob("part-*.parquet")):
+            frames.append(
+                pq.read_table(part).to_pandas().assign(
+                    aircraft_id=folder.parent.name.removeprefix("aircraft_id="), log_id=log_id
+                )
+            )
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

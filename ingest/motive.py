@@ -10,15 +10,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .frames import normalise_quaternion
+from .frames import UP_AXES, normalise_quaternion
 from .ulog import IngestError
 
 __all__ = ["MotiveTake", "read_motive_csv"]
 
 _UNITS = {"meters": 1.0, "millimeters": 1e-3, "centimeters": 1e-2}
-# Motive's world and body axes map onto NED/FRD by the proper rotation T (det +1), so vectors map
-# as T·v and quaternions as (w, T·v). Y-up (Motive's default): x forward, y up, z right.
-_UP_AXES = {"y": np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]), "z": np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])}
 
 
 @dataclass
@@ -43,7 +40,7 @@ def read_motive_csv(path: str | os.PathLike, *, units: str | None = None, up: st
     p = Path(path)
     if not p.is_file() or p.stat().st_size == 0:
         raise IngestError(f"{p}: no such file, or it is empty")
-    if up not in _UP_AXES:
+    if up not in UP_AXES:
         raise IngestError(f"up axis must be 'y' or 'z', got {up!r}")
     with open(p, newline="", encoding="utf-8-sig") as f:
         rows = list(csv.reader(f))
@@ -78,7 +75,7 @@ def read_motive_csv(path: str | os.PathLike, *, units: str | None = None, up: st
     if not columns:
         raise IngestError(f"{p}: no rigid body with Rotation and Position columns (markers alone cannot give a pose)")
     take = MotiveTake(p, settings)
-    T = _UP_AXES[up]
+    T = UP_AXES[up]
     for body, col in columns.items():
         need = ["RX", "RY", "RZ", "RW", "PX", "PY", "PZ"]
         missing = [n for n in need if n not in col]

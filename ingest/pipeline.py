@@ -18,8 +18,9 @@ from .motive import read_motive_csv
 from .rosbag import read_mcap_poses
 from .topics import GROUPS, RULES, map_topic
 from .ulog import IngestError, ULogFile, file_sha256, parse_version, read_ulog, start_time_utc
+from .vicon import is_vicon_csv, read_vicon_csv
 
-__all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_motive", "ingest_ulog"]
+__all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_mocap_csv", "ingest_ulog"]
 
 
 @dataclass(frozen=True)
@@ -140,14 +141,17 @@ def ingest_mcap(
     *,
     aircraft_id: str,
     frame_pair: tuple[str, str] | None = None,
+    units: str = "m",
 ) -> IngestResult:
     """Ingest a ROS 2 bag's pose streams into the lake's ``mocap_pose`` group (NED/FRD, one ``source`` each).
 
     ``t`` counts seconds from the bag's first message (log time); ``timestamp_us`` is the log
     time, ``timestamp_sample_us`` the message's header stamp (often another clock: aligning it
     to a flight log is a later step, so ``time_offset_s`` is 0 here). Bags carry no vehicle
-    identity: ``aircraft_id`` is required. Idempotent on the file's sha256.
+    identity: ``aircraft_id`` is required. Positions are metres (ROS REP 103) unless ``units="mm"``.
+    Idempotent on the file's sha256.
     """
+    scale = _length_scale(units)
     p = Path(path)
     sha, log_id, done = _identity(p, lake_root)
     if done is not None:
@@ -168,9 +172,9 @@ def ingest_mcap(
                     "t": (f["log_time_ns"].to_numpy() - first) / 1e9,
                     "timestamp_us": f["log_time_ns"].to_numpy() // 1000,
                     "timestamp_sample_us": f["stamp_ns"].to_numpy() // 1000,
-                    "x": f["x"],
-                    "y": f["y"],
-                    "z": f["z"],
+                    "x": f["x"] * scale,
+                    "y": f["y"] * scale,
+                    "z": f["z"] * scale,
                     "qw": f["qw"],
                     "qx": f["qx"],
                     "qy": f["qy"],
@@ -202,25 +206,33 @@ def ingest_mcap(
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "mcap"}, (), quality, False, tuple(poses.warnings))
 
 
-def ingest_motive(
+def ingest_mocap_csv(
     path: str | os.PathLike,
     lake_root: str | os.PathLike,
     *,
     aircraft_id: str,
     units: str | None = None,
-    up: str = "y",
+    up: str | None = None,
 ) -> IngestResult:
-    """Ingest an OptiTrack Motive CSV take into ``mocap_pose`` (NED/FRD, one ``source`` per rigid body).
+    """Ingest a mocap CSV take into ``mocap_pose`` (NED/FRD, one ``source`` per rigid body or subject).
 
-    ``t`` and ``timestamp_us`` are the take's own clock (``Time (Seconds)``); aligning it to a
-    flight log is a later step (``time_offset_s`` 0). Idempotent on the file's sha256.
+    Vicon Nexus trajectory exports (a ``Trajectories`` section; subjects fitted from their
+    markers, :mod:`ingest.vicon`, up axis default ``z``) and OptiTrack Motive exports
+    (:mod:`ingest.motive`, up axis default ``y``). ``t`` and ``timestamp_us`` are the take's own
+    clock; aligning it to a flight log is :func:`ingest.pairing.pair_mocap` (``time_offset_s`` 0
+    here). Idempotent on the file's sha256.
     """
     p = Path(path)
     sha, log_id, done = _identity(p, lake_root)
     if done is not None:
         return done
     aid = aircraft_id_of({}, aircraft_id)
-    take = read_motive_csv(p, units=units, up=up)
+    if p.is_file() and is_vicon_csv(p):
+        take = read_vicon_csv(p, units=units, up=up or "z")
+        fmt, extra = "vicon-csv", {"rate_hz": take.rate}
+    else:
+        take = read_motive_csv(p, units=units, up=up or "y")
+        fmt, extra = "motive-csv", {"settings": take.settings}
     parts = [
         f.assign(
             t=f["time_s"],
@@ -242,10 +254,10 @@ def ingest_motive(
         "log_id": log_id,
         "aircraft_id": aid,
         "source_path": str(p),
-        "format": "motive-csv",
+        "format": fmt,
         "start_timestamp_us": 0,
         "quality": quality,
-        "settings": take.settings,
+        **extra,
         "groups": {"mocap_pose": "csv"},
         "dropouts": [],
         "parameters": {},
@@ -253,6 +265,13 @@ def ingest_motive(
     }
     lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "csv"}, (), quality, False)
+
+
+def _length_scale(units: str) -> float:
+    scales = {"m": 1.0, "mm": 1e-3}
+    if units not in scales:
+        raise IngestError(f"length units must be 'm' or 'mm', got {units!r}")
+    return scales[units]
 
 
 def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:

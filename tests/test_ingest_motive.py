@@ -67,12 +67,12 @@ def test_errors_name_the_problem(tmp_path):
 
 def test_ingest_into_the_lake(tmp_path):
     from ingest import lake
-    from ingest.pipeline import ingest_motive
+    from ingest.pipeline import ingest_mocap_csv
 
     rows = [[k, k / 120, 0, 0, 0, 1, 1000.0 * k, 0, 0, 0] for k in range(5)]
     src = _write(tmp_path / "take.csv", rows)
-    res = ingest_motive(src, tmp_path / "lake", aircraft_id="quad-1")
+    res = ingest_mocap_csv(src, tmp_path / "lake", aircraft_id="quad-1")
     frame = lake.read_channel(tmp_path / "lake", "mocap_pose", res.log_id)
     assert frame["source"].unique().tolist() == ["take.csv:drone"]
     np.testing.assert_allclose(frame["x"], [0.0, 1.0, 2.0, 3.0, 4.0])
-    assert ingest_motive(src, tmp_path / "lake", aircraft_id="quad-1").already_ingested
+    assert ingest_mocap_csv(src, tmp_path / "lake", aircraft_id="quad-1").already_ingested
