@@ -142,11 +142,12 @@ def extract(
             frame = lake.read_channel(log.lake, group, log.log_id)
         except FileNotFoundError:
             frame = None
-        if frame is None or frame.empty or column not in frame:
+        values = None if frame is None or column not in frame else frame[["t", column]].dropna()
+        if values is None or values.empty:  # absent, or never set (NaN setpoints of a disabled loop)
             if role in roles:
                 raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
             continue
-        frames[role] = frame[["t", column]].dropna()
+        frames[role] = values
     if sample_time is None:
         sample_time = float(np.median(np.diff(frames["u"]["t"].to_numpy())))
     Ts = float(sample_time)

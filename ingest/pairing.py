@@ -153,7 +153,7 @@ def _check_axes(t_mocap: np.ndarray, q: np.ndarray, t_gyro: np.ndarray, gyro: np
     spread = w_gyro.std(axis=0)
     found = {}
     for k in np.flatnonzero(spread > 0.2 * spread.max()):
-        corr = [float(np.corrcoef(w_gyro[:, k], w_mocap[:, j])[0, 1]) for j in range(3)]
+        corr = [_correlation(w_gyro[:, k], w_mocap[:, j]) for j in range(3)]
         best = int(np.argmax(np.abs(corr)))
         found[_AXES[k]] = corr[k]
         if best != k or corr[k] < 0.5:
@@ -163,6 +163,13 @@ def _check_axes(t_mocap: np.ndarray, q: np.ndarray, t_gyro: np.ndarray, gyro: np
                 f"(correlation {corr[best]:.2f}): check --up (y or z) and that the rigid body faces +X when defined"
             )
     return found
+
+
+def _correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation; 0 when either signal is constant (an axis that did not move)."""
+    a, b = a - a.mean(), b - b.mean()
+    den = float(np.sqrt(np.dot(a, a) * np.dot(b, b)))
+    return float(np.dot(a, b)) / den if den > 0 else 0.0
 
 
 def _check_units(lake_root, flight_log_id: str, t: np.ndarray, xyz: np.ndarray) -> float | None:
@@ -192,7 +199,10 @@ def _check_units(lake_root, flight_log_id: str, t: np.ndarray, xyz: np.ndarray) 
 
 def aligned_poses(lake_root: str | os.PathLike, flight_log_id: str, source: str | None = None) -> pd.DataFrame:
     """The mocap poses paired with a flight log (one source), on the flight log's clock."""
-    poses = lake.read_channel(lake_root, "mocap_pose", flight_log_id)
+    try:
+        poses = lake.read_channel(lake_root, "mocap_pose", flight_log_id)
+    except FileNotFoundError:
+        poses = pd.DataFrame({"source": pd.Series(dtype=str)})
     paired = poses[poses["source"].astype(str).str.startswith("mocap:")]
     sources = sorted(paired["source"].unique())
     if not sources:

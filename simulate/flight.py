@@ -186,6 +186,7 @@ class Flight:
     plant: control.TransferFunction
     seed: int = 0
     drag: float = 0.0
+    duration: float = 0.0
     notes: dict[str, object] = field(default_factory=dict)
 
     @property
@@ -196,7 +197,7 @@ class Flight:
     @property
     def excitation_window(self) -> tuple[float, float]:
         """(start, end) of the excitation in seconds since the first sample."""
-        return _LEAD, _LEAD + self.scenario.duration
+        return _LEAD, _LEAD + self.duration
 
 
 _LEAD = 2.0  # seconds of hover before and after the excitation
@@ -409,4 +410,4 @@ def simulate_flight(
         excitation=excitation,
     )
     stamps = BOOT_US + np.round(np.arange(n) * Ts * 1e6).astype(np.int64)
-    return Flight(sc, Ts, stamps, out, params, G, seed, drag)
+    return Flight(sc, Ts, stamps, out, params, G, seed, drag, n_exc * Ts)

@@ -300,7 +300,13 @@ def write_mocap_bag(
     first = offset_s
     times = first + np.arange(int(np.floor((t[-1] - 0.1 - first) * rate)) + 1) / rate  # log-clock seconds
     rng = np.random.default_rng(flight.seed + 1)
-    pitch = np.interp(times, t, s["pitch"])
+    # The physical attitude the cameras see: the gyro samples the instantaneous rate, so the angle is
+    # its trapezoidal integral. (The log's estimate integrates forward, Ts/(z−1) as the thesis models the
+    # outer plant, which puts each rate half a sample early against the motion — 2 ms at 250 Hz.)
+    w_true = s["q_true"]
+    steps = 0.5 * (w_true[1:] + w_true[:-1]) * flight.sample_time
+    physical = s["pitch"][0] + np.concatenate([[0.0], np.cumsum(steps)])
+    pitch = np.interp(times, t, physical)
     ned = np.column_stack([np.interp(times, t, s[k]) for k in ("x", "y", "z")])
     ned += position_noise * rng.standard_normal(ned.shape)
     q_ned = np.column_stack([np.cos(pitch / 2), np.zeros_like(pitch), np.sin(pitch / 2), np.zeros_like(pitch)])
