@@ -60,12 +60,14 @@ def read_vicon_csv(path: str | os.PathLike, *, units: str | None = None, up: str
     with open(p, newline="", encoding="utf-8-sig") as f:
         rows = list(csv.reader(f))
     start = next((i for i, r in enumerate(rows) if r and r[0].strip() == "Trajectories"), None)
-    if start is None or len(rows) < start + 5:
-        raise IngestError(f"{p}: no 'Trajectories' section with rate, marker, axis and units rows (Nexus CSV export)")
+    if start is None:
+        raise IngestError(f"{p}: no 'Trajectories' section (export trajectories from Nexus as CSV)")
     try:
         rate = float(rows[start + 1][0])
     except (IndexError, ValueError):
         raise IngestError(f"{p}: line {start + 2}: expected the frame rate in Hz after 'Trajectories'") from None
+    if len(rows) < start + 5:
+        raise IngestError(f"{p}: the Trajectories section lacks its marker, axis and units rows (lines {start + 3}–{start + 5})")
     names, axes, unit_row = rows[start + 2], rows[start + 3], rows[start + 4]
     if [a.strip() for a in axes[:2]] != ["Frame", "Sub Frame"]:
         raise IngestError(f"{p}: line {start + 4}: expected 'Frame,Sub Frame,X,Y,Z,…'")

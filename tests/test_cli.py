@@ -123,3 +123,32 @@ def test_ingest_command_takes_bags(tmp_path):
     assert named.returncode == 0 and json.loads(named.stdout)["ingested"][0]["groups"] == ["mocap_pose"]
     rows = _ddtune("sql", "SELECT count(*) AS n FROM mocap_pose WHERE source = '/odom'", "--json", env_home=tmp_path)
     assert json.loads(rows.stdout) == [{"n": 2639}]
+
+
+def test_simulate_then_ingest_with_pairing(tmp_path):
+    sim = _ddtune(
+        "simulate", "position-open-loop", "--out", str(tmp_path / "sim"), "--duration", "8", "--json", env_home=tmp_path
+    )
+    assert sim.returncode == 0, sim.stderr
+    written = json.loads(sim.stdout)
+    assert written["mocap_offset_s"] == pytest.approx(0.0373)
+    paired = _ddtune("ingest", written["mcap"], "--pair-with", written["ulog"], "--json", env_home=tmp_path)
+    assert paired.returncode == 0, paired.stderr
+    report = json.loads(paired.stdout)["ingested"][0]
+    assert report["aircraft_id"].startswith("uuid-")  # taken from the flight log it was paired with
+    assert abs(report["paired"]["offset_s"] - 0.0373) < 1e-3
+    flight_id = report["paired"]["flight_log_id"]
+    rows = _ddtune(
+        "sql", f"SELECT count(*) AS n FROM mocap_pose WHERE log_id = '{flight_id}'", "--json", env_home=tmp_path
+    )
+    assert json.loads(rows.stdout)[0]["n"] > 900  # the aligned poses live with the flight log
+    up = _ddtune("ingest", written["mcap"], "--pair-with", flight_id, "--up", "y", env_home=tmp_path)
+    assert up.returncode == 1 and "--up applies to CSV takes" in up.stderr
+    unknown = _ddtune("ingest", written["mcap"], "--pair-with", "0123456789abcdef", env_home=tmp_path)
+    assert unknown.returncode == 2 and "no log '0123456789abcdef' in the lake" in unknown.stderr
+
+
+def test_simulate_usage_errors(tmp_path):
+    assert _ddtune("simulate", "no-such-scenario", "--out", str(tmp_path), env_home=tmp_path).returncode == 2
+    bad = _ddtune("simulate", "inflight-torque", "--out", str(tmp_path), "--duration", "-1", env_home=tmp_path)
+    assert bad.returncode == 2 and "must be > 0" in bad.stderr

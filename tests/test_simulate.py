@@ -132,7 +132,7 @@ def test_mocap_offset_is_recovered_within_a_millisecond(position_flight):
 
 
 def test_position_dataset_from_mocap_matches_the_estimate(position_flight):
-    lake, logs, flight, bag = position_flight
+    lake, _logs, flight, bag = position_flight
     pair_mocap(lake, flight.log_id, bag.log_id)
     log = LakeLog(lake, flight.log_id)
     window = (3.0, 20.0)
@@ -145,7 +145,7 @@ def test_position_dataset_from_mocap_matches_the_estimate(position_flight):
 
 
 def test_a_mocap_stream_in_millimetres_is_caught(tmp_path, position_flight):
-    lake, logs, flight, _ = position_flight
+    _lake, logs, flight, _ = position_flight
     wrong = ingest_mcap(logs.mcap, tmp_path / "lake", aircraft_id=flight.aircraft_id, units="mm")
     ingest_ulog(logs.ulog, tmp_path / "lake")
     with pytest.raises(Exception, match=r"position units look wrong; check --units m"):
