@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
+import mmap
 import os
 import re
 from dataclasses import dataclass, field
@@ -87,12 +88,14 @@ def read_ulog(path: str | os.PathLike) -> ULogFile:
             "the file is cut inside its definitions or holds no data"
         )
     dropouts = list(ulog.dropouts)
-    truncated = any("end of file" in w.lower() or "truncat" in w.lower() for w in warnings)
+    cut = _bytes_cut(p, size) if not ulog.file_corruption else None
+    truncated = bool(cut) or any("end of file" in w.lower() or "truncat" in w.lower() for w in warnings)
     quality = {
         "file_corruption": bool(ulog.file_corruption),
         "dropouts": len(dropouts),
         "dropout_seconds": float(sum(d.duration for d in dropouts)) / 1e3,
         "truncated": truncated,
+        "truncated_bytes": cut or 0,
         "appended_data": bool(ulog.has_data_appended),
         "size_bytes": size,
         "pyulog_warnings": len(warnings),
@@ -114,6 +117,28 @@ def read_ulog(path: str | os.PathLike) -> ULogFile:
         changed_parameters=[(int(t), str(n), float(v)) for t, n, v in ulog.changed_parameters],
         default_parameters=defaults,
     )
+
+
+def _bytes_cut(path: Path, size: int) -> int | None:
+    """How many bytes the last message lacks when the file ends inside it (pyulog drops it silently).
+
+    Walks the message headers (uint16 size, uint8 type) from the end of the 16-byte file header.
+    Appended-data files and corrupt files (pyulog resynchronises on those) are not walked: None.
+    """
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        return _walk(data, size)
+
+
+def _walk(data, size: int) -> int | None:
+    offset = 16
+    while offset + 3 <= size:
+        length = data[offset] | (data[offset + 1] << 8)
+        if data[offset + 2] == ord("B") and offset + 3 + length <= size and data[offset + 3 + 8] & 1:
+            return None  # appended data: offsets point elsewhere
+        offset += 3 + length
+    if offset == size:
+        return 0
+    return offset + 3 - size if offset + 3 > size and offset < size else offset - size
 
 
 def release_version(raw: object) -> str | None:

@@ -67,7 +67,8 @@ def read_vicon_csv(path: str | os.PathLike, *, units: str | None = None, up: str
     except (IndexError, ValueError):
         raise IngestError(f"{p}: line {start + 2}: expected the frame rate in Hz after 'Trajectories'") from None
     if len(rows) < start + 5:
-        raise IngestError(f"{p}: the Trajectories section lacks its marker, axis and units rows (lines {start + 3}–{start + 5})")
+        lines = f"lines {start + 3}–{start + 5}"
+        raise IngestError(f"{p}: the Trajectories section lacks its marker, axis and units rows ({lines})")
     names, axes, unit_row = rows[start + 2], rows[start + 3], rows[start + 4]
     if [a.strip() for a in axes[:2]] != ["Frame", "Sub Frame"]:
         raise IngestError(f"{p}: line {start + 4}: expected 'Frame,Sub Frame,X,Y,Z,…'")

@@ -159,3 +159,17 @@ def test_mocap_source_needs_a_pairing(tmp_path):
         extract(LakeLog(tmp_path / "lake", res.log_id), "x-position", "open-loop", window=(1, 3), source="mocap")
     with pytest.raises(DatasetError, match="source 'mocap' is for position loops"):
         extract(LakeLog(tmp_path / "lake", res.log_id), "pitch-attitude", "open-loop", window=(1, 3), source="mocap")
+
+
+def test_a_ulog_cut_mid_message_is_recorded_as_truncated(tmp_path):
+    from ingest.ulog import read_ulog
+
+    flight = simulate_flight("testbed-open-loop", duration=1.0)
+    src = write_flight_ulog(flight, tmp_path / "whole.ulg").read_bytes()
+    assert read_ulog(tmp_path / "whole.ulg").quality["truncated"] is False
+    for cut_at in (len(src) // 3 + 1, len(src) // 2 + 7, len(src) - 5):
+        cut = tmp_path / f"cut{cut_at}.ulg"
+        cut.write_bytes(src[:cut_at])
+        quality = read_ulog(cut).quality
+        assert quality["truncated"] is True and 0 < quality["truncated_bytes"] < 200, cut_at
+        assert ingest_ulog(cut, tmp_path / "lake").groups  # a partial ingest with its damage recorded
