@@ -11,7 +11,7 @@ from . import lake
 from .pairing import aligned_poses
 from .ulog import IngestError
 
-__all__ = ["CHANNELS", "Dataset", "DatasetError", "LakeLog", "extract"]
+__all__ = ["CHANNELS", "Dataset", "DatasetError", "DetectedWindow", "LakeLog", "detect_windows", "extract"]
 
 
 class DatasetError(ValueError):
@@ -80,6 +80,7 @@ class Dataset:
     gains_in_force: dict[str, float] = field(default_factory=dict)
     gaps: tuple[tuple[str, float, float], ...] = ()
     warnings: tuple[str, ...] = ()
+    detection: tuple[str, ...] = ()  # how the window was found, when it was not given
 
 
 def extract(
@@ -102,8 +103,8 @@ def extract(
     ``sample_time``) and the logger's dropouts inside the window are reported; one longer than
     ``gap_limit`` (default 10 × ``sample_time``) refuses the window. The gains in force are the
     log's initial parameters plus every change before the window ends (C_d for closed-loop
-    tuning). ``window`` is in seconds of the log's ``t``; automatic detection comes later, so it
-    is required. ``sample_time`` defaults to the median interval of the loop's command channel.
+    tuning). ``window`` is in seconds of the log's ``t``; without it the longest window
+    :func:`detect_windows` finds is used, and ``detection`` says why. ``sample_time`` defaults to the median interval of the loop's command channel.
 
     ``source="mocap"`` (position loops) takes the position from the motion-capture stream paired
     with this log (:func:`ingest.pairing.pair_mocap`; ``mocap`` names it when there are several)
@@ -113,8 +114,12 @@ def extract(
         raise DatasetError(f"unknown loop {loop!r}; expected one of {', '.join(CHANNELS)}")
     if kind not in _KIND_NEEDS:
         raise DatasetError(f"unknown experiment kind {kind!r}; expected one of {', '.join(_KIND_NEEDS)}")
+    detection: tuple[str, ...] = ()
     if window is None:
-        raise DatasetError("give the experiment's window (start, end) in seconds: automatic detection is not there yet")
+        found = detect_windows(log, loop, kind)
+        best = max(found, key=lambda w: w.end - w.start)
+        window = (best.start, best.end)
+        detection = (*best.reasons, f"chose the longest of {len(found)} window(s): {best.start:.2f}–{best.end:.2f} s")
     t0, t1 = (float(w) for w in window)
     if not t1 > t0:
         raise DatasetError(f"window {window!r}: the end must come after the start")
@@ -198,8 +203,139 @@ def extract(
             f"{1e3 * limit:.0f} ms limit: choose a window around it or raise gap_limit"
         )
     return Dataset(
-        log.log_id, loop, kind, (t0, t1), Ts, grid, signals, _gains(meta, loop, t1), tuple(gaps), tuple(warnings)
+        log.log_id,
+        loop,
+        kind,
+        (t0, t1),
+        Ts,
+        grid,
+        signals,
+        _gains(meta, loop, t1),
+        tuple(gaps),
+        tuple(warnings),
+        detection,
     )
+
+
+@dataclass(frozen=True)
+class DetectedWindow:
+    """A stretch of a log where the aircraft was airborne and the excitation channel was rich."""
+
+    start: float
+    end: float
+    reasons: tuple[str, ...]
+
+
+def detect_windows(
+    log: LakeLog,
+    loop: str,
+    kind: str,
+    *,
+    segment: float = 2.0,
+    min_duration: float = 5.0,
+    relative_level: float = 0.25,
+    min_bins: int = 5,
+) -> list[DetectedWindow]:
+    """Windows where an experiment ran: airborne, and the excitation channel rich enough.
+
+    The excitation channel is the loop's ``u`` (``r_inner`` for ``closed-loop-reference``). It
+    is cut into ``segment``-second pieces; a piece is *rich* when (a) its RMS about its mean is at
+    least ``relative_level`` × the 90th percentile of the pieces' RMS, which must be more than
+    3 × the quietest piece's (a log without an experiment has nothing that stands out; a log
+    that is experiment from end to end needs its window given), and (b) it
+    excites several frequencies: at least ``min_bins`` bins of its periodogram (resolution
+    1/``segment`` Hz, DC excluded) lie within 40 dB of the peak, i.e. it is persistently exciting
+    of order ≥ 2·``min_bins`` over the piece (PRBS and step trains pass, a constant offset or a
+    single slow sinusoid does not). Airborne means ``vehicle_land_detected.landed`` is false where the log has it, else
+    the thrust setpoint is above 10 %. Consecutive rich pieces inside airborne time make a
+    window (one quiet piece between two rich ones is bridged: a PRBS may hold one level for a
+    whole piece); windows shorter than ``min_duration`` are dropped. Edges are as precise as a
+    piece; give the window explicitly to cut finer.
+
+    Raises DatasetError when no window qualifies, with what was measured.
+    """
+    from scipy import signal as sp_signal
+
+    if loop not in CHANNELS or kind not in _KIND_NEEDS:
+        raise DatasetError(f"unknown loop {loop!r} or kind {kind!r}")
+    role = "r_inner" if kind == "closed-loop-reference" else "u"
+    group, column, _ = CHANNELS[loop][role]
+    try:
+        frame = lake.read_channel(log.lake, group, log.log_id)
+    except FileNotFoundError:
+        frame = None
+    if frame is None or column not in frame:
+        raise DatasetError(f"log {log.log_id} has no {group}.{column} to find the {kind} experiment in")
+    frame = frame[["t", column]].dropna().sort_values("t")
+    t, v = frame["t"].to_numpy(), frame[column].to_numpy(dtype=float)
+    airborne, how = _airborne(log, t)
+    dt = float(np.median(np.diff(t)))
+    per = max(8, int(round(segment / dt)))
+    starts = np.arange(0, len(t) - per + 1, per)
+    rms = np.array([np.std(v[k : k + per]) for k in starts])
+    bins = np.zeros(len(starts), int)
+    for i, k in enumerate(starts):
+        _, psd = sp_signal.periodogram(v[k : k + per], window="hann", detrend="constant")
+        bins[i] = int(np.sum(psd[1:] > 1e-4 * psd.max())) if psd.max() > 0 else 0
+    loud, quiet = float(np.percentile(rms, 90)), float(rms.min())
+    rich = (rms >= relative_level * loud) & (bins >= min_bins)
+    if not loud > 3 * quiet:
+        rich[:] = False  # nothing stands out from the quietest piece: hover noise, or experiment throughout
+    flying = np.array([airborne[k : k + per].all() for k in starts])
+    # one quiet piece between rich ones is part of the experiment (a PRBS can hold a level for a piece)
+    bridge = np.zeros_like(rich)
+    bridge[1:-1] = rich[:-2] & rich[2:]
+    rich = (rich | bridge) & flying
+    windows, k = [], 0
+    while k < len(starts):
+        if not rich[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(starts) and rich[j + 1]:
+            j += 1
+        a, b = float(t[starts[k]]), float(t[min(starts[j] + per, len(t) - 1)])
+        if b - a >= min_duration:
+            windows.append(
+                DetectedWindow(
+                    a,
+                    b,
+                    (
+                        f"airborne ({how})",
+                        f"{group}.{column} rich {a:.2f}–{b:.2f} s: RMS ≥ {relative_level:g} × {loud:.3g} (quietest "
+                        f"{quiet:.3g}), ≥ {min_bins} periodogram bins within 40 dB of the peak, in {segment:g} s pieces",
+                    ),
+                )
+            )
+        k = j + 1
+    if not windows:
+        raise DatasetError(
+            f"no {kind} experiment found in log {log.log_id}: no {min_duration:g} s stretch of {group}.{column} "
+            f"while airborne ({how}) stands out (loudest pieces RMS {loud:.3g}, quietest {quiet:.3g}); "
+            "give the window explicitly"
+        )
+    return windows
+
+
+def _airborne(log: LakeLog, t: np.ndarray) -> tuple[np.ndarray, str]:
+    """Whether the aircraft was airborne at each time, and from which signal."""
+    land = lake.channel_path(log.lake, "vehicle_land_detected", "*", log.log_id, raw=True)
+    parts = sorted(land.parent.parent.parent.glob(f"aircraft_id=*/log_id={log.log_id}/part-*.parquet"))
+    if parts:
+        import pyarrow.parquet as pq
+
+        landed = pq.read_table(parts[0], columns=["t", "landed"]).to_pandas().sort_values("t")
+        idx = np.clip(np.searchsorted(landed["t"].to_numpy(), t, side="right") - 1, 0, len(landed) - 1)
+        return ~landed["landed"].to_numpy(dtype=bool)[idx], "vehicle_land_detected.landed"
+    try:
+        thrust = lake.read_channel(log.lake, "thrust_setpoint", log.log_id).sort_values("t")
+    except FileNotFoundError:
+        return np.ones(len(t), bool), "no land detector or thrust in the log: assumed"
+    column = "thrust_z" if "thrust_z" in thrust else None
+    if column is None:
+        return np.ones(len(t), bool), "no thrust_z in the log: assumed"
+    level = np.abs(np.interp(t, thrust["t"], thrust[column].fillna(0.0)))
+    return level > 0.1, "thrust setpoint above 10 %"
 
 
 def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:

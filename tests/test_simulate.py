@@ -173,3 +173,25 @@ def test_a_ulog_cut_mid_message_is_recorded_as_truncated(tmp_path):
         quality = read_ulog(cut).quality
         assert quality["truncated"] is True and 0 < quality["truncated_bytes"] < 200, cut_at
         assert ingest_ulog(cut, tmp_path / "lake").groups  # a partial ingest with its damage recorded
+
+
+@pytest.mark.parametrize("scenario", ["testbed-open-loop", "inflight-torque", "inflight-rate-setpoint"])
+def test_the_experiment_window_is_found_without_being_given(tmp_path, scenario):
+    logs = write_scenario(scenario, tmp_path / "sim", duration=12.0, seed=4)
+    res = ingest_ulog(logs.ulog, tmp_path / "lake")
+    kind = json.loads(logs.truth.read_text())["kind"]
+    data = extract(LakeLog(tmp_path / "lake", res.log_id), "pitch-attitude", kind, sample_time=0.004)
+    assert data.window == pytest.approx((2.0, 14.0), abs=1e-9)  # 2 s of hover, then the 12 s experiment
+    assert "airborne (thrust setpoint above 10 %)" in data.detection and "chose the longest" in data.detection[-1]
+
+
+def test_a_hover_without_excitation_has_no_window(tmp_path):
+    from dataclasses import replace
+
+    from simulate.flight import SCENARIOS
+
+    quiet = replace(SCENARIOS["inflight-torque"], amplitude=0.0)
+    path = write_flight_ulog(simulate_flight(quiet, duration=10.0), tmp_path / "hover.ulg")
+    res = ingest_ulog(path, tmp_path / "lake")
+    with pytest.raises(DatasetError, match="no closed-loop-input experiment found .* give the window explicitly"):
+        extract(LakeLog(tmp_path / "lake", res.log_id), "pitch-attitude", "closed-loop-input")
