@@ -104,7 +104,8 @@ def extract(
     ``gap_limit`` (default 10 × ``sample_time``) refuses the window. The gains in force are the
     log's initial parameters plus every change before the window ends (C_d for closed-loop
     tuning). ``window`` is in seconds of the log's ``t``; without it the longest window
-    :func:`detect_windows` finds is used, and ``detection`` says why. ``sample_time`` defaults to the median interval of the loop's command channel.
+    :func:`detect_windows` finds is used, and ``detection`` says why. ``sample_time`` defaults to
+    the median interval of the loop's command channel.
 
     ``source="mocap"`` (position loops) takes the position from the motion-capture stream paired
     with this log (:func:`ingest.pairing.pair_mocap`; ``mocap`` names it when there are several)
@@ -270,7 +271,7 @@ def detect_windows(
     t, v = frame["t"].to_numpy(), frame[column].to_numpy(dtype=float)
     airborne, how = _airborne(log, t)
     dt = float(np.median(np.diff(t)))
-    per = max(8, int(round(segment / dt)))
+    per = max(8, round(segment / dt))
     starts = np.arange(0, len(t) - per + 1, per)
     rms = np.array([np.std(v[k : k + per]) for k in starts])
     bins = np.zeros(len(starts), int)
@@ -303,7 +304,8 @@ def detect_windows(
                     (
                         f"airborne ({how})",
                         f"{group}.{column} rich {a:.2f}–{b:.2f} s: RMS ≥ {relative_level:g} × {loud:.3g} (quietest "
-                        f"{quiet:.3g}), ≥ {min_bins} periodogram bins within 40 dB of the peak, in {segment:g} s pieces",
+                        f"{quiet:.3g}), ≥ {min_bins} periodogram bins within 40 dB of the peak, "
+                        f"in {segment:g} s pieces",
                     ),
                 )
             )
