@@ -61,57 +61,13 @@ def test_nav2_bag_odometry_and_tf(tmp_path):
     assert ingest_mcap(DATA / "evo_nav2_turtlebot.mcap", tmp_path, aircraft_id="turtlebot").already_ingested
 
 
-POSE_STAMPED = """std_msgs/Header header
-geometry_msgs/Pose pose
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Pose
-Point position
-Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-"""
-
-
 def _mocap_bag(path, n=1200, chunk_size=4096):
     """A 120 Hz PoseStamped stream in many small chunks (a mocap node's bag)."""
-    from mcap_ros2.writer import Writer
+    from simulate.mcap_writer import write_pose_bag
 
-    with open(path, "wb") as f:
-        writer = Writer(f, chunk_size=chunk_size)
-        schema = writer.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED)
-        for k in range(n):
-            ns = 1_000_000_000 + k * 8_333_333
-            writer.write_message(
-                "/vrpn/drone/pose",
-                schema,
-                {
-                    "header": {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9}, "frame_id": "world"},
-                    "pose": {
-                        "position": {"x": 0.001 * k, "y": 0.0, "z": 1.0},
-                        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                    },
-                },
-                log_time=ns,
-                publish_time=ns,
-            )
-        writer.finish()
+    ns = 1_000_000_000 + np.arange(n) * 8_333_333
+    position = np.column_stack([0.001 * np.arange(n), np.zeros(n), np.ones(n)])
+    write_pose_bag(path, ns, position, np.tile([1.0, 0, 0, 0], (n, 1)), topic="/vrpn/drone/pose", chunk_size=chunk_size)
 
 
 def test_a_truncated_bag_keeps_its_complete_chunks(tmp_path):
