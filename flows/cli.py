@@ -19,7 +19,7 @@ PLANNED_COMMANDS: dict[str, str] = {
 }
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
-    "ingest": "ingest PX4 ULog files, ROS 2 MCAP pose bags and Motive CSV takes into the lake and the store",
+    "ingest": "ingest PX4 ULogs, ROS 2 MCAP pose bags and Motive/Vicon CSV takes into the lake and the store",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
