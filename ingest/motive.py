@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .csvtake import read_take_rows
 from .frames import UP_AXES, normalise_quaternion
 from .ulog import IngestError
 
@@ -37,13 +37,7 @@ def read_motive_csv(path: str | os.PathLike, *, units: str | None = None, up: st
 
     Raises IngestError naming the line or field that is wrong.
     """
-    p = Path(path)
-    if not p.is_file() or p.stat().st_size == 0:
-        raise IngestError(f"{p}: no such file, or it is empty")
-    if up not in UP_AXES:
-        raise IngestError(f"up axis must be 'y' or 'z', got {up!r}")
-    with open(p, newline="", encoding="utf-8-sig") as f:
-        rows = list(csv.reader(f))
+    p, rows = read_take_rows(path, up)
     settings = {rows[0][i].strip(): rows[0][i + 1].strip() for i in range(0, len(rows[0]) - 1, 2)} if rows else {}
     if "Capture Frame Rate" not in settings and "Format Version" not in settings:
         raise IngestError(

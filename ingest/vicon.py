@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .csvtake import read_take_rows
 from .frames import UP_AXES, quaternion_from_matrix
 from .ulog import IngestError
 
@@ -38,9 +39,15 @@ class ViconTrial:
 
 
 def is_vicon_csv(path: str | os.PathLike) -> bool:
-    """Whether a CSV file has a Nexus ``Trajectories`` section."""
+    """Whether a CSV file has a Nexus ``Trajectories`` section (a Motive take is known by its line 1)."""
     with open(path, newline="", encoding="utf-8-sig", errors="replace") as f:
-        return any(row and row[0].strip() == "Trajectories" for row in csv.reader(f))
+        for number, row in enumerate(csv.reader(f)):
+            cells = [c.strip() for c in row]
+            if cells and cells[0] == "Trajectories":
+                return True
+            if number == 0 and ("Format Version" in cells or "Capture Frame Rate" in cells):
+                return False  # the reader would parse the whole take a second time to find nothing
+    return False
 
 
 def read_vicon_csv(path: str | os.PathLike, *, units: str | None = None, up: str = "z") -> ViconTrial:
@@ -52,13 +59,7 @@ def read_vicon_csv(path: str | os.PathLike, *, units: str | None = None, up: str
 
     Raises IngestError naming the line that is wrong.
     """
-    p = Path(path)
-    if not p.is_file() or p.stat().st_size == 0:
-        raise IngestError(f"{p}: no such file, or it is empty")
-    if up not in UP_AXES:
-        raise IngestError(f"up axis must be 'y' or 'z', got {up!r}")
-    with open(p, newline="", encoding="utf-8-sig") as f:
-        rows = list(csv.reader(f))
+    p, rows = read_take_rows(path, up)
     start = next((i for i, r in enumerate(rows) if r and r[0].strip() == "Trajectories"), None)
     if start is None:
         raise IngestError(f"{p}: no 'Trajectories' section (export trajectories from Nexus as CSV)")
