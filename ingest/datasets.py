@@ -144,12 +144,8 @@ def extract(
         group, column, _ = channels[role]
         if role in frames:
             continue
-        try:
-            frame = lake.read_channel(log.lake, group, log.log_id)
-        except FileNotFoundError:
-            frame = None
-        values = None if frame is None or column not in frame else frame[["t", column]].dropna()
-        if values is None or values.empty:  # absent, or never set (NaN setpoints of a disabled loop)
+        values = _column(log, group, column)
+        if values is None:
             if role in roles:
                 raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
             continue
@@ -261,13 +257,10 @@ def detect_windows(
         raise DatasetError(f"unknown loop {loop!r} or kind {kind!r}")
     role = "r_inner" if kind == "closed-loop-reference" else "u"
     group, column, _ = CHANNELS[loop][role]
-    try:
-        frame = lake.read_channel(log.lake, group, log.log_id)
-    except FileNotFoundError:
-        frame = None
-    if frame is None or column not in frame:
+    frame = _column(log, group, column)
+    if frame is None:
         raise DatasetError(f"log {log.log_id} has no {group}.{column} to find the {kind} experiment in")
-    frame = frame[["t", column]].dropna().sort_values("t")
+    frame = frame.sort_values("t")
     t, v = frame["t"].to_numpy(), frame[column].to_numpy(dtype=float)
     airborne, how = _airborne(log, t)
     dt = float(np.median(np.diff(t)))
@@ -321,23 +314,31 @@ def detect_windows(
 
 def _airborne(log: LakeLog, t: np.ndarray) -> tuple[np.ndarray, str]:
     """Whether the aircraft was airborne at each time, and from which signal."""
-    land = lake.channel_path(log.lake, "vehicle_land_detected", "*", log.log_id, raw=True)
-    parts = sorted(land.parent.parent.parent.glob(f"aircraft_id=*/log_id={log.log_id}/part-*.parquet"))
-    if parts:
-        import pyarrow.parquet as pq
-
-        landed = pq.read_table(parts[0], columns=["t", "landed"]).to_pandas().sort_values("t")
+    landed = _column(log, "vehicle_land_detected", "landed", raw=True)
+    if landed is not None:
+        landed = landed.sort_values("t")
         idx = np.clip(np.searchsorted(landed["t"].to_numpy(), t, side="right") - 1, 0, len(landed) - 1)
         return ~landed["landed"].to_numpy(dtype=bool)[idx], "vehicle_land_detected.landed"
     try:
         thrust = lake.read_channel(log.lake, "thrust_setpoint", log.log_id).sort_values("t")
     except FileNotFoundError:
         return np.ones(len(t), bool), "no land detector or thrust in the log: assumed"
-    column = "thrust_z" if "thrust_z" in thrust else None
-    if column is None:
+    if "thrust_z" not in thrust:
         return np.ones(len(t), bool), "no thrust_z in the log: assumed"
-    level = np.abs(np.interp(t, thrust["t"], thrust[column].fillna(0.0)))
+    level = np.abs(np.interp(t, thrust["t"], thrust["thrust_z"].fillna(0.0)))  # no thrust set: on the ground
     return level > 0.1, "thrust setpoint above 10 %"
+
+
+def _column(log: LakeLog, group: str, column: str, raw: bool = False):
+    """``t`` and one column of a log's group, NaN rows dropped; None when absent or never set."""
+    try:
+        frame = lake.read_channel(log.lake, group, log.log_id, raw=raw)
+    except FileNotFoundError:
+        return None
+    if column not in frame:
+        return None
+    values = frame[["t", column]].dropna()
+    return None if values.empty else values  # empty: never set (NaN setpoints of a disabled loop)
 
 
 def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
@@ -345,7 +346,7 @@ def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
     axis = loop.split("-")[0]
     try:
         pose = aligned_poses(log.lake, log.log_id, name)
-    except (IngestError, FileNotFoundError) as exc:
+    except IngestError as exc:
         raise DatasetError(str(exc)) from exc
     t = pose["t"].to_numpy()
     position = pose[axis].to_numpy(dtype=float)

@@ -70,11 +70,11 @@ def read_meta(lake: str | os.PathLike, log_id: str) -> dict | None:
     return json.loads(p.read_text(encoding="utf-8")) if p.is_file() else None
 
 
-def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None) -> pd.DataFrame:
-    """A canonical group as a DataFrame (all logs, or one), with the partition columns."""
-    root = Path(lake) / "channels" / group
+def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None, raw: bool = False) -> pd.DataFrame:
+    """A canonical group (or with ``raw`` a raw topic) as a DataFrame (all logs, or one), with the partition columns."""
+    root = Path(lake) / ("raw" if raw else "channels") / group
     if not root.is_dir():
-        raise FileNotFoundError(f"the lake at {lake} has no channel group {group!r}")
+        raise FileNotFoundError(f"the lake at {lake} has no {'raw topic' if raw else 'channel group'} {group!r}")
     if log_id is None:
         return pq.read_table(root, partitioning="hive").to_pandas()
     # one log: read its partition folder only, not the whole group

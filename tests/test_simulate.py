@@ -195,3 +195,20 @@ def test_a_hover_without_excitation_has_no_window(tmp_path):
     res = ingest_ulog(path, tmp_path / "lake")
     with pytest.raises(DatasetError, match=r"no closed-loop-input experiment found .* give the window explicitly"):
         extract(LakeLog(tmp_path / "lake", res.log_id), "pitch-attitude", "closed-loop-input")
+
+
+def test_the_land_detector_bounds_the_window(tmp_path):
+    """Where the log has vehicle_land_detected, airborne time comes from it, not from the thrust."""
+    import pyarrow as pa
+
+    from ingest import lake
+
+    logs = write_scenario("inflight-torque", tmp_path / "sim", duration=12.0, seed=4)
+    res = ingest_ulog(logs.ulog, tmp_path / "lake")
+    landed = pa.table({"t": [0.0, 6.0], "landed": [True, False]})  # lifts off 6 s in
+    lake.write_table(
+        lake.channel_path(tmp_path / "lake", "vehicle_land_detected", res.aircraft_id, res.log_id, raw=True), landed
+    )
+    data = extract(LakeLog(tmp_path / "lake", res.log_id), "pitch-attitude", "closed-loop-input", sample_time=0.004)
+    assert data.window == pytest.approx((6.0, 14.0), abs=1e-9)
+    assert "airborne (vehicle_land_detected.landed)" in data.detection
