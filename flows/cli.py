@@ -78,7 +78,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     ingest.add_argument("--body", help="the mocap rigid body (or topic) to pair, when the file has several")
     ingest.add_argument("--units", choices=["m", "mm"], help="mocap length units (default: the file's, else m)")
-    ingest.add_argument("--up", choices=["z", "y"], help="mocap up axis of CSV takes (default y, Motive's)")
+    ingest.add_argument(
+        "--up", choices=["z", "y"], help="mocap up axis of CSV takes (default: y for Motive, z for Vicon)"
+    )
     from simulate.flight import SCENARIOS
 
     simulate = sub.add_parser("simulate", help=AVAILABLE["simulate"], parents=[common])
@@ -295,7 +297,7 @@ def _ingest_mocap(path: Path, lake: Path, args: argparse.Namespace, flight: dict
             raise IngestError(f"{path}: ROS bags are ENU, z up (REP 103); --up applies to CSV takes")
         res = ingest_mcap(path, lake, aircraft_id=aircraft, units=args.units or "m")
     else:
-        res = ingest_mocap_csv(path, lake, aircraft_id=aircraft, units=args.units, up=args.up or "y")
+        res = ingest_mocap_csv(path, lake, aircraft_id=aircraft, units=args.units, up=args.up)
     out = _ingested(path, res)
     if flight is not None:
         pairing = pair_mocap(lake, flight["log_id"], res.log_id, body=args.body)

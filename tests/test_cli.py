@@ -152,3 +152,19 @@ def test_simulate_usage_errors(tmp_path):
     assert _ddtune("simulate", "no-such-scenario", "--out", str(tmp_path), env_home=tmp_path).returncode == 2
     bad = _ddtune("simulate", "inflight-torque", "--out", str(tmp_path), "--duration", "-1", env_home=tmp_path)
     assert bad.returncode == 2 and "must be > 0" in bad.stderr
+
+
+def test_ingest_reads_a_vicon_take_z_up_unless_told(tmp_path):
+    import numpy as np
+    from test_ingest_vicon import MARKERS, _nexus
+
+    src = _nexus(tmp_path / "take.csv", np.zeros(10))
+    done = _ddtune(
+        "ingest", str(src), "--aircraft", "quad-1", "--json", "--lake", str(tmp_path / "lake"), env_home=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    rows = _ddtune(
+        "sql", "SELECT min(z) AS z FROM mocap_pose", "--json", "--lake", str(tmp_path / "lake"), env_home=tmp_path
+    )
+    # Nexus labs are Z-up: the take's height 0.5 m (+ the constellation's) is NED z = −(0.5 + c_z)
+    assert json.loads(rows.stdout)[0]["z"] == pytest.approx(-(0.5 + 0.09 + MARKERS.mean(axis=0)[2]), abs=1e-6)
