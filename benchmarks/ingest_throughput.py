@@ -27,11 +27,10 @@ from pathlib import Path
 
 import control
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from simulate.flight import simulate_flight
+from simulate.logs import write_flight_ulog
 
-from simulate.flight import simulate_flight  # noqa: E402
-from simulate.logs import write_flight_ulog  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = """
 import json, sys, time
@@ -67,7 +66,6 @@ def measure(kind: str, path: Path, lake: Path) -> dict:
         text=True,
         check=True,
         cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 

@@ -147,7 +147,7 @@ def _check_axes(t_mocap: np.ndarray, q: np.ndarray, t_gyro: np.ndarray, gyro: np
     inside = (mid >= t_gyro[0]) & (mid <= t_gyro[-1])
     if inside.sum() < 20:
         raise IngestError("the aligned mocap stream and the flight log overlap by fewer than 20 samples")
-    # the gyro averaged over each mocap interval (box filter), so both see the same band
+    # the gyro at each mocap interval's midpoint, where body_rates puts the interval's mean rate
     w_gyro = np.column_stack([np.interp(mid[inside], t_gyro, gyro[:, k]) for k in range(3)])
     w_mocap = w_mocap[inside]
     spread = w_gyro.std(axis=0)
