@@ -109,11 +109,32 @@ class TestErrors:
         with pytest.raises(TuningInputError, match="exceeds future"):
             identify.pbsid(np.ones(3000), np.ones(3000), 10, past=5)
 
-    def test_rank_deficient(self):
-        u = prbs(4000, 3, 1.0, 0)
-        y = signal.lfilter([0, 0.5], [1, -0.8], u)  # noise-free: y is exactly a function of the past
-        with pytest.raises(NotIdentifiableError, match="PBSID past-window regression rank-deficient"):
-            identify.pbsid(u, y, 1, past=10)
+    def test_constant_input_is_refused_naming_its_lags(self):
+        y = signal.lfilter([0, 0.5], [1, -0.8], prbs(4000, 3, 1.0, 0))
+        with pytest.raises(NotIdentifiableError, match=r"\(the input's own lags\) rank-deficient: u0\[k-10\]"):
+            identify.pbsid(np.ones(4000), y, 1, past=10)
+
+
+def test_noise_free_data_identify_with_a_warning():
+    """y is exactly a function of its past: the output lags are collinear, truncated and said."""
+    u = prbs(4000, 3, 1.0, 0)
+    y = signal.lfilter([0, 0.5], [1, -0.8], u)
+    m = identify.pbsid(u, y, 1, past=10)
+    np.testing.assert_allclose(np.linalg.eigvals(m.A), [0.8], rtol=1e-8)
+    np.testing.assert_allclose(m.simulate(u)[:, 0], y, atol=1e-8)
+    assert len(m.warnings) == 1 and "collinear regressors" in m.warnings[0]
+
+
+def test_an_output_integrating_another_does_not_break_the_joint_model():
+    """An estimator's angle is the sum of the measured rate: its lags are collinear with the rate's."""
+    rng = np.random.default_rng(3)
+    u = prbs(6000, 3, 1.0, 1)
+    rate = signal.lfilter([0, 0.5], [1, -0.8], u) + 0.05 * rng.standard_normal(6000)
+    angle = 0.01 * np.cumsum(rate)
+    m = identify.pbsid(u, np.column_stack([rate, angle]), 2, past=20)
+    assert m.warnings and "collinear" in m.warnings[0]
+    assert np.sort(np.abs(np.linalg.eigvals(m.A)))[-1] == pytest.approx(1.0, abs=0.01)
+    assert np.abs(np.linalg.eigvals(m.A)).min() == pytest.approx(0.8, abs=0.03)
 
     def test_channels_along_the_wrong_axis(self):
         with pytest.raises(TuningInputError, match="samples along the first axis"):

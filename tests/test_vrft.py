@@ -248,10 +248,19 @@ class TestBadInput:
         with pytest.raises(TuningInputError, match="prefilter must be"):
             vrft.tune(u, simulate(PLANT, u), self.M, self.family, prefilter="best")
 
-    def test_overparametrised_arx_instrument_on_noise_free_data(self):
-        u = prbs(3000, 3, 1.0, 0)
-        with pytest.raises(NotIdentifiableError, match="noise-free data need no instrument"):
-            vrft.tune(u, simulate(PLANT, u), self.M, self.family, instrument=vrft.ARX(5, 5, 6))
+    def test_instrument_on_a_constant_input_is_refused_naming_the_input(self):
+        with pytest.raises(NotIdentifiableError, match="the input's own lags"):
+            vrft.tune(np.ones(3000), np.linspace(0, 1, 3000), self.M, self.family, instrument=vrft.ARX(5, 5, 6))
+
+
+@pytest.mark.parametrize("instrument", [vrft.ARX(5, 5, 6), vrft.OE(5, 5, 6)], ids=["ARX", "OE"])
+def test_overparametrised_instrument_on_noise_free_data_tunes_with_lower_orders(instrument):
+    """Plant (6.5) has 3 poles: a (5, 5) model of noise-free data is collinear, so the orders come down, said."""
+    family, theta = FAMILIES["px4"]
+    u, y, M = _ideal_case(family, theta)
+    res = vrft.tune(u, y, M, family, instrument=instrument, certify=False)
+    np.testing.assert_allclose(res.theta, theta, rtol=1e-6)
+    assert any("over-parametrised" in w and "fitted with (" in w for w in res.warnings), res.warnings
 
 
 def test_instrument_uncorrelated_with_the_regressors_is_refused():

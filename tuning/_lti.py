@@ -150,6 +150,40 @@ def require_identifiable(Phi: np.ndarray, names: Sequence[str], what: str) -> No
         )
 
 
+def truncated_lstsq(
+    Phi: np.ndarray,
+    target: np.ndarray,
+    names: Sequence[str],
+    inputs: Sequence[int],
+    what: str,
+    rcond: float = 1e-8,
+) -> tuple[np.ndarray, list[str]]:
+    """Least squares that refuses a rank-deficient *input* and truncates collinear *outputs*.
+
+    The columns ``inputs`` of ``Phi`` are the excitation's own lags: when they are dependent
+    (a constant or too narrow an input) nothing can be identified and NotIdentifiableError
+    names them. Collinear output lags — noise-free data, or an output that integrates another
+    (an estimator's angle from the gyro) — only mean the regression has more freedom than the
+    data: the minimum-norm solution with singular values below ``rcond`` (relative, on the
+    column-normalised matrix) dropped is returned, with a warning saying so.
+    """
+    names = list(names)
+    idx = list(inputs)
+    require_identifiable(Phi[:, idx], [names[i] for i in idx], f"{what} (the input's own lags)")
+    bad = unidentifiable(Phi, names, rcond)
+    norms = np.linalg.norm(Phi, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    theta, *_ = np.linalg.lstsq(Phi / norms, target, rcond=rcond if bad else None)
+    theta = (theta.T / norms).T
+    if not bad:
+        return theta, []
+    shown = ", ".join(bad[:4]) + (f" and {len(bad) - 4} more" if len(bad) > 4 else "")
+    return theta, [
+        f"the {what} has collinear regressors ({shown}) although the input alone is rich: noise-free data, or "
+        f"an output that integrates another; solved with singular values below {rcond:g} of the largest truncated"
+    ]
+
+
 def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-8) -> list[str]:
     """Names of the columns of ``Phi`` that are zero or carry weight in its (near) null space."""
     norms = np.linalg.norm(Phi, axis=0)
@@ -181,3 +215,24 @@ def spectral_gain(x: np.ndarray, out: np.ndarray, inp: np.ndarray, Ts: float, np
     _, Pxo = signal.csd(xc, out, fs=1.0 / Ts, nperseg=nperseg)
     _, Pxi = signal.csd(xc, inp - inp.mean(), fs=1.0 / Ts, nperseg=nperseg)
     return np.abs(Pxo / Pxi)
+
+
+def _integrator_evidence(y_inner: np.ndarray, y_outer: np.ndarray, Ts: float) -> tuple[float, float]:
+    """(slope, fit) of y_o against Ts·Σy_i: slope ≈ 1 with a high fit means y_o = Ts/(z − 1)·y_i.
+
+    Levels, not differences (differencing drowns the signal in the angle's noise), with an offset
+    and a drift for an estimator's bias.
+    """
+    integral = Ts * np.concatenate([[0.0], np.cumsum(y_inner)[:-1]])
+    X = np.column_stack([np.ones_like(integral), np.arange(integral.size, dtype=float), integral])
+    coef, *_ = np.linalg.lstsq(X, y_outer, rcond=None)
+    resid = y_outer - X @ coef
+    centred = y_outer - y_outer.mean()
+    fit = 1.0 - float(resid @ resid) / max(float(centred @ centred), 1e-300)
+    return float(coef[2]), fit
+
+
+def integrates(y_inner: np.ndarray, y_outer: np.ndarray, Ts: float) -> tuple[bool, str]:
+    """Whether the data confirm y_o = Ts/(z − 1)·y_i (fit ≥ 0.8, slope within 10 % of 1), and the figures."""
+    slope, fit = _integrator_evidence(y_inner, y_outer, Ts)
+    return fit >= 0.8 and abs(slope - 1.0) <= 0.1, f"y_o ≈ {slope:.3g}·Σ Ts·y_i, fit {fit:.2f}"

@@ -8,8 +8,9 @@ from dataclasses import dataclass, replace
 import control
 import numpy as np
 
+from . import _virtual_reference as _vr
 from . import cbt, certify, validate, vrft
-from ._lti import check_signals, lfilter
+from ._lti import check_signals, integrates, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import ClosedLoop
@@ -124,7 +125,7 @@ def tune(
     """
     sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
     u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
-    Ts_i, Ts_o = vrft._sample_time(Mi, inner), vrft._sample_time(Mo, outer)
+    Ts_i, Ts_o = _vr.sample_time(Mi, inner), _vr.sample_time(Mo, outer)
     if method == "cbt":
         if instrument is not None:
             raise TuningInputError("CbT needs no instrument: its correlation with r removes the noise bias")
@@ -141,14 +142,14 @@ def tune(
             method_i = method_o = instrument.describe()
         else:
             inst_i, inst_o = _split_instrument(instrument)
-            zeta_i, notes_i, method_i = vrft._instrument_output(inst_i, u, y_inner, Ts_i)
-            zeta_o, notes_o, method_o = vrft._instrument_output(inst_o, u, y_outer, Ts_o)
+            zeta_i, notes_i, method_i = _vr.instrument_output(inst_i, u, y_inner, Ts_i)
+            zeta_o, notes_o, method_o = _vr.instrument_output(inst_o, u, y_outer, Ts_o)
         common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=spectrum_order)
-        inner_res = vrft._solve(
+        inner_res = _vr.solve(
             u, y_inner, Mi, inner, W=Wi, zeta_source=zeta_i, Ts=Ts_i, notes=notes_i, method=method_i, **common
         )
         rbar = inner_reference(u, y_inner, inner, inner_res.theta)
-        outer_res = vrft._solve(
+        outer_res = _vr.solve(
             rbar, y_outer, Mo, outer, W=Wo, zeta_source=zeta_o, Ts=Ts_o, notes=notes_o, method=method_o, **common
         )
         exogenous = instrument.excitation if isinstance(instrument, ClosedLoop) else u
@@ -224,20 +225,9 @@ def _outer_integrator(option, y_inner: np.ndarray, y_outer: np.ndarray, Ts: floa
         return option, None
     if option != "auto":
         raise TuningInputError(f"outer_integrator must be a TransferFunction, 'auto' or None, got {option!r}")
-    # Levels, not differences (differencing drowns the signal in the angle's noise): y_o against the
-    # running sum of y_i, with an offset and a drift for the estimator's bias.
-    integral = Ts * np.concatenate([[0.0], np.cumsum(y_inner)[:-1]])
-    X = np.column_stack([np.ones_like(integral), np.arange(integral.size, dtype=float), integral])
-    coef, *_ = np.linalg.lstsq(X, y_outer, rcond=None)
-    resid = y_outer - X @ coef
-    spread = float((y_outer - y_outer.mean()) @ (y_outer - y_outer.mean()))
-    fit = 1.0 - float(resid @ resid) / max(spread, 1e-300)
-    slope = float(coef[2])
-    if fit < 0.8 or abs(slope - 1.0) > 0.1:
-        return None, (
-            f"y_o is not the integral of y_i in these data (y_o ≈ {slope:.3g}·Σ Ts·y_i, fit {fit:.2f}): "
-            "give outer_integrator explicitly"
-        )
+    confirmed, figures = integrates(y_inner, y_outer, Ts)
+    if not confirmed:
+        return None, f"y_o is not the integral of y_i in these data ({figures}): give outer_integrator explicitly"
     return control.TransferFunction([Ts], [1.0, -1.0], Ts), None
 
 

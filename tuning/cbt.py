@@ -14,10 +14,11 @@ from ._lti import (
     poly_sub_one,
     require_identifiable,
 )
+from ._virtual_reference import excitation_notes, inverse_spectral_factor, regressors, sample_time
 from .controllers import ControllerFamily
 from .exceptions import TuningInputError
 from .result import TuningResult
-from .vrft import _excitation_notes, _inverse_spectral_factor, _regressors, _sample_time, attach_certificate
+from .vrft import attach_certificate
 
 __all__ = ["impulse_length", "tune"]
 
@@ -108,7 +109,7 @@ def tune(
     """
     sig = check_signals(r=r, y=y)
     r, y = sig["r"], sig["y"]
-    Ts = _sample_time(M, family)
+    Ts = sample_time(M, family)
     Mp = check_causal_stable(M, "M")
     Wp = check_causal_stable(W, "W") if W is not None else _ONE
     half = impulse_length(M) if l is None else int(l)
@@ -126,11 +127,11 @@ def tune(
         Sp = check_causal_stable(S, "S") if S is not None else poly_sub_one(Mp)
         if divide_by not in ("factor", "spectrum"):
             raise TuningInputError(f"divide_by must be 'factor' or 'spectrum', got {divide_by!r}")
-        inv = _inverse_spectral_factor(r, spectrum_order)
+        inv = inverse_spectral_factor(r, spectrum_order)
         rF = r
         for factor in (Sp, Wp, inv) if divide_by == "factor" else (Sp, Wp, inv, inv):
             rF = lfilter(factor, rF)
-    Phi = _regressors(family, y, lfilter(Mp, y))
+    Phi = regressors(family, y, lfilter(Mp, y))
     target = lfilter(Mp, r)
     # ζ(t) = [r_F(t+l) … r_F(t−l)] for t = l … n−l−1: a sliding window over r_F
     Z = np.lib.stride_tricks.sliding_window_view(rF, 2 * half + 1)
@@ -146,7 +147,7 @@ def tune(
         gains=family.gains(theta),
         cost=float(f @ f),
         controller=family.controller(theta, Ts),
-        warnings=_excitation_notes(r, Mp, Ts),
+        warnings=excitation_notes(r, Mp, Ts),
         family=family,
         n_samples=count,
         method=f"CbT, l={half}",

@@ -1,14 +1,15 @@
-"""Black-box plant identification used to build instruments: least-squares ARX."""
+"""Black-box plant identification for instruments and certificates: ARX, output-error (Steiglitz–McBride), PBSID."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import control
 import numpy as np
 from scipy import signal
 
-from ._lti import check_signals, lfilter, require_identifiable
+from ._lti import check_signals, lfilter, require_identifiable, truncated_lstsq, unidentifiable
 from .exceptions import NotIdentifiableError, TuningInputError
 
 __all__ = ["ARXFit", "IdentifiedModel", "SubspaceModel", "arx", "choose_order", "estimate_delay", "oe", "pbsid"]
@@ -44,11 +45,14 @@ class IdentifiedModel(control.TransferFunction):
         Input delay in samples.
     fit : ARXFit
         Fit figures on the identification data.
+    warnings : tuple of str
+        What the fit had to work around (orders lowered on collinear regressors).
     """
 
     structure: str
     nk: int
     fit: ARXFit
+    warnings: tuple[str, ...]
 
 
 def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | bool = True) -> IdentifiedModel:
@@ -85,10 +89,44 @@ def arx(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, Ts: float | boo
     sig = check_signals(u=u, y=y)
     u, y = sig["u"], sig["y"]
     na, nb, nk = _check_orders(u.size, na=na, nb=nb, nk=nk)
+    na, nb, notes = _identifiable_orders(u, y, na, nb, nk, "ARX")
     a, b, residual, _ = _arx_fit(u, y, na, nb, nk)
     num, den = _from_q(np.concatenate([np.zeros(nk), b]), np.concatenate([[1.0], a]))
     rmse = float(np.sqrt(np.mean(residual**2)))
-    return _model((num, den), Ts, f"ARX({na},{nb},{nk})", nk, u, y, rmse)
+    return _model((num, den), Ts, f"ARX({na},{nb},{nk})", nk, u, y, rmse, notes=notes)
+
+
+def _identifiable_orders(
+    u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, structure: str, intercept: bool = False
+) -> tuple[int, int, list[str]]:
+    """Orders (na, nb) at which A(q)y = B(q)u(t − nk) is identifiable, lowered together if need be.
+
+    An input too poor for nb lags is refused (that is the excitation's fault, and no order
+    helps). Collinear regressors with a rich input mean the model has more poles and zeros than
+    the data carry — noise-free data, or a plant of lower order — so both orders are lowered
+    until the regression is well posed, and a warning says so.
+    """
+    Phi, _ = _regression(u, y, na, nb, nk)
+    b_names = [f"b{j}" for j in range(1, nb + 1)]
+    require_identifiable(Phi[:, na:], b_names, f"{structure} regression (the input's own lags)")
+    lowered = na, nb
+    while True:
+        Phi, _ = _regression(u, y, *lowered, nk)
+        if intercept:
+            Phi = np.column_stack([Phi, np.ones(Phi.shape[0])])
+        names = [f"c{i}" for i in range(Phi.shape[1])]
+        if not unidentifiable(Phi, names) or lowered[0] == 0 or lowered[1] == 1:
+            break
+        lowered = lowered[0] - 1, max(lowered[1] - 1, 1)
+    if lowered == (na, nb):
+        return na, nb, []
+    return (
+        *lowered,
+        [
+            f"{structure} orders ({na}, {nb}) are over-parametrised for these data (collinear regressors: noise-free "
+            f"data, or a plant of lower order): fitted with ({lowered[0]}, {lowered[1]})"
+        ],
+    )
 
 
 def oe(
@@ -156,6 +194,7 @@ def oe(
     u_in = u
     for _ in range(k):
         u_in = np.cumsum(u_in)
+    nf, nb, notes = _identifiable_orders(u_in, y, nf, nb, nk, "OE", intercept=k > 0)
     a, b, _, d = _arx_fit(u_in, y, nf, nb, nk, intercept=k > 0)
     previous = _simulate_q(a, b, nk, u_in)
     for _ in range(int(iterations)):
@@ -183,7 +222,7 @@ def oe(
     y_sim = lfilter((num, den), u) + offset
     rmse = float(np.sqrt(np.mean((y - y_sim) ** 2)))
     suffix = f"+{k} integrator{'s' if k > 1 else ''}" if k else ""
-    return _model((num, den), Ts, f"OE({nb},{nf},{nk}){suffix}", nk, u, y, rmse, y_sim=y_sim)
+    return _model((num, den), Ts, f"OE({nb},{nf},{nk}){suffix}", nk, u, y, rmse, y_sim=y_sim, notes=notes)
 
 
 def _simulate_q(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.ndarray:
@@ -239,11 +278,19 @@ def _stabilised(F: np.ndarray) -> np.ndarray:
 
 
 def _model(
-    poly, Ts, structure: str, nk: int, u: np.ndarray, y: np.ndarray, rmse: float, y_sim: np.ndarray | None = None
+    poly,
+    Ts,
+    structure: str,
+    nk: int,
+    u: np.ndarray,
+    y: np.ndarray,
+    rmse: float,
+    y_sim: np.ndarray | None = None,
+    notes: Sequence[str] = (),
 ) -> IdentifiedModel:
     num, den = poly
     model = IdentifiedModel(num, den, Ts)
-    model.structure, model.nk = structure, nk
+    model.structure, model.nk, model.warnings = structure, nk, tuple(notes)
     if y_sim is None:
         y_sim = lfilter((num, den), u)
     spread = np.linalg.norm(y - y.mean())
@@ -323,6 +370,8 @@ class SubspaceModel:
         Sample time.
     singular_values : ndarray
         Singular values of the predictor's Γ·K·Z̄ product: the order is where they drop.
+    warnings : tuple of str
+        What the identification had to work around (collinear output lags, truncated).
     """
 
     A: np.ndarray
@@ -333,6 +382,7 @@ class SubspaceModel:
     delay: int
     Ts: float | bool
     singular_values: np.ndarray
+    warnings: tuple[str, ...] = ()
 
     @property
     def order(self) -> int:
@@ -381,6 +431,10 @@ def pbsid(
     assumes u uncorrelated with the noise: closed-loop data are fine. The approximation Āᵖ ≈ 0
     needs ``past`` long against the predictor's slowest mode: with measurement noise only the
     Kalman gain is small and Ā ≈ A, so a slow plant needs a long window.
+
+    An input whose own past window is rank-deficient (constant, or narrower than the window)
+    is refused. Collinear *output* lags — noise-free data, or one output integrating another —
+    are solved by truncated SVD and reported in ``warnings``.
 
     Parameters
     ----------
@@ -449,9 +503,10 @@ def pbsid(
     names = [f"{'u' if i < m else 'y'}{i if i < m else i - m}[k-{p - j}]" for j in range(p) for i in range(nz)]
     if feedthrough:
         names += [f"u{i}[k]" for i in range(m)]
-    require_identifiable(regress.T, names, "PBSID past-window regression")
+    inputs = [j * nz + i for j in range(p) for i in range(m)] + ([p * nz + i for i in range(m)] if feedthrough else [])
     Y = y2[p:].T
-    theta = np.linalg.lstsq(regress.T, Y.T, rcond=None)[0].T  # p_y × n_par
+    theta, notes = truncated_lstsq(regress.T, Y.T, names, inputs, "PBSID past-window regression")
+    theta = theta.T  # p_y × n_par
     CK = theta[:, : p * nz]
     # Γᶠ𝒦ᵖ: row block i is C𝒦ᵖ shifted right by i blocks (Āᵖ ≈ 0 zeroes the rest)
     LK = np.zeros((f * p_y, p * nz))
@@ -471,7 +526,7 @@ def pbsid(
     E = Y - C @ X - Dm @ Uk
     ABK = np.linalg.lstsq(np.vstack([X[:, :-1], Uk[:, :-1], E[:, :-1]]).T, X[:, 1:].T, rcond=None)[0].T
     A, B, K = ABK[:, :n], ABK[:, n : n + m], ABK[:, n + m :]
-    return SubspaceModel(A=A, B=B, C=C, D=Dm, K=K, delay=d, Ts=Ts, singular_values=s)
+    return SubspaceModel(A=A, B=B, C=C, D=Dm, K=K, delay=d, Ts=Ts, singular_values=s, warnings=tuple(notes))
 
 
 def choose_order(singular_values: np.ndarray, max_order: int = 20) -> int:

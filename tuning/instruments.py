@@ -15,7 +15,7 @@ import control
 import numpy as np
 
 from . import identify, simulation
-from ._lti import as_poly, check_signals, lfilter
+from ._lti import as_poly, check_signals, integrates, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError, TuningInputError
 
@@ -70,7 +70,8 @@ class OE:
     an ARX fit is biased; when the controller class cannot match M exactly, the VRFT-IV estimate
     depends on how close ŷ is to the noise-free output, so a better model gives a better tuning
     (benchmarks/README.md). ``integrators`` known pure integrators between u and y (1 for an
-    attitude or position loop's y_o) are removed by differencing before the fit.
+    attitude or position loop's y_o) are taken out by summing the input, so that the output noise
+    stays white (:func:`tuning.identify.oe`), and put back in the model.
     """
 
     nb: int = 5
@@ -102,19 +103,19 @@ def _explained(structure: str):
         yield
     except NotIdentifiableError as exc:
         raise NotIdentifiableError(
-            f"the {structure} instrument model cannot be identified: {exc}. Over-parametrised orders on "
-            "noise-free data do this: noise-free data need no instrument, otherwise lower the orders",
+            f"the {structure} instrument model cannot be identified: {exc}",
             exc.parameters,
         ) from exc
 
 
 def _fit_notes(model: identify.IdentifiedModel) -> list[str]:
+    notes = [f"instrument model: {w}" for w in model.warnings]
     if model.fit.fit_percent < 50.0:
-        return [
+        notes.append(
             f"{model.structure} instrument model fits only {model.fit.fit_percent:.1f}% of y: the instrument "
             "is weakly correlated with the regressor and the estimate will be noisy"
-        ]
-    return []
+        )
+    return notes
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,8 +163,9 @@ class ClosedLoop:
         closed. None only with ``form="open"``.
     plant_model : control.TransferFunction or (TF, TF), optional
         P̂ (u → y), or (u → y_i, u → y_o) for a cascade. None: identified from the recorded
-        (u, y) with :func:`tuning.identify.pbsid` — order ``order`` (``order + 1`` for a cascade's
-        u → (y_i, y_o) model, the extra state being the integrator between them), windows
+        (u, y) with :func:`tuning.identify.pbsid` — order ``order``; in a cascade u → y_i, with
+        u → y_o the same model followed by Ts/(z − 1) once the data confirm that y_o integrates
+        y_i (else a joint u → (y_i, y_o) model of order ``order + 1``), windows
         ``past``/``future``, known input ``delay``. The thesis used order 3, p = f = 40, delay 5.
     where : {"input", "reference"}
     form : {"closed", "open"}
@@ -201,8 +203,9 @@ class ClosedLoop:
                 "which needs both outputs"
             )
         sig = check_signals(u=u, y=y, excitation=self.excitation)
-        plant = self.plant_model if self.plant_model is not None else self._identify(sig["u"], sig["y"], Ts)
-        return self._simulate(plant, None, inner, None, sig["excitation"])[0], []
+        notes: list[str] = []
+        plant = self.plant_model if self.plant_model is not None else self._identify(sig["u"], sig["y"], Ts, notes)
+        return self._simulate(plant, None, inner, None, sig["excitation"])[0], notes
 
     def cascade_outputs(
         self, u: np.ndarray, y_inner: np.ndarray, y_outer: np.ndarray, Ts: float
@@ -214,10 +217,11 @@ class ClosedLoop:
             if not (isinstance(self.plant_model, tuple) and len(self.plant_model) == 2):
                 raise TuningInputError("a cascade's plant_model is a pair (u → y_inner, u → y_outer)")
             P_i, P_o = self.plant_model
-        else:
-            P_i, P_o = self._identify(sig["u"], np.column_stack([sig["y_inner"], sig["y_outer"]]), Ts, extra=1)
+        notes: list[str] = []
+        if self.plant_model is None:
+            P_i, P_o = self._identify_cascade(sig["u"], sig["y_inner"], sig["y_outer"], Ts, notes)
         y_i, y_o = self._simulate(P_i, P_o, inner, outer, sig["excitation"])
-        return y_i, y_o, []
+        return y_i, y_o, notes
 
     def describe(self) -> str:
         model = "given model" if self.plant_model is not None else f"PBSID({self.order}, p={self.past})"
@@ -235,15 +239,28 @@ class ClosedLoop:
             "stabilising_controller is (family, theta), or ((inner_family, theta_i), (outer_family, theta_o))"
         )
 
-    def _identify(self, u: np.ndarray, y: np.ndarray, Ts: float, extra: int = 0):
+    def _identify_cascade(self, u: np.ndarray, y_inner: np.ndarray, y_outer: np.ndarray, Ts: float, notes: list[str]):
+        """(u → y_i, u → y_o): the inner model composed with the integrator the data confirm.
+
+        A joint u → (y_i, y_o) model is avoided where it can be: an estimator's angle integrates
+        the measured rate, so its past window is collinear with the rate's and adds nothing.
+        """
+        confirmed, figures = integrates(y_inner, y_outer, Ts)
+        if confirmed:
+            P_i = self._identify(u, y_inner, Ts, notes)
+            return P_i, P_i * control.TransferFunction([Ts], [1.0, -1.0], Ts)
+        notes.append(f"y_o is not the integral of y_i ({figures}): u → (y_i, y_o) identified jointly")
+        return self._identify(u, np.column_stack([y_inner, y_outer]), Ts, notes, extra=1)
+
+    def _identify(self, u: np.ndarray, y: np.ndarray, Ts: float, notes: list[str], extra: int = 0):
         try:
             model = identify.pbsid(u, y, self.order + extra, self.past, self.future, self.delay, Ts=Ts)
         except NotIdentifiableError as exc:
             raise NotIdentifiableError(
-                f"the PBSID plant model for the closed-loop instrument cannot be identified: {exc}. "
-                "Noise-free data do this: give plant_model, or use no instrument",
+                f"the PBSID plant model for the closed-loop instrument cannot be identified: {exc}",
                 exc.parameters,
             ) from exc
+        notes.extend(f"closed-loop instrument model: {w}" for w in model.warnings)
         if y.ndim == 1:
             return model.tf()
         return model.tf(output=0), model.tf(output=1)
