@@ -34,8 +34,13 @@ CHANNELS: dict[str, dict[str, tuple[str, str, str]]] = {
         "y_outer": ("attitude", axis, "measurement"),
         "r_inner": ("rates_setpoint", f"{rate}_sp", "command"),
         "r_outer": ("attitude_setpoint", f"{axis}_sp", "command"),
+        "y_inner_dot": ("angular_velocity", f"{rate}_dot", "measurement"),
     }
     for axis, rate, tau in (("roll", "p", "x"), ("pitch", "q", "y"), ("yaw", "r", "z"))
+}
+# where a log has a role's channel under an older topic (v1.11–v1.13 angular acceleration)
+_ALTERNATIVES = {
+    ("angular_velocity", f"{rate}_dot"): ("angular_acceleration", f"{rate}_dot") for rate in ("p", "q", "r")
 }
 CHANNELS.update(
     {
@@ -45,6 +50,7 @@ CHANNELS.update(
             "y_outer": ("local_position", axis, "measurement"),
             "r_inner": ("local_position_setpoint", f"v{axis}_sp", "command"),
             "r_outer": ("local_position_setpoint", f"{axis}_sp", "command"),
+            "y_inner_dot": ("local_position", f"a{axis}", "measurement"),
         }
         for axis, group, column in (
             ("x", "attitude_setpoint", "pitch_sp"),
@@ -68,7 +74,11 @@ _GAIN_PREFIXES = {"roll": "MC_ROLL", "pitch": "MC_PITCH", "yaw": "MC_YAW", "x": 
 
 @dataclass(frozen=True)
 class Dataset:
-    """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart)."""
+    """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart).
+
+    ``signals`` has ``u``, ``y_inner``, ``y_outer`` and, where logged finely enough, ``r_inner``,
+    ``r_outer`` and (closed-loop kinds) ``y_inner_dot``.
+    """
 
     log_id: str
     loop: str
@@ -93,6 +103,7 @@ def extract(
     gap_limit: float | None = None,
     source: str = "px4",
     mocap: str | None = None,
+    excitation: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Dataset:
     """The dataset of one experiment in a log: its window resampled onto one grid, never upsampled.
 
@@ -110,6 +121,12 @@ def extract(
     ``source="mocap"`` (position loops) takes the position from the motion-capture stream paired
     with this log (:func:`ingest.pairing.pair_mocap`; ``mocap`` names it when there are several)
     and the velocity from its central differences, instead of PX4's estimate.
+
+    Closed-loop kinds also carry ``y_inner_dot`` where the log has it: the derivative PX4's D term
+    acts on (``vehicle_angular_velocity.xyz_derivative`` from v1.14, ``vehicle_angular_acceleration``
+    on v1.11–v1.13; the estimated acceleration for position loops), which
+    :func:`tuning.px4.reconstruct_excitation` needs. ``excitation`` = (t, values) is handed to
+    :func:`detect_windows` when the window is found automatically.
     """
     if loop not in CHANNELS:
         raise DatasetError(f"unknown loop {loop!r}; expected one of {', '.join(CHANNELS)}")
@@ -117,7 +134,7 @@ def extract(
         raise DatasetError(f"unknown experiment kind {kind!r}; expected one of {', '.join(_KIND_NEEDS)}")
     detection: tuple[str, ...] = ()
     if window is None:
-        found = detect_windows(log, loop, kind)
+        found = detect_windows(log, loop, kind, excitation=excitation)
         best = max(found, key=lambda w: w.end - w.start)
         window = (best.start, best.end)
         detection = (*best.reasons, f"chose the longest of {len(found)} window(s): {best.start:.2f}–{best.end:.2f} s")
@@ -133,6 +150,8 @@ def extract(
         raise DatasetError(f"log {log.log_id} is not in the lake at {log.lake}: ingest it first")
     roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
     optional = [r for r in ("r_inner", "r_outer") if r not in roles]
+    if kind != "open-loop":
+        optional.append("y_inner_dot")
     frames = {}
     channels = dict(CHANNELS[loop])
     if source == "mocap":
@@ -145,6 +164,10 @@ def extract(
         if role in frames:
             continue
         values = _column(log, group, column)
+        if values is None and (group, column) in _ALTERNATIVES:
+            group, column = _ALTERNATIVES[(group, column)]
+            channels[role] = (group, column, channels[role][2])
+            values = _column(log, group, column)
         if values is None:
             if role in roles:
                 raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
@@ -228,26 +251,45 @@ def detect_windows(
     loop: str,
     kind: str,
     *,
+    excitation: tuple[np.ndarray, np.ndarray] | None = None,
+    floor: float = 1e-3,
     segment: float = 2.0,
     min_duration: float = 5.0,
     relative_level: float = 0.25,
     min_bins: int = 5,
+    settle: float = 0.5,
 ) -> list[DetectedWindow]:
-    """Windows where an experiment ran: airborne, and the excitation channel rich enough.
+    """Windows where an experiment ran: airborne, and the excitation rich enough.
 
-    The excitation channel is the loop's ``u`` (``r_inner`` for ``closed-loop-reference``). It
-    is cut into ``segment``-second pieces; a piece is *rich* when (a) its RMS about its mean is at
-    least ``relative_level`` × the 90th percentile of the pieces' RMS, which must be more than
-    3 × the quietest piece's (a log without an experiment has nothing that stands out; a log
-    that is experiment from end to end needs its window given), and (b) it
-    excites several frequencies: at least ``min_bins`` bins of its periodogram (resolution
-    1/``segment`` Hz, DC excluded) lie within 40 dB of the peak, i.e. it is persistently exciting
-    of order ≥ 2·``min_bins`` over the piece (PRBS and step trains pass, a constant offset or a
-    single slow sinusoid does not). Airborne means ``vehicle_land_detected.landed`` is false where the log has it, else
-    the thrust setpoint is above 10 %. Consecutive rich pieces inside airborne time make a
-    window (one quiet piece between two rich ones is bridged: a PRBS may hold one level for a
-    whole piece); windows shorter than ``min_duration`` are dropped. Edges are as precise as a
-    piece; give the window explicitly to cut finer.
+    The signal judged is the experiment's *excitation* where the log has it on its own: the
+    torque (the loop's ``u``) for ``open-loop`` data; PX4's autotuner's ``rate_sp`` for
+    ``closed-loop-reference`` data (canonical group ``autotune_status``), else the rate
+    setpoint; or ``excitation`` = (t, values) computed by the caller — for ``closed-loop-input``
+    data the reconstructed ū = τ − C_d(…) (:func:`tuning.px4.reconstruct_excitation` on a dataset
+    of the whole log), which is ≈ 0 in an unexcited hover however busy the torque is. Without
+    it, closed-loop-input data are judged on the torque, relatively only (below).
+
+    The signal is cut into ``segment``-second pieces. A piece is *rich* when it excites several
+    frequencies — at least ``min_bins`` bins of its periodogram (resolution 1/``segment`` Hz, DC
+    excluded) lie within 40 dB of the peak, i.e. it is persistently exciting of order
+    ≥ 2·``min_bins`` (PRBS and step trains pass, a constant offset or a slow sinusoid does not)
+    — and loud enough:
+
+    * an excitation signal must have an RMS of at least ``floor`` (in its own units: normalised
+      torque, rad/s, rad) — an absolute test, so a log that is experiment from end to end is one
+      window, and a hover-only log has none;
+    * where some pieces stand out (the 90th percentile of the pieces' RMS above 3 × the
+      quietest), the RMS must also reach ``relative_level`` × that percentile; a signal that is
+      not an excitation on its own (the closed-loop torque, a rate setpoint that carries the
+      attitude loop's response) is judged by this relative test alone, and a log where nothing
+      stands out then has no window.
+
+    Airborne means ``vehicle_land_detected.landed`` is false where the log has it, else the
+    thrust setpoint is above 10 %. Consecutive rich pieces inside airborne time make a window
+    (one quiet piece between two rich ones is bridged: a PRBS may hold one level for a whole
+    piece); a window that reaches the log's first or last sample loses ``settle`` seconds there
+    (the logger's and the filters' start-up); windows shorter than ``min_duration`` are dropped.
+    Edges are as precise as a piece; give the window explicitly to cut finer.
 
     Raises DatasetError when no window qualifies, with what was measured.
     """
@@ -255,31 +297,37 @@ def detect_windows(
 
     if loop not in CHANNELS or kind not in _KIND_NEEDS:
         raise DatasetError(f"unknown loop {loop!r} or kind {kind!r}")
-    role = "r_inner" if kind == "closed-loop-reference" else "u"
-    group, column, _ = CHANNELS[loop][role]
-    frame = _column(log, group, column)
-    if frame is None:
-        raise DatasetError(f"log {log.log_id} has no {group}.{column} to find the {kind} experiment in")
-    frame = frame.sort_values("t")
-    t, v = frame["t"].to_numpy(), frame[column].to_numpy(dtype=float)
+    name, t, v, absolute = _excitation_signal(log, loop, kind, excitation)
     airborne, how = _airborne(log, t)
     dt = float(np.median(np.diff(t)))
     per = max(8, round(segment / dt))
     starts = np.arange(0, len(t) - per + 1, per)
+    if not starts.size:
+        raise DatasetError(f"log {log.log_id}: {name} spans less than one {segment:g} s piece; give the window")
     rms = np.array([np.std(v[k : k + per]) for k in starts])
     bins = np.zeros(len(starts), int)
     for i, k in enumerate(starts):
         _, psd = sp_signal.periodogram(v[k : k + per], window="hann", detrend="constant")
         bins[i] = int(np.sum(psd[1:] > 1e-4 * psd.max())) if psd.max() > 0 else 0
     loud, quiet = float(np.percentile(rms, 90)), float(rms.min())
-    rich = (rms >= relative_level * loud) & (bins >= min_bins)
-    if not loud > 3 * quiet:
-        rich[:] = False  # nothing stands out from the quietest piece: hover noise, or experiment throughout
+    contrast = loud > 3 * quiet
+    rich = bins >= min_bins
+    if absolute:
+        rich &= rms >= floor
+    if contrast:
+        rich &= rms >= relative_level * loud
+    elif not absolute:
+        rich[:] = False  # nothing stands out and the signal is no excitation on its own: no verdict
     flying = np.array([airborne[k : k + per].all() for k in starts])
     # one quiet piece between rich ones is part of the experiment (a PRBS can hold a level for a piece)
     bridge = np.zeros_like(rich)
     bridge[1:-1] = rich[:-2] & rich[2:]
     rich = (rich | bridge) & flying
+    level = f"RMS ≥ {floor:g}" if absolute else "RMS"
+    if contrast:
+        level += f"{' and' if absolute else ''} ≥ {relative_level:g} × {loud:.3g} (quietest {quiet:.3g})"
+    elif absolute:
+        level += " (no piece stands out: judged on the absolute level alone)"
     windows, k = [], 0
     while k < len(starts):
         if not rich[k]:
@@ -289,27 +337,59 @@ def detect_windows(
         while j + 1 < len(starts) and rich[j + 1]:
             j += 1
         a, b = float(t[starts[k]]), float(t[min(starts[j] + per, len(t) - 1)])
+        edges = []
+        if k == 0:
+            a, edges = a + settle, [*edges, "start"]
+        if j == len(starts) - 1:
+            b, edges = float(t[-1]) - settle, [*edges, "end"]
         if b - a >= min_duration:
-            windows.append(
-                DetectedWindow(
-                    a,
-                    b,
-                    (
-                        f"airborne ({how})",
-                        f"{group}.{column} rich {a:.2f}–{b:.2f} s: RMS ≥ {relative_level:g} × {loud:.3g} (quietest "
-                        f"{quiet:.3g}), ≥ {min_bins} periodogram bins within 40 dB of the peak, "
-                        f"in {segment:g} s pieces",
-                    ),
-                )
-            )
+            reasons = [
+                f"airborne ({how})",
+                f"{name} rich {a:.2f}–{b:.2f} s: {level}, ≥ {min_bins} periodogram bins within 40 dB of the peak, "
+                f"in {segment:g} s pieces",
+            ]
+            if edges:
+                reasons.append(f"the experiment reaches the log's {' and '.join(edges)}: {settle:g} s left out there")
+            windows.append(DetectedWindow(a, b, tuple(reasons)))
         k = j + 1
     if not windows:
+        hint = (
+            "; pass the reconstructed excitation ū (tuning.px4.reconstruct_excitation) to judge it absolutely"
+            if not absolute and not contrast
+            else ""
+        )
+        measured = f"loudest pieces RMS {loud:.3g}, quietest {quiet:.3g}" + (f", floor {floor:g}" if absolute else "")
         raise DatasetError(
-            f"no {kind} experiment found in log {log.log_id}: no {min_duration:g} s stretch of {group}.{column} "
-            f"while airborne ({how}) stands out (loudest pieces RMS {loud:.3g}, quietest {quiet:.3g}); "
-            "give the window explicitly"
+            f"no {kind} experiment found in log {log.log_id}: no {min_duration:g} s stretch of {name} while "
+            f"airborne ({how}) is rich ({measured}){hint}; give the window explicitly"
         )
     return windows
+
+
+def _excitation_signal(
+    log: LakeLog, loop: str, kind: str, excitation: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[str, np.ndarray, np.ndarray, bool]:
+    """(name, t, values, is it an excitation on its own) of the signal that shows the experiment."""
+    if excitation is not None:
+        t, v = (np.asarray(x, float) for x in excitation)
+        if t.shape != v.shape or t.ndim != 1 or t.size < 2:
+            raise DatasetError("excitation must be (t, values): two 1-D arrays of the same length")
+        order = np.argsort(t)
+        return "the given excitation", t[order], v[order], True
+    axis = loop.split("-")[0]
+    if kind == "closed-loop-reference" and loop.endswith("-attitude"):
+        letter = {"roll": "x", "pitch": "y", "yaw": "z"}[axis]
+        frame = _column(log, "autotune_status", f"rate_sp_{letter}")
+        if frame is not None:
+            frame = frame.sort_values("t")
+            return f"autotune_status.rate_sp_{letter}", frame["t"].to_numpy(), frame.iloc[:, 1].to_numpy(float), True
+    role = "r_inner" if kind == "closed-loop-reference" else "u"
+    group, column, _ = CHANNELS[loop][role]
+    frame = _column(log, group, column)
+    if frame is None:
+        raise DatasetError(f"log {log.log_id} has no {group}.{column} to find the {kind} experiment in")
+    frame = frame.sort_values("t")
+    return f"{group}.{column}", frame["t"].to_numpy(), frame[column].to_numpy(dtype=float), kind == "open-loop"
 
 
 def _airborne(log: LakeLog, t: np.ndarray) -> tuple[np.ndarray, str]:

@@ -44,7 +44,7 @@ class Scenario:
     hold : float
         Seconds a PRBS level (or a step) is held.
     duration : float
-        Seconds of excitation; the log has 2 s of hover before and after.
+        Seconds of excitation; the log has 2 s of hover before and after (``simulate_flight``'s ``lead``).
     controllers : bool
         Whether PX4's rate and attitude controllers fly the aircraft.
     mocap : bool
@@ -171,7 +171,8 @@ class Flight:
     signals : dict
         Canonical channels as ARCHITECTURE.md names them (``q``, ``q_dot``, ``tau_y``,
         ``q_sp``, ``qw`` … ``qz``, ``qw_sp`` …, ``pitch``, ``pitch_sp``, ``x``, ``vx``, ``ax``,
-        ``z``, ``thrust_z``, …) plus ``excitation`` and ``q_true`` (the rate without noise).
+        ``z``, ``thrust_z``, …) plus ``excitation``, ``q_true`` (the rate without noise) and
+        ``pitch_true`` (the true angle; ``pitch`` is what the estimator reported).
     parameters : dict
         The parameters in force (what the log records).
     plant : control.TransferFunction
@@ -188,6 +189,8 @@ class Flight:
     drag: float = 0.0
     duration: float = 0.0
     notes: dict[str, object] = field(default_factory=dict)
+    attitude: str = "true"
+    lead: float = 2.0
 
     @property
     def t(self) -> np.ndarray:
@@ -197,10 +200,7 @@ class Flight:
     @property
     def excitation_window(self) -> tuple[float, float]:
         """(start, end) of the excitation in seconds since the first sample."""
-        return _LEAD, _LEAD + self.duration
-
-
-_LEAD = 2.0  # seconds of hover before and after the excitation
+        return self.lead, self.lead + self.duration
 
 
 def prbs(n: int, hold: int, amplitude: float, rng: np.random.Generator) -> np.ndarray:
@@ -240,6 +240,9 @@ def simulate_flight(
     gyro_noise: float = 0.005,
     drag: float = 0.0,
     parameters: dict[str, int | float] | None = None,
+    attitude: str | None = None,
+    estimator_time_constant: float = 2.0,
+    lead: float = 2.0,
 ) -> Flight:
     """Fly a scenario and return every channel on the simulation grid.
 
@@ -260,6 +263,18 @@ def simulate_flight(
         Linear drag coefficient c [1/s] of the longitudinal model (0: the thesis's model).
     parameters : dict, optional
         Overrides of :data:`DEFAULT_PARAMETERS` (e.g. other rate gains).
+    attitude : {"estimator", "true"}, optional
+        What the attitude controller sees and the log records as the pitch angle. ``"estimator"``
+        (the default in flight) is how EKF2 behaves: the integral of the *measured* rate, gyro
+        noise included, pulled toward the true angle with time constant
+        ``estimator_time_constant`` seconds (the weak accelerometer correction), so the logged
+        angle carries no noise of its own. ``"true"`` (the default on the test bed) is the ZOH
+        integral of the true rate.
+    estimator_time_constant : float
+        Seconds of the estimator's correction toward the true angle.
+    lead : float
+        Seconds of hover logged before and after the excitation (0: the log is experiment from
+        end to end, as a test bed's often is).
 
     Examples
     --------
@@ -269,6 +284,11 @@ def simulate_flight(
     (0.004, 250, 1250)
     """
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    attitude = attitude or ("estimator" if sc.controllers else "true")
+    if attitude not in ("estimator", "true"):
+        raise ValueError(f"attitude must be 'estimator' or 'true', got {attitude!r}")
+    if not estimator_time_constant > 0:
+        raise ValueError(f"estimator_time_constant must be > 0 seconds, got {estimator_time_constant!r}")
     G = px4.thesis_pitch_plant() if plant is None else plant
     Ts = float(G.dt)
     if not Ts or Ts <= 0:
@@ -284,7 +304,9 @@ def simulate_flight(
         params["SDLOG_PROFILE"] = int(params["SDLOG_PROFILE"]) | 128
     rng = np.random.default_rng(seed)
     n_exc = round((sc.duration if duration is None else duration) / Ts)
-    lead = round(_LEAD / Ts)
+    if lead < 0:
+        raise ValueError(f"lead must be >= 0 seconds, got {lead!r}")
+    lead_s, lead = lead, round(lead / Ts)
     n = n_exc + 2 * lead
     hold = max(1, round(sc.hold / Ts))
     shape = prbs(n_exc, hold, sc.amplitude, rng) if sc.signal == "prbs" else step_train(n_exc, hold, sc.amplitude)
@@ -307,13 +329,18 @@ def simulate_flight(
     g = px4.GRAVITY
     hover = float(params["MPC_THR_HOVER"])
 
-    out = {k: np.zeros(n) for k in ("q", "q_true", "q_dot", "tau_y", "q_sp", "pitch", "pitch_sp", "x", "vx", "ax")}
+    out = {
+        k: np.zeros(n)
+        for k in ("q", "q_true", "q_dot", "tau_y", "q_sp", "pitch", "pitch_true", "pitch_sp", "x", "vx", "ax")
+    }
     u_hist = deque([0.0] * len(b), maxlen=len(b))  # u[k], u[k-1], ...
     y_hist = deque([0.0] * len(a), maxlen=len(a))  # y[k], y[k-1], ...
     d_in = deque([0.0, 0.0, 0.0], maxlen=3)
     d_out = deque([0.0, 0.0, 0.0], maxlen=3)
     state = px4.RateState()
     theta = vx = x = 0.0
+    theta_est = 0.0
+    correction = Ts / estimator_time_constant if attitude == "estimator" else 1.0
     prev_meas = 0.0
     saturated = 0
     for k in range(n):
@@ -326,8 +353,9 @@ def simulate_flight(
         q_dot = lp_b[0] * d_in[0] + lp_b[1] * d_in[1] + lp_b[2] * d_in[2] - lp_a[1] * d_out[0] - lp_a[2] * d_out[1]
         d_out.appendleft(q_dot)
         theta_sp = excitation[k] if sc.excitation_at == "pitch_setpoint" else 0.0
+        theta_seen = theta_est if attitude == "estimator" else theta
         if sc.controllers:
-            q_now = (np.cos(theta / 2), 0.0, np.sin(theta / 2), 0.0)
+            q_now = (np.cos(theta_seen / 2), 0.0, np.sin(theta_seen / 2), 0.0)
             q_d = (np.cos(theta_sp / 2), 0.0, np.sin(theta_sp / 2), 0.0)
             rate_sp = float(px4.attitude_step(q_now, q_d, att_gains)[1])
             if sc.excitation_at == "rate_setpoint":
@@ -356,14 +384,17 @@ def simulate_flight(
             ("q_dot", q_dot),
             ("tau_y", tau),
             ("q_sp", rate_sp),
-            ("pitch", theta),
+            ("pitch", theta_seen),
+            ("pitch_true", theta),
             ("pitch_sp", theta_sp),
             ("x", x),
             ("vx", vx),
             ("ax", ax),
         ):
             out[key][k] = value
-        # advance: the angle and the position integrate (ZOH, Ts/(z−1)); the plant takes this torque
+        # advance: the angle and the position integrate (ZOH, Ts/(z−1)); the plant takes this torque;
+        # the estimate integrates the measured rate and is pulled weakly toward the true angle
+        theta_est += Ts * meas + correction * (theta - theta_est)
         theta += Ts * y
         x += Ts * vx
         vx += Ts * ax
@@ -410,4 +441,4 @@ def simulate_flight(
         excitation=excitation,
     )
     stamps = BOOT_US + np.round(np.arange(n) * Ts * 1e6).astype(np.int64)
-    return Flight(sc, Ts, stamps, out, params, G, seed, drag, n_exc * Ts)
+    return Flight(sc, Ts, stamps, out, params, G, seed, drag, n_exc * Ts, attitude=attitude, lead=lead_s)

@@ -305,7 +305,7 @@ def write_mocap_bag(
     # outer plant, which puts each rate half a sample early against the motion — 2 ms at 250 Hz.)
     w_true = s["q_true"]
     steps = 0.5 * (w_true[1:] + w_true[:-1]) * flight.sample_time
-    physical = s["pitch"][0] + np.concatenate([[0.0], np.cumsum(steps)])
+    physical = s["pitch_true"][0] + np.concatenate([[0.0], np.cumsum(steps)])
     pitch = np.interp(times, t, physical)
     ned = np.column_stack([np.interp(times, t, s[k]) for k in ("x", "y", "z")])
     ned += position_noise * rng.standard_normal(ned.shape)
@@ -356,6 +356,7 @@ def write_scenario(
         },
         "parameters": flight.parameters,
         "drag": flight.drag,
+        "attitude": flight.attitude,
         "mocap_offset_s": offset,
         "profile": profile,
         "files": {"ulog": ulog.name, "mcap": bag.name if bag else None},

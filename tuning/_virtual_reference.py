@@ -28,6 +28,27 @@ from .result import TuningResult
 
 _ONE: Poly = (np.array([1.0]), np.array([1.0]))
 
+# AR orders of the input-spectrum model in the optimal prefilter. A closed-loop u = S_u·ū carries
+# the loop's resonance and the notch its integrator puts at DC, which AR(20) smooths away: on
+# plant (6.5) in closed loop, 20 → 1.12–1.18 × the class optimum, 80 → 1.08, 120–160 → 1.07
+# (benchmarks/thesis_closed_loop.py), while PX4's D-filtered family, which cannot reach M_i as
+# closely, drifts up again past 80 (1.14 at 60–80, 1.16 at 200; tests/test_tuning_from_logs.py).
+# Open-loop PRBS data are best served by 20 (1.03 against 1.05 at 120).
+OPEN_LOOP_SPECTRUM_ORDER = 20
+CLOSED_LOOP_SPECTRUM_ORDER = 80
+
+
+def spectrum_order_for(order: int | None, closed_loop: bool, n: int) -> int:
+    """The AR order of the input spectrum: ``order`` if given, else the default for the data's kind.
+
+    The closed-loop default is capped at n/100 (at least the open-loop one) for short records.
+    """
+    if order is not None:
+        return order
+    if not closed_loop:
+        return OPEN_LOOP_SPECTRUM_ORDER
+    return int(min(CLOSED_LOOP_SPECTRUM_ORDER, max(OPEN_LOOP_SPECTRUM_ORDER, n // 100)))
+
 
 def instrument_output(
     instrument: Instrument | None, u: np.ndarray, y: np.ndarray, Ts: float

@@ -49,7 +49,7 @@ def tune(
     instrument: vrft.Instrument | tuple[vrft.Instrument | None, vrft.Instrument | None] | None = None,
     prefilter: str = "optimal",
     trim: int | None = None,
-    spectrum_order: int = 20,
+    spectrum_order: int | None = None,
     method: str = "vrft",
     l: tuple[int | None, int | None] = (None, None),  # noqa: E741 — CbT's instrument half-widths
     certify: bool = True,
@@ -85,7 +85,8 @@ def tune(
         k + 1 integrators, since y_o integrates y_i (angle from rate, position from velocity).
         ``Repeated`` and ``SimulatedOutput`` carry one signal each and must be given as a pair.
     prefilter, trim, spectrum_order
-        As in :func:`tuning.vrft.tune`, for both loops.
+        As in :func:`tuning.vrft.tune`, for both loops (the closed-loop spectrum order with a
+        :class:`~tuning.instruments.ClosedLoop` instrument).
     method : {"vrft", "cbt"}
         ``"cbt"``: thesis Algorithm 7 — :func:`tuning.cbt.tune` for the inner loop with r = u,
         the same minimum-phase check, then CbT for the outer loop on r̄_i; ``l`` gives the two
@@ -129,9 +130,10 @@ def tune(
     if method == "cbt":
         if instrument is not None:
             raise TuningInputError("CbT needs no instrument: its correlation with r removes the noise bias")
-        inner_res = cbt.tune(u, y_inner, Mi, inner, l=l[0], W=Wi, spectrum_order=spectrum_order, certify=False)
+        order = _vr.spectrum_order_for(spectrum_order, False, u.size)
+        inner_res = cbt.tune(u, y_inner, Mi, inner, l=l[0], W=Wi, spectrum_order=order, certify=False)
         rbar = inner_reference(u, y_inner, inner, inner_res.theta)
-        outer_res = cbt.tune(rbar, y_outer, Mo, outer, l=l[1], W=Wo, spectrum_order=spectrum_order, certify=False)
+        outer_res = cbt.tune(rbar, y_outer, Mo, outer, l=l[1], W=Wo, spectrum_order=order, certify=False)
         exogenous = u
     elif method == "vrft":
         # Both loops' instruments come from the exogenous excitation (u in open loop, ū in closed
@@ -144,7 +146,8 @@ def tune(
             inst_i, inst_o = _split_instrument(instrument)
             zeta_i, notes_i, method_i = _vr.instrument_output(inst_i, u, y_inner, Ts_i)
             zeta_o, notes_o, method_o = _vr.instrument_output(inst_o, u, y_outer, Ts_o)
-        common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=spectrum_order)
+        order = _vr.spectrum_order_for(spectrum_order, isinstance(instrument, ClosedLoop), u.size)
+        common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=order)
         inner_res = _vr.solve(
             u, y_inner, Mi, inner, W=Wi, zeta_source=zeta_i, Ts=Ts_i, notes=notes_i, method=method_i, **common
         )

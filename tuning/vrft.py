@@ -41,7 +41,7 @@ def tune(
     instrument: Instrument | None = None,
     trim: int | None = None,
     S: control.TransferFunction | None = None,
-    spectrum_order: int = 20,
+    spectrum_order: int | None = None,
     certify: bool = True,
     plant_integrates: bool = False,
     plant_model: control.TransferFunction | None = None,
@@ -84,8 +84,10 @@ def tune(
         decays to 1e-4, at most a fifth of the record).
     S : control.TransferFunction, optional
         Sensitivity model used by the optimal prefilter (default 1 − M).
-    spectrum_order : int
-        AR order of the input-spectrum model.
+    spectrum_order : int, optional
+        AR order of the input-spectrum model. Default 20 for open-loop data and 80 (at most
+        n/100) with a :class:`ClosedLoop` instrument, whose closed-loop u has the loop's resonance
+        and a DC notch in its spectrum that a low order smooths away.
     certify : bool
         Attach the data-driven stability certificate (:func:`tuning.certify.check`, on the same
         data; with a :class:`ClosedLoop` instrument its excitation is the exogenous signal).
@@ -128,7 +130,7 @@ def tune(
         zeta_source=zeta_source,
         trim=trim,
         S=S,
-        spectrum_order=spectrum_order,
+        spectrum_order=_vr.spectrum_order_for(spectrum_order, isinstance(instrument, ClosedLoop), u.size),
         Ts=Ts,
         notes=notes,
         method=method,
