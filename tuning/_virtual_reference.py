@@ -23,7 +23,7 @@ from ._lti import (
 )
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
-from .instruments import Instrument
+from .instruments import OE, Instrument
 from .result import TuningResult
 
 _ONE: Poly = (np.array([1.0]), np.array([1.0]))
@@ -52,12 +52,21 @@ def spectrum_order_for(order: int | None, closed_loop: bool, n: int) -> int:
 
 def instrument_output(
     instrument: Instrument | None, u: np.ndarray, y: np.ndarray, Ts: float
-) -> tuple[np.ndarray | None, list[str], str]:
-    """(signal the instrument is filtered from, warnings, method name); (None, [], LS) without one."""
+) -> tuple[np.ndarray | None, list[str], str, control.TransferFunction | None]:
+    """(signal the instrument is filtered from, warnings, method name, plant model or None).
+
+    (None, [], "least squares", None) without an instrument. An OE instrument's model of the
+    plant u → y is returned so that the certificate reuses it instead of fitting its own (the
+    same OE(nb, nf, nk) by Steiglitz–McBride that :func:`tuning.certify.plant_model` would fit).
+    """
     if instrument is None:
-        return None, [], "least squares"
+        return None, [], "least squares", None
+    if isinstance(instrument, OE) and instrument.is_plant_model:
+        model = instrument.fit(u, y, Ts)
+        zeta, notes = instrument.output(u, y, Ts, model=model)
+        return zeta, list(notes), instrument.describe(), model
     zeta, notes = instrument.output(u, y, Ts)
-    return zeta, list(notes), instrument.describe()
+    return zeta, list(notes), instrument.describe(), None
 
 
 def solve(

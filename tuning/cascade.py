@@ -127,6 +127,7 @@ def tune(
     sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
     u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
     Ts_i, Ts_o = _vr.sample_time(Mi, inner), _vr.sample_time(Mo, outer)
+    inner_model = None  # an OE instrument's plant model, which the inner certificate reuses
     if method == "cbt":
         if instrument is not None:
             raise TuningInputError("CbT needs no instrument: its correlation with r removes the noise bias")
@@ -144,8 +145,8 @@ def tune(
             method_i = method_o = instrument.describe()
         else:
             inst_i, inst_o = _split_instrument(instrument)
-            zeta_i, notes_i, method_i = _vr.instrument_output(inst_i, u, y_inner, Ts_i)
-            zeta_o, notes_o, method_o = _vr.instrument_output(inst_o, u, y_outer, Ts_o)
+            zeta_i, notes_i, method_i, inner_model = _vr.instrument_output(inst_i, u, y_inner, Ts_i)
+            zeta_o, notes_o, method_o, _ = _vr.instrument_output(inst_o, u, y_outer, Ts_o)
         order = _vr.spectrum_order_for(spectrum_order, isinstance(instrument, ClosedLoop), u.size)
         common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=order)
         inner_res = _vr.solve(
@@ -169,6 +170,7 @@ def tune(
         Ts_i,
         exogenous if closed_loop_data else None,
         exogenous,
+        model=inner_model,
         enabled=certify,
         outer_integrator=outer_integrator,
         inner_plant_integrates=inner_plant_integrates,
@@ -187,6 +189,7 @@ def _certify_pair(
     excitation,
     exogenous,
     *,
+    model,
     enabled,
     outer_integrator,
     inner_plant_integrates,
@@ -197,8 +200,9 @@ def _certify_pair(
             vrft.attach_certificate(inner_res, u, y_inner, Ts, enabled=False),
             vrft.attach_certificate(outer_res, rbar, y_inner, Ts, enabled=False),
         )
-    model = None
-    if not inner_plant_integrates:
+    if inner_plant_integrates:
+        model = None
+    elif model is None:
         try:
             model = certify.plant_model(u, y_inner, Ts, excitation=excitation)
         except NotIdentifiableError:

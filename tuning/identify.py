@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from scipy import signal
+from scipy import linalg, signal
 
 from ._lti import check_signals, lfilter, require_identifiable, truncated_lstsq, unidentifiable
 from .exceptions import NotIdentifiableError, TuningInputError
@@ -248,16 +248,42 @@ def _check_orders(n: int, **orders: int) -> tuple[int, int, int]:
 def _arx_fit(
     u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, intercept: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Least-squares (a, b, residual, constant) of A(q)y = B(q)u(t − nk) [+ constant]."""
+    """Least-squares (a, b, residual, constant) of A(q)y = B(q)u(t − nk) [+ constant].
+
+    The orders come checked (:func:`_identifiable_orders`); this is the inner loop of the
+    Steiglitz–McBride iteration, so it solves by :func:`_fast_lstsq` and raises
+    NotIdentifiableError only when the filtered data degenerate.
+    """
     Phi, target = _regression(u, y, na, nb, nk)
-    names = [f"a{i}" for i in range(1, na + 1)] + [f"b{j}" for j in range(1, nb + 1)]
     if intercept:
         Phi = np.column_stack([Phi, np.ones(len(target))])
-        names.append("offset")
-    require_identifiable(Phi, names, "ARX regression")
-    theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
+    theta = _fast_lstsq(Phi, target)
     const = float(theta[na + nb]) if intercept else 0.0
     return theta[:na], theta[na : na + nb], target - Phi @ theta, const
+
+
+def _fast_lstsq(Phi: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Least squares by the normal equations of the column-scaled regressors (Cholesky).
+
+    Ten times cheaper than an SVD on 15 000 rows, and as accurate while the scaled Cholesky
+    pivots stay within 1e-5 of each other (condition ≲ 1e10 of the normal matrix); past that,
+    an SVD solve; a zero column or a singular matrix raises NotIdentifiableError.
+    """
+    norms = np.linalg.norm(Phi, axis=0)
+    if not np.all(norms > 0):
+        raise NotIdentifiableError("a regressor is identically zero", ())
+    X = Phi / norms
+    try:
+        factor = linalg.cho_factor(X.T @ X, check_finite=False)
+        pivots = np.abs(np.diag(factor[0]))
+        if pivots.min() >= 1e-5 * pivots.max():
+            return linalg.cho_solve(factor, X.T @ target, check_finite=False) / norms
+    except linalg.LinAlgError:
+        pass
+    theta, _, rank, _ = np.linalg.lstsq(X, target, rcond=None)
+    if rank < X.shape[1]:
+        raise NotIdentifiableError("the regressors are linearly dependent", ())
+    return theta / norms
 
 
 def _from_q(numq: np.ndarray, denq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -300,13 +326,21 @@ def _model(
 
 
 def estimate_delay(
-    u: np.ndarray, y: np.ndarray, na: int, nb: int, max_delay: int = 30, *, output_error: bool = False
+    u: np.ndarray,
+    y: np.ndarray,
+    na: int,
+    nb: int,
+    max_delay: int = 30,
+    *,
+    output_error: bool = False,
+    max_samples: int = 5000,
 ) -> int:
     """Input delay nk in samples that minimises the one-step error of ARX(na, nb, nk).
 
     With ``output_error=True`` the ARX choice is refined among its neighbours (±2 samples) by the
     simulation error of short OE(nb, na, nk) fits: under output noise ARX's bias can prefer a
-    delay one sample too long (seen on plant (6.5) with white measurement noise).
+    delay one sample too long (seen on plant (6.5) with white measurement noise). Only the first
+    ``max_samples`` samples are used.
 
     Examples
     --------
@@ -320,7 +354,9 @@ def estimate_delay(
     4
     """
     sig = check_signals(u=u, y=y)
-    u, y = sig["u"], sig["y"]
+    # a delay shows in any long stretch: the first max_samples (20 s at 250 Hz) decide it at a
+    # fraction of the cost of 30-odd fits on the whole record
+    u, y = sig["u"][:max_samples], sig["y"][:max_samples]
     losses = np.array([_one_step_loss(u, y, na, nb, nk) for nk in range(0, int(max_delay) + 1)])
     # Delays nk-1 and nk fit alike when B's leading coefficient can vanish (noise-free data): take
     # the longest delay whose loss is indistinguishable from the least.
@@ -350,7 +386,10 @@ def _regression(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> tupl
 def _one_step_loss(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> float:
     # Rank deficiency is no obstacle here: an over-parametrised exact fit still has the least loss.
     Phi, target = _regression(u, y, na, nb, nk)
-    theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
+    try:
+        theta = _fast_lstsq(Phi, target)
+    except NotIdentifiableError:
+        theta, *_ = np.linalg.lstsq(Phi, target, rcond=None)
     return float(np.sqrt(np.mean((target - Phi @ theta) ** 2)))
 
 

@@ -79,8 +79,8 @@ class OE:
     nk: int | None = None
     integrators: int = 0
 
-    def output(self, u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, list[str]]:
-        """Fit the OE model on (u, y) and return its simulated output, with fit warnings."""
+    def fit(self, u: np.ndarray, y: np.ndarray, Ts: float) -> identify.IdentifiedModel:
+        """The OE model of (u, y) that the instrument simulates (nk estimated when None)."""
         nk = self.nk
         if nk is None:
             yd = y
@@ -88,8 +88,19 @@ class OE:
                 yd = np.concatenate([[0.0], np.diff(yd)])
             nk = identify.estimate_delay(u, yd, self.nf, self.nb, output_error=not self.integrators)
         with _explained(self.describe()):
-            model = identify.oe(u, y, self.nb, self.nf, nk, Ts, integrators=self.integrators)
+            return identify.oe(u, y, self.nb, self.nf, nk, Ts, integrators=self.integrators)
+
+    def output(
+        self, u: np.ndarray, y: np.ndarray, Ts: float, model: identify.IdentifiedModel | None = None
+    ) -> tuple[np.ndarray, list[str]]:
+        """The OE model's simulated output (``model``: one :meth:`fit` already made), with fit warnings."""
+        model = self.fit(u, y, Ts) if model is None else model
         return lfilter(as_poly(model), u), _fit_notes(model)
+
+    @property
+    def is_plant_model(self) -> bool:
+        """True when the fitted model is the plant u → y itself (no integrators added), fit for a certificate."""
+        return self.integrators == 0
 
     def describe(self) -> str:
         tail = f", {self.integrators} integrator(s)" if self.integrators else ""

@@ -96,7 +96,7 @@ def tune(
         The plant u → y integrates (e.g. a velocity loop's pitch → v): small gain then does not
         apply and the certificate is "uncertified".
     plant_model : control.TransferFunction, optional
-        Ĝ for the certificate (default: identified from the data).
+        Ĝ for the certificate (default: an OE instrument's own model, else identified from the data).
 
     Returns
     -------
@@ -119,7 +119,7 @@ def tune(
     sig = check_signals(u=u, y=y)
     u, y = sig["u"], sig["y"]
     Ts = _vr.sample_time(M, family)
-    zeta_source, notes, method = _vr.instrument_output(instrument, u, y, Ts)
+    zeta_source, notes, method, fitted = _vr.instrument_output(instrument, u, y, Ts)
     result = _vr.solve(
         u,
         y,
@@ -137,7 +137,14 @@ def tune(
     )
     excitation = instrument.excitation if isinstance(instrument, ClosedLoop) else None
     return attach_certificate(
-        result, u, y, Ts, enabled=certify, excitation=excitation, plant_integrates=plant_integrates, model=plant_model
+        result,
+        u,
+        y,
+        Ts,
+        enabled=certify,
+        excitation=excitation,
+        plant_integrates=plant_integrates,
+        model=plant_model if plant_model is not None else fitted,
     )
 
 
