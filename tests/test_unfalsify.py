@@ -7,7 +7,7 @@ import pytest
 from conftest import prbs, simulate
 
 from tuning import controllers, px4, reference, unfalsify, validate, vrft
-from tuning.exceptions import NonMinimumPhaseError
+from tuning.exceptions import FalsifiedError
 
 TS = 0.004
 PLANT = px4.thesis_pitch_plant()
@@ -100,5 +100,5 @@ def test_thesis_demonstration_where_vrft_destabilises(data):
 def test_unachievable_model_fails_even_at_delta_zero(data):
     u, y = data
     M = _reference(120.0)
-    with pytest.raises(NonMinimumPhaseError, match="even δ = 0"):
+    with pytest.raises(FalsifiedError, match="even δ = 0"):
         unfalsify.tune(u, y, M, unfalsify.build_q(u, y, M))

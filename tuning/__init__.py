@@ -24,9 +24,10 @@ from . import (
     validate,
     vrft,
 )
-from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
+from .exceptions import FalsifiedError, NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 
 __all__ = [
+    "FalsifiedError",
     "NonMinimumPhaseError",
     "NotIdentifiableError",
     "TuningInputError",

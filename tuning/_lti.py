@@ -236,3 +236,20 @@ def integrates(y_inner: np.ndarray, y_outer: np.ndarray, Ts: float) -> tuple[boo
     """Whether the data confirm y_o = Ts/(z − 1)·y_i (fit ≥ 0.8, slope within 10 % of 1), and the figures."""
     slope, fit = _integrator_evidence(y_inner, y_outer, Ts)
     return fit >= 0.8 and abs(slope - 1.0) <= 0.1, f"y_o ≈ {slope:.3g}·Σ Ts·y_i, fit {fit:.2f}"
+
+
+def reflect_into_unit_circle(coeffs: np.ndarray, radius: float = 1.0 - 1e-5) -> np.ndarray:
+    """The polynomial with its roots on or outside the unit circle reflected inside (r → 1/r̄).
+
+    Reflection keeps the magnitude response up to a constant; roots still beyond ``radius``
+    (on the circle, or reflected onto it) are pulled in to ``radius`` so that the polynomial is
+    strictly stable as a denominator and minimum phase as a numerator. The leading coefficient
+    is kept; a polynomial with every root inside ``radius`` comes back unchanged.
+    """
+    coeffs = np.asarray(coeffs, float)
+    roots = np.roots(coeffs)
+    if not roots.size or np.all(np.abs(roots) <= radius):
+        return coeffs
+    roots = np.where(np.abs(roots) >= 1.0, 1.0 / np.conj(roots), roots)
+    roots = np.where(np.abs(roots) > radius, radius * roots / np.abs(roots), roots)
+    return np.real(coeffs[0] * np.poly(roots))

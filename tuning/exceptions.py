@@ -1,6 +1,6 @@
 """Exceptions raised by ddtune's numerics for input that cannot be tuned as given."""
 
-__all__ = ["NonMinimumPhaseError", "NotIdentifiableError", "TuningInputError"]
+__all__ = ["FalsifiedError", "NonMinimumPhaseError", "NotIdentifiableError", "TuningInputError"]
 
 
 class TuningInputError(ValueError):
@@ -21,3 +21,15 @@ class NonMinimumPhaseError(TuningInputError):
     def __init__(self, message: str, zeros: tuple[complex, ...] = ()) -> None:
         super().__init__(message)
         self.zeros = zeros
+
+
+class FalsifiedError(TuningInputError):
+    """The data falsify every controller the method may return: the reference model must change.
+
+    Raised by :func:`tuning.unfalsify.tune` when even δ = 0 fails the small-gain test
+    (thesis Algorithm 4, step 4); ``norm`` is the estimated ‖QΔ_Q‖∞ of that best candidate.
+    """
+
+    def __init__(self, message: str, norm: float = float("nan")) -> None:
+        super().__init__(message)
+        self.norm = norm

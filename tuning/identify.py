@@ -9,7 +9,14 @@ import control
 import numpy as np
 from scipy import linalg, signal
 
-from ._lti import check_signals, lfilter, require_identifiable, truncated_lstsq, unidentifiable
+from ._lti import (
+    check_signals,
+    lfilter,
+    reflect_into_unit_circle,
+    require_identifiable,
+    truncated_lstsq,
+    unidentifiable,
+)
 from .exceptions import NotIdentifiableError, TuningInputError
 
 __all__ = ["ARXFit", "IdentifiedModel", "SubspaceModel", "arx", "choose_order", "estimate_delay", "oe", "pbsid"]
@@ -198,7 +205,7 @@ def oe(
     a, b, _, d = _arx_fit(u_in, y, nf, nb, nk, intercept=k > 0)
     previous = _simulate_q(a, b, nk, u_in)
     for _ in range(int(iterations)):
-        F = _stabilised(np.concatenate([[1.0], a]))
+        F = reflect_into_unit_circle(np.concatenate([[1.0], a]))
         try:
             a_new, b_new, _, d_new = _arx_fit(
                 signal.lfilter([1.0], F, u_in), signal.lfilter([1.0], F, y), nf, nb, nk, intercept=k > 0
@@ -290,17 +297,6 @@ def _from_q(numq: np.ndarray, denq: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     """(num, den) in descending powers of z from coefficients in ascending powers of q⁻¹."""
     n = max(len(numq), len(denq))
     return np.pad(numq, (0, n - len(numq))), np.pad(denq, (0, n - len(denq)))
-
-
-def _stabilised(F: np.ndarray) -> np.ndarray:
-    """F with roots outside the unit circle reflected inside (same magnitude response up to scale)."""
-    roots = np.roots(F)
-    outside = np.abs(roots) >= 1.0
-    if not outside.any():
-        return F
-    roots[outside] = 1.0 / np.conj(roots[outside])
-    roots = np.where(np.abs(roots) > 0.99999, 0.99999 * roots / np.abs(roots), roots)
-    return np.real(np.poly(roots))
 
 
 def _model(

@@ -16,12 +16,13 @@ from ._lti import (
     dt_of,
     excited_band,
     lfilter,
+    reflect_into_unit_circle,
     spectral_gain,
     welch_segment,
 )
 from .certify import Certificate
 from .controllers import pid
-from .exceptions import NonMinimumPhaseError, TuningInputError
+from .exceptions import FalsifiedError, TuningInputError
 from .result import TuningResult
 
 __all__ = ["UnfalsifiedResult", "build_q", "discrepancy_norm", "pid_from_rho", "rho_from_pid", "tune"]
@@ -92,12 +93,10 @@ def build_q(
         model = identify.oe(sig["u"], sig["y"], nb, nf, nk, Ts)
     Bn, An = as_poly(model, "model")
     Bn = np.trim_zeros(Bn, "f")
-    zeros = np.roots(Bn)
-    if zeros.size and np.any(np.abs(zeros) >= 1.0):
-        dc = np.polyval(Bn, 1.0)
-        zeros = np.where(np.abs(zeros) >= 1.0, 1.0 / np.conj(zeros), zeros)
-        Bn = np.real(np.poly(zeros))
-        Bn *= dc / np.polyval(Bn, 1.0)  # keep P̂(1)
+    reflected = reflect_into_unit_circle(Bn)
+    if reflected is not Bn:
+        reflected = reflected * np.polyval(Bn, 1.0) / np.polyval(reflected, 1.0)  # keep P̂(1)
+    Bn = reflected
     num = np.polymul(Mp[0], An)
     den = np.polymul(Mp[1], Bn)
     if len(num) > len(den):  # P̂ has more delay than M: Q takes the difference
@@ -169,7 +168,7 @@ def tune(
 
     Raises
     ------
-    NonMinimumPhaseError
+    FalsifiedError
         When even δ = 0 fails the test: M (or Q) must change (Algorithm 4, step 4).
     """
     sig = check_signals(u=u, y=y)
@@ -185,9 +184,10 @@ def tune(
     norm0 = discrepancy_norm(u, data.input_discrepancy(rho0), Ts)
     trace = [(0.0, pid_from_rho(rho0, Ts), norm0)]
     if not norm0 < threshold:
-        raise NonMinimumPhaseError(
+        raise FalsifiedError(
             f"even δ = 0 gives ‖QΔ_Q‖∞ ≈ {norm0:.3f} ≥ {threshold:.2f}: M and Q are not consistent with the data; "
-            "relax M (lower its bandwidth) or rebuild Q (Algorithm 4, step 4)"
+            "relax M (lower its bandwidth) or rebuild Q (Algorithm 4, step 4)",
+            norm0,
         )
     chosen = (0.0, rho0, norm0)
     for it in range(max_halvings + 1):
@@ -315,9 +315,4 @@ def _minimum_phase(rho: np.ndarray) -> bool:
 
 def _stable_rho(rho: np.ndarray) -> np.ndarray:
     """N̄ with roots outside the unit circle reflected inside (C⁻¹Q must stay stable)."""
-    if _minimum_phase(rho):
-        return rho
-    roots = np.roots(rho)
-    roots = np.where(np.abs(roots) > 1.0, 1.0 / np.conj(roots), roots)
-    roots = np.where(np.abs(roots) >= 0.999, 0.999 * roots / np.abs(roots), roots)
-    return np.real(rho[0] * np.poly(roots))
+    return rho if _minimum_phase(rho) else reflect_into_unit_circle(rho)
