@@ -1,4 +1,4 @@
-"""Speed benchmark: the whole attitude cascade (rate + attitude loops) on 60 s of 250 Hz data, with and without certificates.
+"""Speed benchmark: the attitude cascade (rate + attitude loops) on 60 s of 250 Hz data, with and without certificates.
 
 Data: plant (6.5) plus the integrator to the angle, the thesis's open-loop test-bed experiment
 (±0.05 PRBS moment held 5 samples, rate noise σ = 0.03 rad/s, angle σ = 0.003 rad), and the

@@ -94,6 +94,14 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--mocap-offset", type=float, default=0.0373, help="seconds the mocap recording starts after the log"
     )
+    simulate.add_argument(
+        "--attitude",
+        choices=["estimator", "true"],
+        help="logged attitude: the estimator's (∫ measured rate, weakly corrected; in-flight default) or the true one",
+    )
+    simulate.add_argument(
+        "--lead", type=float, default=2.0, help="seconds of hover before and after the excitation (0: all experiment)"
+    )
     export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
     export.add_argument("run_id", type=int)
     export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")
@@ -316,6 +324,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not args.duration > 0:
         return _fail(args.json, f"ddtune simulate: --duration {args.duration:g}: must be > 0 seconds")
+    if not args.lead >= 0:
+        return _fail(args.json, f"ddtune simulate: --lead {args.lead:g}: must be >= 0 seconds")
     logs = write_scenario(
         args.scenario,
         args.out,
@@ -323,6 +333,8 @@ def _simulate(args: argparse.Namespace) -> int:
         duration=args.duration,
         profile=args.profile,
         offset_s=args.mocap_offset,
+        attitude=args.attitude,
+        lead=args.lead,
     )
     written = {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
     if args.json:

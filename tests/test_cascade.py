@@ -124,3 +124,16 @@ def test_single_oe_instrument_gives_the_outer_loop_one_more_integrator():
     assert res.outer.method == "OE(5,5,auto, 1 integrator(s))"
     np.testing.assert_allclose(res.inner.theta[[0, 2]], [0.09143, 0.0016], rtol=0.03)
     assert res.outer.gains["kp"] == pytest.approx(12.11, rel=0.03)
+
+
+def test_noise_free_data_tune_with_an_over_parametrised_oe_instrument():
+    """OE(5,5) on noise-free data: the outer model (plant (6.5)'s 3 poles, then the integrator) is collinear,
+    so its orders come down with a warning; the ideal controllers are recovered in both loops."""
+    inner, outer = controllers.px4_rate(TS), controllers.proportional()
+    Mi, Mo = validate.cascade_closed_loop(PLANT, INTEGRATOR, inner, [0.09143, 0.2067, 0.0016], outer, [12.11])
+    u, yi, yo = _experiment(15000, 9)
+    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
+    np.testing.assert_allclose(res.inner.theta, [0.09143, 0.2067, 0.0016], rtol=1e-6)
+    np.testing.assert_allclose(res.outer.theta, [12.11], rtol=1e-6)
+    assert any("fitted with (3, 3)" in w for w in res.outer.warnings), res.outer.warnings
+    assert res.inner.certificate.status == "pass", res.inner.certificate.reason
