@@ -112,27 +112,35 @@ def test_cascade_arx_instrument_removes_the_bias_in_both_loops(noisy_cascade):
         assert iv.outer.method.startswith("ARX(5,5")
 
 
-def test_single_oe_instrument_gives_the_outer_loop_one_more_integrator():
+@pytest.mark.parametrize(
+    ("instrument", "outer_method"),
+    [
+        (vrft.OE(5, 5), "OE(5,5,auto) + Ts/(z − 1)"),  # one model, integrated: y_o = Ts/(z − 1)·y_i in the data
+        ((vrft.OE(5, 5), vrft.OE(5, 5, None, 1)), "OE(5,5,auto, 1 integrator(s))"),  # a fit of its own
+    ],
+    ids=["single", "pair"],
+)
+def test_oe_instrument_serves_the_outer_loop_through_the_integrator(instrument, outer_method):
     inner, outer = controllers.px4_rate(TS), controllers.proportional()
     Mi, Mo = validate.cascade_closed_loop(PLANT, INTEGRATOR, inner, [0.09143, 0.2067, 0.0016], outer, [12.11])
     u, yi0, yo0 = _experiment(15000, 8)
     rng = np.random.default_rng(8)
     yi = yi0 + 0.05 * np.std(yi0) * rng.standard_normal(u.size)
     yo = yo0 + 0.002 * rng.standard_normal(u.size)
-    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
+    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=instrument)
     assert res.inner.method == "OE(5,5,auto)"
-    assert res.outer.method == "OE(5,5,auto, 1 integrator(s))"
+    assert res.outer.method == outer_method
     np.testing.assert_allclose(res.inner.theta[[0, 2]], [0.09143, 0.0016], rtol=0.03)
     assert res.outer.gains["kp"] == pytest.approx(12.11, rel=0.03)
 
 
 def test_noise_free_data_tune_with_an_over_parametrised_oe_instrument():
-    """OE(5,5) on noise-free data: the outer model (plant (6.5)'s 3 poles, then the integrator) is collinear,
-    so its orders come down with a warning; the ideal controllers are recovered in both loops."""
+    """OE(5,5) on noise-free outer data (plant (6.5)'s 3 poles, then the integrator): collinear, so its
+    orders come down with a warning; the ideal controllers are recovered in both loops."""
     inner, outer = controllers.px4_rate(TS), controllers.proportional()
     Mi, Mo = validate.cascade_closed_loop(PLANT, INTEGRATOR, inner, [0.09143, 0.2067, 0.0016], outer, [12.11])
     u, yi, yo = _experiment(15000, 9)
-    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=vrft.OE(5, 5))
+    res = cascade.tune(u, yi, yo, Mi, Mo, inner=inner, outer=outer, instrument=(vrft.OE(5, 5), vrft.OE(5, 5, None, 1)))
     np.testing.assert_allclose(res.inner.theta, [0.09143, 0.2067, 0.0016], rtol=1e-6)
     np.testing.assert_allclose(res.outer.theta, [12.11], rtol=1e-6)
     assert any("fitted with (3, 3)" in w for w in res.outer.warnings), res.outer.warnings

@@ -13,7 +13,7 @@ from . import cbt, certify, validate, vrft
 from ._lti import check_signals, integrates, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
-from .instruments import ClosedLoop
+from .instruments import OE, ClosedLoop
 
 __all__ = ["CascadeResult", "inner_reference", "tune"]
 
@@ -81,8 +81,10 @@ def tune(
         Weightings of the two criteria.
     instrument : instrument or (inner, outer) pair, optional
         One instrument for both loops, or a pair (inner, outer). A single ``vrft.ARX`` serves both
-        loops as it is; a single ``vrft.OE(..., integrators=k)`` serves the outer loop with
-        k + 1 integrators, since y_o integrates y_i (angle from rate, position from velocity).
+        loops as it is. A single ``vrft.OE`` fits the inner plant once: where the data confirm
+        y_o = Ts/(z − 1)·y_i (angle from rate, position from velocity), the outer instrument is
+        that model's output integrated, and the inner certificate reuses the same model;
+        otherwise the outer loop gets an OE fit of its own with one more integrator.
         ``Repeated`` and ``SimulatedOutput`` carry one signal each and must be given as a pair.
     prefilter, trim, spectrum_order
         As in :func:`tuning.vrft.tune`, for both loops (the closed-loop spectrum order with a
@@ -146,7 +148,15 @@ def tune(
         else:
             inst_i, inst_o = _split_instrument(instrument)
             zeta_i, notes_i, method_i, inner_model = _vr.instrument_output(inst_i, u, y_inner, Ts_i)
-            zeta_o, notes_o, method_o, _ = _vr.instrument_output(inst_o, u, y_outer, Ts_o)
+            confirmed, figures = integrates(y_inner, y_outer, Ts_i)
+            if isinstance(instrument, OE) and inner_model is not None and confirmed:
+                # y_o = Ts/(z − 1)·y_i holds in the data: the inner model, integrated, is the outer
+                # loop's noise-free output, and a second OE fit would only add its own error
+                zeta_o = Ts_i * np.concatenate([[0.0], np.cumsum(zeta_i)[:-1]])
+                notes_o = [*notes_i, f"outer instrument: the inner {method_i} model followed by Ts/(z − 1) ({figures})"]
+                method_o = f"{method_i} + Ts/(z − 1)"
+            else:
+                zeta_o, notes_o, method_o, _ = _vr.instrument_output(inst_o, u, y_outer, Ts_o)
         order = _vr.spectrum_order_for(spectrum_order, isinstance(instrument, ClosedLoop), u.size)
         common = dict(prefilter=prefilter, trim=trim, S=None, spectrum_order=order)
         inner_res = _vr.solve(
