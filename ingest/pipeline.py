@@ -36,21 +36,25 @@ class IngestResult:
     quality: dict[str, object] = field(default_factory=dict)
     already_ingested: bool = False
     warnings: tuple[str, ...] = ()
+    format: str = "ulog"  # ulog | mcap | csv
 
 
 def aircraft_id_of(info: dict[str, object], user_id: str | None) -> str:
-    """The stable aircraft id: ``user_id`` when given, else ``uuid-<sys_uuid>``.
+    """The stable aircraft id: ``uuid-<sys_uuid>`` when the log has one, else ``user_id``.
 
-    Raises IngestError when neither exists (SITL logs have no ``sys_uuid``).
+    ``user_id`` is the fallback for logs without ``sys_uuid`` (SITL, old firmware, mocap files),
+    never a replacement of a log's own identity: a folder of several aircraft's logs ingested
+    with one ``--aircraft`` keeps them apart. Renaming an aircraft is the store's (its name).
+    Raises IngestError when neither exists.
     """
+    uuid = re.sub(r"[^0-9a-z]", "", str(info.get("sys_uuid") or "").strip().lower())
+    if uuid:
+        return f"uuid-{uuid}"
     if user_id:
         if not re.fullmatch(r"[A-Za-z0-9._-]{1,64}", user_id):
             raise IngestError(f"aircraft id {user_id!r} must be 1–64 letters, digits, '.', '_' or '-'")
         return user_id
-    uuid = str(info.get("sys_uuid") or "").strip().lower()
-    if not uuid:
-        raise IngestError("the log has no sys_uuid (a SITL or old log): give the aircraft an id with --aircraft")
-    return f"uuid-{re.sub(r'[^0-9a-z]', '', uuid)}"
+    raise IngestError("the log has no sys_uuid (a SITL or old log): give the aircraft an id with --aircraft")
 
 
 def ingest_ulog(
@@ -61,7 +65,7 @@ def ingest_ulog(
     start_utc: datetime | None = None,
     attributes: dict[str, object] | None = None,
 ) -> IngestResult:
-    """Ingest a ULog into the lake; ingesting the same bytes again is a no-op.
+    """Ingest a ULog into the lake; ingesting the same bytes again is a no-op (hashed, never re-parsed).
 
     Canonical groups come from the topic map (:mod:`ingest.topics`, instance 0 of each topic).
     Every topic and instance is also kept whole under ``<lake>/raw/<topic>[_<instance>]`` (fields
@@ -71,20 +75,11 @@ def ingest_ulog(
     ``timestamp_us`` as logged, ``timestamp_sample_us`` where the topic has it. ``meta.json`` is
     written last, so a log without it is incomplete and is ingested again.
     """
-    log = read_ulog(path)
-    log_id = lake.log_id_of(log.sha256)
-    existing = lake.read_meta(lake_root, log_id)
-    if existing is not None and existing.get("sha256") == log.sha256:
-        return IngestResult(
-            log.path,
-            log.sha256,
-            log_id,
-            existing["aircraft_id"],
-            existing.get("groups", {}),
-            tuple(existing.get("raw_topics", ())),
-            existing.get("quality", {}),
-            True,
-        )
+    # hash first: a log already in the lake is never parsed again
+    sha, log_id, done = _identity(Path(path), lake_root)
+    if done is not None:
+        return done
+    log = read_ulog(path, sha256=sha or None)
     aid = aircraft_id_of(log.info, aircraft_id)
     groups: dict[str, str] = {}
     for group in GROUPS:
@@ -281,7 +276,14 @@ def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:
     existing = lake.read_meta(lake_root, log_id) if sha else None
     if existing is not None and existing.get("sha256") == sha:
         earlier = IngestResult(
-            p, sha, log_id, existing["aircraft_id"], existing.get("groups", {}), (), existing.get("quality", {}), True
+            p,
+            sha,
+            log_id,
+            existing["aircraft_id"],
+            existing.get("groups", {}),
+            tuple(existing.get("raw_topics", ())),
+            existing.get("quality", {}),
+            True,
         )
         return sha, log_id, earlier
     return sha, log_id, None

@@ -49,14 +49,14 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def read_ulog(path: str | os.PathLike) -> ULogFile:
+def read_ulog(path: str | os.PathLike, sha256: str | None = None) -> ULogFile:
     """Parse a ULog; damaged files give what can be trusted plus their recorded damage.
 
     pyulog prints its warnings to standard output: they are captured into ``warnings``.
     ``quality`` records ``file_corruption`` (pyulog skipped messages), ``dropouts`` (count and
     total duration in seconds, from the logger's dropout messages), ``truncated`` (the file ends
     mid-message: pyulog stops silently, detected from its warnings or a last message that runs
-    past the end) and ``appended_data``.
+    past the end) and ``appended_data``. ``sha256``: the file's, when the caller hashed it already.
 
     Raises
     ------
@@ -108,7 +108,7 @@ def read_ulog(path: str | os.PathLike) -> ULogFile:
                 defaults[name] = dict(ulog.get_default_parameters(kind))
     return ULogFile(
         path=p,
-        sha256=file_sha256(p),
+        sha256=sha256 or file_sha256(p),
         ulog=ulog,
         warnings=warnings,
         quality=quality,

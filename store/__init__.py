@@ -1,11 +1,12 @@
 """The results store: tuned gains against aircraft configuration over time, on SQLite or PostgreSQL.
 
-``open_engine()`` opens (and on first use creates) the store; ``writes`` records logs and runs
+``open_engine(url)`` opens (and on first use creates) the store; its URL is resolved by the caller
+(``flows.config.Settings``); ``writes`` records logs and runs
 idempotently; ``queries`` answers analysts; ``export`` writes QGroundControl parameter files;
 ``sql`` runs read-only DuckDB SQL over the store and the lake.
 """
 
-from .engine import default_home, default_url, open_engine
+from .engine import open_engine
 from .migrate import StoreSchemaError
 
-__all__ = ["StoreSchemaError", "default_home", "default_url", "open_engine"]
+__all__ = ["StoreSchemaError", "open_engine"]

@@ -1,8 +1,7 @@
-"""Opening the store: URL defaults, SQLite tuned for concurrent writers, and transactions that retry."""
+"""Opening the store: SQLite tuned for concurrent writers, schema checks, and transactions that retry."""
 
 from __future__ import annotations
 
-import os
 import random
 import time
 from collections.abc import Callable
@@ -14,37 +13,30 @@ from sqlalchemy import event
 from sqlalchemy.exc import DBAPIError, OperationalError
 
 from . import migrate
+from .migrate import StoreSchemaError
 
-__all__ = ["default_home", "default_url", "open_engine"]
+__all__ = ["open_engine", "retrying"]
 
 T = TypeVar("T")
 
 
-def default_home(home: str | os.PathLike | None = None) -> Path:
-    """``home``, else ``$DDTUNE_HOME``, else ``./.ddtune`` (ARCHITECTURE.md, defaults)."""
-    return Path(home or os.environ.get("DDTUNE_HOME") or ".ddtune")
+def open_engine(url: str, *, create: bool = True, create_parent: bool = True, for_upgrade: bool = False) -> sa.Engine:
+    """An engine on the store at ``url``, its schema checked (an empty store is created when ``create``).
 
-
-def default_url(url: str | None = None, home: str | os.PathLike | None = None) -> str:
-    """``url``, else ``$DDTUNE_STORE_URL``, else ``sqlite:///<home>/store.db``."""
-    if url:
-        return url
-    if os.environ.get("DDTUNE_STORE_URL"):
-        return os.environ["DDTUNE_STORE_URL"]
-    path = default_home(home) / "store.db"
-    return f"sqlite:///{path}"
-
-
-def open_engine(url: str | None = None, *, home: str | os.PathLike | None = None, create: bool = True) -> sa.Engine:
-    """An engine on the store, its schema checked (an empty store is created when ``create``).
+    A store behind this code's schema is refused (run ``ddtune store upgrade``) unless
+    ``for_upgrade``; one ahead of it always is. ``create_parent`` creates a SQLite file's folder
+    (for the default store in ddtune's home; a folder named in a user's URL must exist).
 
     SQLite gets WAL journaling (readers never block the writer), a 60 s busy timeout, foreign
     keys, and ``BEGIN IMMEDIATE`` for every transaction, so that two writers queue on the lock
     instead of failing to upgrade a read lock ("database is locked").
     """
-    url = default_url(url, home)
     if url.startswith("sqlite:///") and not url.startswith("sqlite:///:memory:"):
-        Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+        folder = Path(url.removeprefix("sqlite:///")).parent
+        if create_parent:
+            folder.mkdir(parents=True, exist_ok=True)
+        elif not folder.is_dir():
+            raise StoreSchemaError(f"the store's folder {folder} does not exist: create it or give another --store")
     if url.startswith("sqlite"):
         engine = sa.create_engine(url, connect_args={"timeout": 60})
         _tune_sqlite(engine)
@@ -53,7 +45,7 @@ def open_engine(url: str | None = None, *, home: str | os.PathLike | None = None
     rev = migrate.verify(engine, allow_behind=True)
     if rev is None and create:
         retrying(lambda: migrate.upgrade(engine))
-    else:
+    elif not for_upgrade:
         migrate.verify(engine)
     return engine
 

@@ -114,3 +114,20 @@ def test_closed_loop_data_use_the_excitation():
     bad = certify.check(exp.u, exp.y_inner, FAMILY, UNSTABLE[0], TS, excitation=ub)
     assert bad.status == "fail"
     assert isinstance(certify.plant_model(exp.u, exp.y_inner, TS, excitation=ub), control.TransferFunction)
+
+
+def test_feedback_filters_equal_the_polynomial_closed_loop_where_that_is_well_posed():
+    """M_c and K/(1 + KG) from the interconnection's eigenvalues and transmission zeros (used because the
+    polynomial 1 + KG loses its clustered roots near z = 1: tests/test_tuning_from_logs.py's position loop)
+    agree with the polynomial route on a well-conditioned loop, delay (relative degree 2) included."""
+    from tuning._lti import as_state_space, feedback_filters, lfilter
+
+    K = (np.array([0.1, -0.05]), np.array([1.0, -1.0]))  # PI
+    G = (np.array([0.2]), np.array([1.0, -0.8, 0.0]))  # 0.2/(z² − 0.8z)
+    num = np.polymul(K[0], G[0])
+    den = np.polyadd(np.polymul(K[1], G[1]), num)
+    poles, loop, sensitivity = feedback_filters(K, as_state_space(G))
+    np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(np.roots(den)), atol=1e-12)
+    u = np.random.default_rng(0).standard_normal(500)
+    np.testing.assert_allclose(loop(u), lfilter((num, den), u), atol=1e-12)
+    np.testing.assert_allclose(sensitivity(u), lfilter((np.polymul(K[0], G[1]), den), u), atol=1e-12)

@@ -159,3 +159,27 @@ def test_closed_loop_datasets_carry_the_logged_rate_derivative(inflight):
     assert "y_inner_dot" in s and np.std(s["y_inner_dot"]) > 0
     # it is the derivative the D term used: ū from it equals the simulated PRBS (to float32 logging)
     assert np.corrcoef(_excitation(inflight), s["u"])[0, 1] > 0.5
+
+
+def test_position_cascade_through_a_log_is_certified(tmp_path):
+    """Thesis 6.3: PRBS pitch setpoint, velocity PID + position P. The velocity loop's plant integrates;
+    it is certified on pitch → acceleration (the log's ax) with the integrator moved into the controller."""
+    logs = write_scenario("position-open-loop", tmp_path / "sim", seed=0)
+    res = ingest_ulog(logs.ulog, tmp_path / "lake")
+    data = extract(LakeLog(tmp_path / "lake", res.log_id), "x-position", "closed-loop-input", window=(2.0, 22.0))
+    s = data.signals
+    Mi = reference.second_order(1.3, 0.7, TS, delay=5, zero=1.8)  # thesis table 6.9
+    Mo = reference.second_order(1.1, 0.6, TS, delay=5)
+    kwargs = dict(inner=controllers.px4_rate(TS), outer=OUTER, Wo=reference.butterworth(9, 80.0, TS))
+    plain = cascade.tune(s["u"], s["y_inner"], s["y_outer"], Mi, Mo, inner_plant_integrates=True, **kwargs)
+    assert (plain.inner.certificate.status, plain.outer.certificate.status) == ("uncertified", "uncertified")
+    res = cascade.tune(
+        s["u"], s["y_inner"], s["y_outer"], Mi, Mo, inner_plant_integrates=True, inner_output_rate=s["y_inner_dot"],
+        **kwargs,
+    )
+    assert res.inner.certificate.status == "pass", res.inner.certificate.reason
+    assert res.outer.certificate.status == "pass", res.outer.certificate.reason
+    np.testing.assert_allclose(res.inner.theta, plain.inner.theta)  # the certificate adds no numerics
+    # pitch radians per m/s, negative (θ_sp ≈ −a_x/g): PX4's MPC_XY_VEL_*_ACC come out positive
+    params = px4.parameters("x-velocity", res.inner.gains, version="v1.15", units="pitch")
+    assert all(v > 0 for v in params.values()), params

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import control
 import numpy as np
-from scipy import signal
+from scipy import linalg, signal
 
 from .exceptions import NotIdentifiableError, TuningInputError
 
@@ -253,3 +253,108 @@ def reflect_into_unit_circle(coeffs: np.ndarray, radius: float = 1.0 - 1e-5) -> 
     roots = np.where(np.abs(roots) >= 1.0, 1.0 / np.conj(roots), roots)
     roots = np.where(np.abs(roots) > radius, radius * roots / np.abs(roots), roots)
     return np.real(coeffs[0] * np.poly(roots))
+
+
+# A discrete SISO system in state space: (A, B, C, D), x(k+1) = A x + B u, y = C x + D u.
+StateSpace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+Filter = Callable[[np.ndarray], np.ndarray]
+
+
+def as_state_space(
+    sys: control.TransferFunction | control.StateSpace | Poly | StateSpace, name: str = "model"
+) -> StateSpace:
+    """(A, B, C, D) of a SISO transfer function, state-space system, (num, den) pair or (A, B, C, D)."""
+    if isinstance(sys, tuple) and len(sys) == 4:
+        return sys  # already (A, B, C, D)
+    if isinstance(sys, control.StateSpace):
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise TuningInputError(f"{name}: expected a SISO system, got {sys.noutputs}x{sys.ninputs}")
+        return tuple(np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))  # type: ignore[return-value]
+    num, den = sys if isinstance(sys, tuple) else as_poly(sys, name)
+    num, den = np.trim_zeros(np.asarray(num, float), "f"), np.trim_zeros(np.asarray(den, float), "f")
+    if len(num) > len(den):
+        raise TuningInputError(f"{name} is not causal: its numerator degree exceeds its denominator's")
+    return signal.tf2ss(num if num.size else [0.0], den)
+
+
+def state_space_freqresp(sys: StateSpace, omega: np.ndarray, Ts: float) -> np.ndarray:
+    """C(zI − A)⁻¹B + D on z = e^{jωTs}, without forming a transfer function."""
+    A, B, C, D = sys
+    z = np.exp(1j * np.asarray(omega, float) * Ts)
+    if not A.size:
+        return np.full(z.shape, complex(D.item() if D.size else 0.0))
+    eye = np.eye(A.shape[0])
+    x = np.linalg.solve(z[:, None, None] * eye - A, np.broadcast_to(B.astype(complex), (z.size, *B.shape)))
+    return (C @ x)[:, 0, 0] + (D.item() if D.size else 0.0)
+
+
+def feedback_filters(K: Poly, G: StateSpace) -> tuple[np.ndarray, Filter, Filter]:
+    """(closed-loop poles, x ↦ KG/(1 + KG)·x, x ↦ K/(1 + KG)·x) for unity feedback around K·G.
+
+    The polynomial 1 + KG has every slow pole of K and G (integrators, an estimator's slow
+    modes) clustered near z = 1, where its roots are only accurate to about ε^(1/m) for a
+    cluster of m: a stable loop can show a pole at |z| = 1.002 and a filter through it
+    diverges. So the closed loop is the state-space interconnection of K and G (no polynomial
+    product is formed), its poles the eigenvalues, and each filter second-order sections built
+    from those poles, the transmission zeros and the relative degree as a delay. ``G`` is
+    strictly proper; ``K`` is proper.
+    """
+    Ak, Bk, Ck, Dk = as_state_space(K, "K")
+    Ag, Bg, Cg, _ = G
+    # r enters K as e = r − y; K's output u drives G
+    A = np.block([[Ak, -Bk @ Cg], [Bg @ Ck, Ag - Bg @ Dk @ Cg]])
+    B = np.vstack([Bk, Bg @ Dk])
+    poles = np.linalg.eigvals(A)
+    to_y = (A, B, np.hstack([np.zeros((1, Ak.shape[0])), Cg]), np.zeros((1, 1)))
+    to_u = (A, B, np.hstack([Ck, -Dk @ Cg]), Dk)
+    return poles, _sections(to_y, poles), _sections(to_u, poles)
+
+
+def _sections(sys: StateSpace, poles: np.ndarray) -> Filter:
+    """A causal filter for ``sys`` as second-order sections of its poles and transmission zeros."""
+    A, B, C, D = sys
+    n = A.shape[0]
+    pencil = np.block([[A, B], [C, D]])
+    metric = np.zeros_like(pencil)
+    metric[:n, :n] = np.eye(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zeros = linalg.eigvals(pencil, metric)
+    zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) < 1e8)]
+    # scipy's zpk pads missing zeros at the origin (no delay): the relative degree is a shift
+    lag = poles.size - zeros.size
+    z0 = 1.0 + 2.0 * max(1.0, float(np.max(np.abs(np.concatenate([poles, zeros])), initial=0.0)))
+    value = (C @ np.linalg.solve(z0 * np.eye(n) - A, B) + D).item()
+    gain = float(np.real(value * np.prod(z0 - poles) / np.prod(z0 - zeros)))
+    sos = signal.zpk2sos(zeros, poles, gain)
+    return lambda x: signal.sosfilt(sos, np.concatenate([np.zeros(lag), x])[: x.size])
+
+
+def family_closed_loop(G: StateSpace, paths: tuple[Poly, Poly]) -> StateSpace:
+    """r → y of u = C_r·r − C_y·y around the strictly proper G, as one minimal interconnection.
+
+    C_r and C_y share their denominator, so the controller is realised once with two inputs
+    (a series connection of C_r after G/(1 + C_y·G) would carry C_r's integrator as a mode
+    that cancels only on paper).
+    """
+    (Nr, Dc), (Ny, _) = paths
+    deg = len(Dc) - 1
+    Nr = np.concatenate([np.zeros(deg + 1 - len(Nr)), Nr])
+    Ny = np.concatenate([np.zeros(deg + 1 - len(Ny)), Ny])
+    # the dual of the SIMO realisation of [C_r; −C_y] is a MISO realisation with one state set
+    Ad, Bd, Cd, Dd = signal.tf2ss(np.vstack([Nr, -Ny]), Dc)
+    Ac, Bc, Cc, Dc2 = Ad.T, Cd.T, Bd.T, Dd.T  # inputs (r, y)
+    Ag, Bg, Cg, _ = G
+    Br, By = Bc[:, [0]], Bc[:, [1]]
+    Dr, Dy = Dc2[:, [0]], Dc2[:, [1]]
+    A = np.block([[Ac, By @ Cg], [Bg @ Cc, Ag + Bg @ Dy @ Cg]])
+    B = np.vstack([Br, Bg @ Dr])
+    C = np.hstack([np.zeros((1, Ac.shape[0])), Cg])
+    return A, B, C, np.zeros((1, 1))
+
+
+def series(first: StateSpace, second: StateSpace) -> StateSpace:
+    """``second`` after ``first`` (y = second·first·u) as one realisation, no polynomial product."""
+    A1, B1, C1, D1 = first
+    A2, B2, C2, D2 = second
+    A = np.block([[A1, np.zeros((A1.shape[0], A2.shape[0]))], [B2 @ C1, A2]])
+    return A, np.vstack([B1, B2 @ D1]), np.hstack([D2 @ C1, C2]), D2 @ D1

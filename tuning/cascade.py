@@ -9,8 +9,8 @@ import control
 import numpy as np
 
 from . import _virtual_reference as _vr
-from . import cbt, certify, validate, vrft
-from ._lti import check_signals, integrates, lfilter
+from . import cbt, certify, vrft
+from ._lti import as_state_space, check_signals, family_closed_loop, integrates, lfilter, series
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import OE, ClosedLoop
@@ -55,6 +55,7 @@ def tune(
     certify: bool = True,
     outer_integrator: control.TransferFunction | str | None = "auto",
     inner_plant_integrates: bool = False,
+    inner_output_rate: np.ndarray | None = None,
 ) -> CascadeResult:
     """Tune two nested loops from one open-loop record {u, y_i, y_o} (thesis Algorithm 2).
 
@@ -104,8 +105,13 @@ def tune(
         confirm y_o(t) − y_o(t−1) ≈ Ts·y_i(t−1); otherwise (or with None) the outer loop is
         "uncertified".
     inner_plant_integrates : bool
-        The inner plant itself integrates (a velocity loop: pitch → v); its certificate is then
-        "uncertified", and so is the outer one.
+        The inner plant itself integrates (a velocity loop: pitch → v). Without
+        ``inner_output_rate`` both certificates are then "uncertified".
+    inner_output_rate : array_like, optional
+        The derivative of y_i as logged (a velocity loop's acceleration), when the inner plant
+        integrates: once the data confirm y_i = Ts/(z − 1)·ẏ_i, the inner loop is certified on
+        the stable plant u → ẏ_i with the integrator moved into the controller, and the outer
+        loop against that model's closed loop, as for an attitude cascade.
 
     Returns
     -------
@@ -184,6 +190,7 @@ def tune(
         enabled=certify,
         outer_integrator=outer_integrator,
         inner_plant_integrates=inner_plant_integrates,
+        inner_output_rate=None if inner_output_rate is None else check_signals(rate=inner_output_rate)["rate"],
     )
     return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar)
 
@@ -203,6 +210,7 @@ def _certify_pair(
     enabled,
     outer_integrator,
     inner_plant_integrates,
+    inner_output_rate,
 ):
     """Both loops' certificates: the inner on (u, y_i), the outer against the stable remainder."""
     if not enabled:
@@ -210,16 +218,34 @@ def _certify_pair(
             vrft.attach_certificate(inner_res, u, y_inner, Ts, enabled=False),
             vrft.attach_certificate(outer_res, rbar, y_inner, Ts, enabled=False),
         )
-    if inner_plant_integrates:
+    inner_integrator, measured = None, y_inner
+    if inner_plant_integrates and inner_output_rate is not None:
+        # a velocity loop: u → ẏ_i (pitch → acceleration) is stable; its integrator moves into K
+        confirmed, figures = integrates(inner_output_rate, y_inner, Ts)
+        if confirmed:
+            inner_integrator, measured = control.TransferFunction([Ts], [1.0, -1.0], Ts), inner_output_rate
+        else:
+            notes = [*inner_res.warnings, f"y_i is not the integral of the rate given for it ({figures})"]
+            inner_res = replace(inner_res, warnings=notes)
+    if inner_plant_integrates and inner_integrator is None:
         model = None
-    elif model is None:
+    elif model is None or inner_integrator is not None:
         try:
-            model = certify.plant_model(u, y_inner, Ts, excitation=excitation)
+            model = certify.plant_model(u, measured, Ts, excitation=excitation)
         except NotIdentifiableError:
             model = None  # check() says why, as "uncertified"
     inner_res = vrft.attach_certificate(
-        inner_res, u, y_inner, Ts, excitation=excitation, model=model, plant_integrates=inner_plant_integrates
+        inner_res,
+        u,
+        measured,
+        Ts,
+        excitation=excitation,
+        model=model,
+        plant_integrates=inner_plant_integrates and inner_integrator is None,
+        integrator=inner_integrator,
     )
+    if model is not None and inner_integrator is not None:
+        model = series(as_state_space(model), as_state_space(inner_integrator))  # u → y_i
     integrator, why = _outer_integrator(outer_integrator, y_inner, y_outer, Ts)
     if inner_res.certificate.status != "pass":
         why = "the inner loop is not certified, so its closed loop r̄_i → y_i is not known to be stable"
@@ -227,7 +253,8 @@ def _certify_pair(
         cert = certify.uncertified(why or "no inner plant model to build the outer loop's M_c")
         notes = [*outer_res.warnings, f"stability certificate: uncertified: {cert.reason}"]
         return inner_res, replace(outer_res, certificate=cert, warnings=notes)
-    remainder = validate.closed_loop(model, inner_res.family, inner_res.theta)
+    # r̄_i → y_i, realised as one interconnection: its poles cluster near 1 (integrators, slow modes)
+    remainder = family_closed_loop(as_state_space(model), inner_res.family.paths(inner_res.theta))
     outer_res = vrft.attach_certificate(
         outer_res, rbar, y_inner, Ts, excitation=exogenous, model=remainder, integrator=integrator
     )

@@ -26,7 +26,17 @@ import control
 import numpy as np
 
 from . import identify
-from ._lti import as_poly, check_signals, excited_band, freqresp, lfilter, spectral_gain, welch_segment
+from ._lti import (
+    as_poly,
+    as_state_space,
+    check_signals,
+    excited_band,
+    feedback_filters,
+    freqresp,
+    spectral_gain,
+    state_space_freqresp,
+    welch_segment,
+)
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError
 
@@ -100,8 +110,8 @@ def check(
         loop's stability (feed-forward and the reference path do not), so K = C_y.
     Ts : float
         Sample time.
-    model : control.TransferFunction, optional
-        Ĝ for M_c. None: :func:`plant_model` of (u, y) (OE in open loop, PBSID when
+    model : control.TransferFunction or control.StateSpace, optional
+        Ĝ for M_c (strictly proper). None: :func:`plant_model` of (u, y) (OE in open loop, PBSID when
         ``excitation`` is given).
     excitation : array_like, optional
         An exogenous signal x that drives u but not the noise: the injected ū of a closed-loop
@@ -161,7 +171,7 @@ def check(
             model = plant_model(u, y, Ts, excitation=excitation, orders=orders)
         except NotIdentifiableError as exc:
             return _undecided(f"no plant model could be identified to build M_c: {exc}", threshold, assumptions)
-    Ng, Dg = as_poly(model, "model")
+    G = as_state_space(model, "model")
     x = u if excitation is None else sig["excitation"]
     nper = welch_segment(u.size, nperseg)
     w, band = excited_band(x, Ts, power_floor, nper)
@@ -173,7 +183,7 @@ def check(
     lo, hi = float(wb.min()), float(wb.max())
     # The data must reach past where the loop KĜ crosses over: that is where stability is decided
     # (and, unexcited, the model itself is guesswork there).
-    crossover = _crossover((np.polymul(K[0], Ng), np.polymul(K[1], Dg)), Ts)
+    crossover = _crossover(K, G, Ts)
     if hi < min(2.0 * crossover, 0.8 * np.pi / Ts):
         return _undecided(
             f"the excitation stops at {hi:.3g} rad/s, short of twice the loop's crossover ({crossover:.3g} "
@@ -182,10 +192,8 @@ def check(
             assumptions,
             (lo, hi),
         )
-    # M_c = KĜ/(1 + KĜ), as polynomials (no spurious cancellations)
-    num_c = np.polymul(K[0], Ng)
-    den_c = np.polyadd(np.polymul(K[1], Dg), num_c)
-    poles = np.roots(den_c)
+    # M_c = KĜ/(1 + KĜ) and K(1 − M_c) = K/(1 + KĜ), from the interconnection's eigenvalues
+    poles, closed_loop, sensitivity = feedback_filters(K, G)
     if poles.size and np.max(np.abs(poles)) >= 1.0:
         return Certificate(
             "fail",
@@ -198,8 +206,8 @@ def check(
             f"at |z| = {np.max(np.abs(poles)):.4g})",
             tuple(assumptions),
         )
-    # ε = M_c·u − K·(1 − M_c)·y, and K·(1 − M_c) = K/(1 + KĜ)
-    eps = lfilter((num_c, den_c), u) - lfilter((np.polymul(K[0], Dg), den_c), y)
+    # ε = M_c·u − K·(1 − M_c)·y
+    eps = closed_loop(u) - sensitivity(y)
     delta_w = spectral_gain(x, eps, u, Ts, nper)[band]
     k = int(np.argmax(delta_w))
     delta = float(delta_w[k])
@@ -254,10 +262,11 @@ def uncertified(reason: str, threshold: float = 0.95) -> Certificate:
     return _undecided(reason, threshold, ())
 
 
-def _crossover(loop, Ts: float) -> float:
-    """The highest frequency [rad/s] where |loop| crosses 1 (0 when it never reaches 1)."""
-    w = np.linspace(1e-3, np.pi / Ts, 8192)
-    above = np.flatnonzero(np.abs(freqresp(loop, w, Ts)) >= 1.0)
+def _crossover(K, G, Ts: float) -> float:
+    """The highest frequency [rad/s] where |K·G| crosses 1 (0 when it never reaches 1)."""
+    w = np.linspace(1e-3, np.pi / Ts, 4096)
+    loop = freqresp(K, w, Ts) * state_space_freqresp(G, w, Ts)
+    above = np.flatnonzero(np.abs(loop) >= 1.0)
     return float(w[above[-1]]) if above.size else 0.0
 
 

@@ -1,0 +1,57 @@
+"""Where ddtune keeps things: home, lake and store URL, resolved in one place for the CLI and the flows."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["Settings"]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The folders and the store a command works on (ARCHITECTURE.md, defaults).
+
+    Attributes
+    ----------
+    home : Path
+        ``--home``, else ``$DDTUNE_HOME``, else ``./.ddtune``.
+    lake : Path
+        ``--lake``, else ``<home>/lake``.
+    store_url : str
+        ``--store``, else ``$DDTUNE_STORE_URL``, else ``sqlite:///<home>/store.db``.
+    default_store : bool
+        True when the store is the default SQLite file in ``home`` (its folder may be created).
+    """
+
+    home: Path
+    lake: Path
+    store_url: str
+    default_store: bool
+
+    @classmethod
+    def resolve(cls, home: str | None = None, lake: str | None = None, store: str | None = None) -> Settings:
+        """Settings from command-line values (None: not given) and the environment.
+
+        Examples
+        --------
+        >>> from flows.config import Settings
+        >>> s = Settings.resolve(home="/tmp/h", store="sqlite:///x.db")
+        >>> str(s.lake), s.store_url, s.default_store
+        ('/tmp/h/lake', 'sqlite:///x.db', False)
+        """
+        root = Path(home or os.environ.get("DDTUNE_HOME") or ".ddtune")
+        url = store or os.environ.get("DDTUNE_STORE_URL")
+        return cls(
+            home=root,
+            lake=Path(lake) if lake else root / "lake",
+            store_url=url or f"sqlite:///{root / 'store.db'}",
+            default_store=not url,
+        )
+
+    def engine(self, *, for_upgrade: bool = False):
+        """The store's engine (:func:`store.open_engine`); ``for_upgrade`` opens a store behind the code."""
+        import store
+
+        return store.open_engine(self.store_url, create_parent=self.default_store, for_upgrade=for_upgrade)
