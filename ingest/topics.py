@@ -173,6 +173,16 @@ RULES += (
     )
 )
 
+RULES += (
+    Rule(
+        "autotune_status",
+        "autotune_attitude_control_status",
+        {"rate_sp_x": "rate_sp[0]", "rate_sp_y": "rate_sp[1]", "rate_sp_z": "rate_sp[2]", "state": "state"},
+        generations="v1.13+: the excitation mc_att_control adds to the rate setpoint while the autotuner runs "
+        "(state's numbering changed when fixed-wing amplitude detection arrived: judge rate_sp, not state)",
+    ),
+)
+
 GROUPS = tuple(dict.fromkeys(r.group for r in RULES))
 
 

@@ -46,7 +46,8 @@ def write_flight_ulog(
     ``vehicle_thrust_setpoint`` (``timestamp_sample`` the gyro sample they answer),
     ``vehicle_rates_setpoint``, ``vehicle_attitude``, ``vehicle_attitude_setpoint`` (no Euler
     fields, as since v1.16), ``vehicle_local_position``, ``trajectory_setpoint`` (v1.14 layout),
-    ``sensor_combined``, ``actuator_motors`` and ``actuator_outputs``. Setpoints without a
+    ``sensor_combined``, ``actuator_motors``, ``actuator_outputs`` and, for an excitation on the rate
+    setpoint, PX4's autotuner's ``autotune_attitude_control_status`` (``rate_sp``, ``state``). Setpoints without a
     ``timestamp_sample`` are stamped with the control step's gyro sample time.
 
     ``profile="default"`` logs the rate-loop topics at about 50 Hz, as PX4's default
@@ -260,6 +261,25 @@ def write_flight_ulog(
             },
         ),
     ]
+    if flight.scenario.excitation_at == "rate_setpoint":
+        # PX4's autotuner (v1.13+) publishes the excitation it adds to the rate setpoint, and its state
+        # (STATE_PITCH = 4 in the v1.13–v1.15 enum) while it excites the pitch axis
+        exciting = s["excitation"] != 0.0
+        active = np.zeros(n, bool)
+        a, b = (round(x / flight.sample_time) for x in flight.excitation_window)
+        active[a:b] = True
+        topics.append(
+            Topic(
+                "autotune_attitude_control_status",
+                [(_U64, "timestamp"), (_F, "rate_sp[3]"), (_F, "att_p"), ("uint8_t", "state")],
+                {
+                    "timestamp": ts,
+                    "rate_sp": np.column_stack([np.zeros(n), np.where(exciting, s["excitation"], 0.0), np.zeros(n)]),
+                    "att_p": np.full(n, float(flight.parameters["MC_PITCH_P"])),
+                    "state": np.where(active, 4, 0),
+                },
+            )
+        )
     start = start_utc or datetime(2026, 6, 1, 12, 0, tzinfo=UTC)
     uuid = sys_uuid or f"{0xDD7E0000 + flight.seed:024x}"
     info = {

@@ -1,4 +1,5 @@
-"""The results store's tables (SQLAlchemy Core): aircraft, configurations, logs, datasets, runs, gains, metrics."""
+"""The results store's tables (SQLAlchemy Core): aircraft, configurations, logs, datasets, runs, gains, metrics,
+run artefacts, quarantine."""
 
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ log = sa.Table(
     metadata,
     sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
     sa.Column("sha256", sa.String(64), nullable=False, unique=True),
+    sa.Column("log_id", sa.String(16), nullable=False, comment="the lake's log id: the sha256's first 16 hex digits"),
     sa.Column("lake_path", sa.Text, nullable=True),
     sa.Column("aircraft_id", sa.String(64), sa.ForeignKey("aircraft.id"), nullable=False),
     sa.Column("configuration_id", sa.Integer, sa.ForeignKey("configuration.id"), nullable=True),
@@ -44,6 +46,7 @@ log = sa.Table(
     sa.Column("quality", sa.JSON, nullable=False),
     sa.Column("ingested_at", sa.DateTime(timezone=True), nullable=False),
     sa.Index("ix_log_aircraft_start", "aircraft_id", "start_utc"),
+    sa.Index("ix_log_log_id", "log_id"),
 )
 
 dataset = sa.Table(
@@ -108,7 +111,20 @@ quarantine = sa.Table(
     sa.Column("sha256", sa.String(64), nullable=False),
     sa.Column("error", sa.Text, nullable=False),
     sa.Column("created_at", sa.DateTime(timezone=True), nullable=False),
+    sa.Column("resolved_at", sa.DateTime(timezone=True), nullable=True, comment="when the same bytes ingested"),
     sa.UniqueConstraint("sha256", name="uq_quarantine_sha256"),
+)
+
+run_artefact = sa.Table(
+    "run_artefact",
+    metadata,
+    sa.Column("run_id", sa.Integer, sa.ForeignKey("tuning_run.id"), primary_key=True),
+    sa.Column(
+        "document",
+        sa.JSON,
+        nullable=False,
+        comment="warnings, certificates (status, reason, assumptions, |Δ| curve), models, search trace",
+    ),
 )
 
 tables = {t.name: t for t in metadata.sorted_tables}

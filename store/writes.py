@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -12,7 +13,18 @@ import sqlalchemy as sa
 from sqlalchemy.dialects import postgresql, sqlite
 
 from .engine import retrying
-from .schema import RUN_STATUSES, aircraft, configuration, dataset, gain, log, metric, quarantine, tuning_run
+from .schema import (
+    RUN_STATUSES,
+    aircraft,
+    configuration,
+    dataset,
+    gain,
+    log,
+    metric,
+    quarantine,
+    run_artefact,
+    tuning_run,
+)
 
 __all__ = [
     "ConfigurationRecord",
@@ -25,6 +37,7 @@ __all__ = [
     "record_run",
     "record_runs",
     "refresh_statistics",
+    "resolve_quarantine",
     "spec_hash",
 ]
 
@@ -86,6 +99,7 @@ class RunRecord:
     metrics: Mapping[str, float] = field(default_factory=dict)
     started_at: datetime | None = None
     finished_at: datetime | None = None
+    artefacts: Mapping[str, object] | None = None  # JSON: warnings, certificates, models, search trace
 
 
 def spec_hash(spec: Mapping[str, object]) -> str:
@@ -111,39 +125,70 @@ def _id_of(conn: sa.Connection, table: sa.Table, where: Mapping[str, object]) ->
     return row[0]
 
 
-def _upsert_log(conn: sa.Connection, rec: LogRecord) -> int:
-    _insert_ignore(conn, aircraft, {"id": rec.aircraft_id, "name": rec.aircraft_name, "created_at": _now()}, ["id"])
-    if rec.aircraft_name is not None:
-        conn.execute(sa.update(aircraft).where(aircraft.c.id == rec.aircraft_id).values(name=rec.aircraft_name))
-    config_id = None
-    if rec.configuration is not None:
-        c = rec.configuration
-        key = {"aircraft_id": rec.aircraft_id, "fingerprint": c.fingerprint}
-        _insert_ignore(conn, configuration, {**key, "attributes": dict(c.attributes), "valid_from": c.valid_from}, key)
-        config_id = _id_of(conn, configuration, key)
-        # valid_from is the earliest log that flew this configuration
+def _aircraft_row(rec: LogRecord, now: datetime) -> dict:
+    return {"id": rec.aircraft_id, "name": rec.aircraft_name, "created_at": now}
+
+
+def _configuration_row(rec: LogRecord) -> dict:
+    c = rec.configuration
+    assert c is not None
+    return {
+        "aircraft_id": rec.aircraft_id,
+        "fingerprint": c.fingerprint,
+        "attributes": dict(c.attributes),
+        "valid_from": c.valid_from,
+    }
+
+
+def _log_row(rec: LogRecord, configuration_id: int | None, now: datetime) -> dict:
+    return {
+        "sha256": rec.sha256,
+        "log_id": rec.sha256[:16],
+        "lake_path": rec.lake_path,
+        "aircraft_id": rec.aircraft_id,
+        "configuration_id": configuration_id,
+        "px4_version": rec.px4_version,
+        "vehicle": rec.vehicle,
+        "start_utc": rec.start_utc,
+        "start_utc_source": rec.start_utc_source,
+        "quality": dict(rec.quality),
+        "ingested_at": now,
+    }
+
+
+def _name_aircraft(conn: sa.Connection, records: Iterable[LogRecord]) -> None:
+    """A given name replaces the stored one (names may change; the id never does)."""
+    for aid, name in {r.aircraft_id: r.aircraft_name for r in records if r.aircraft_name is not None}.items():
+        conn.execute(sa.update(aircraft).where(aircraft.c.id == aid).values(name=name))
+
+
+def _earliest_valid_from(conn: sa.Connection, records: Iterable[LogRecord]) -> None:
+    """valid_from is the earliest log that flew the configuration, whatever order logs arrive in."""
+    earliest: dict[tuple[str, str], datetime] = {}
+    for r in records:
+        if r.configuration is not None:
+            key = (r.aircraft_id, r.configuration.fingerprint)
+            earliest[key] = min(earliest.get(key, r.configuration.valid_from), r.configuration.valid_from)
+    for (aid, fp), when in earliest.items():
         conn.execute(
             sa.update(configuration)
-            .where(configuration.c.id == config_id, configuration.c.valid_from > c.valid_from)
-            .values(valid_from=c.valid_from)
+            .where(configuration.c.aircraft_id == aid, configuration.c.fingerprint == fp)
+            .where(configuration.c.valid_from > when)
+            .values(valid_from=when)
         )
-    _insert_ignore(
-        conn,
-        log,
-        {
-            "sha256": rec.sha256,
-            "lake_path": rec.lake_path,
-            "aircraft_id": rec.aircraft_id,
-            "configuration_id": config_id,
-            "px4_version": rec.px4_version,
-            "vehicle": rec.vehicle,
-            "start_utc": rec.start_utc,
-            "start_utc_source": rec.start_utc_source,
-            "quality": dict(rec.quality),
-            "ingested_at": _now(),
-        },
-        ["sha256"],
-    )
+
+
+def _upsert_log(conn: sa.Connection, rec: LogRecord) -> int:
+    now = _now()
+    _insert_ignore(conn, aircraft, _aircraft_row(rec, now), ["id"])
+    _name_aircraft(conn, [rec])
+    config_id = None
+    if rec.configuration is not None:
+        key = {"aircraft_id": rec.aircraft_id, "fingerprint": rec.configuration.fingerprint}
+        _insert_ignore(conn, configuration, _configuration_row(rec), key)
+        config_id = _id_of(conn, configuration, key)
+        _earliest_valid_from(conn, [rec])
+    _insert_ignore(conn, log, _log_row(rec, config_id, now), ["sha256"])
     return int(_id_of(conn, log, {"sha256": rec.sha256}))
 
 
@@ -218,6 +263,8 @@ def record_run(engine: sa.Engine, run: RunRecord) -> int:
                 _insert_ignore(
                     conn, metric, {"run_id": run_id, "name": name, "value": float(value)}, ["run_id", "name"]
                 )
+            if run.artefacts is not None:
+                _insert_ignore(conn, run_artefact, {"run_id": run_id, "document": dict(run.artefacts)}, ["run_id"])
             return run_id
 
     return retrying(work)
@@ -232,7 +279,7 @@ def _insert_many(conn: sa.Connection, table: sa.Table, rows: list[dict], keys: l
 
 
 def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) -> None:
-    """Bulk :func:`record_log`: one transaction per ``batch`` logs, same idempotency (for backfills)."""
+    """Bulk :func:`record_log`: one transaction per ``batch`` logs, the same rows and rules (for backfills)."""
     for start in range(0, len(records), batch):
         chunk = records[start : start + batch]
 
@@ -240,33 +287,15 @@ def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) 
             with engine.begin() as conn:
                 now = _now()
                 _insert_many(
-                    conn,
-                    aircraft,
-                    [
-                        {"id": r.aircraft_id, "name": r.aircraft_name, "created_at": now}
-                        for r in {r.aircraft_id: r for r in chunk}.values()
-                    ],
-                    ["id"],
+                    conn, aircraft, [_aircraft_row(r, now) for r in {r.aircraft_id: r for r in chunk}.values()], ["id"]
                 )
+                _name_aircraft(conn, chunk)
                 configs = {
-                    (r.aircraft_id, r.configuration.fingerprint): r.configuration
-                    for r in chunk
-                    if r.configuration is not None
+                    (r.aircraft_id, r.configuration.fingerprint): r for r in chunk if r.configuration is not None
                 }
-                _insert_many(
-                    conn,
-                    configuration,
-                    [
-                        {
-                            "aircraft_id": a,
-                            "fingerprint": f,
-                            "attributes": dict(c.attributes),
-                            "valid_from": c.valid_from,
-                        }
-                        for (a, f), c in configs.items()
-                    ],
-                    ["aircraft_id", "fingerprint"],
-                )
+                rows = [_configuration_row(r) for r in configs.values()]
+                _insert_many(conn, configuration, rows, ["aircraft_id", "fingerprint"])
+                _earliest_valid_from(conn, chunk)
                 ids = {}
                 if configs:
                     aircraft_ids = sorted({a for a, _ in configs})
@@ -276,28 +305,11 @@ def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) 
                         )
                     ):
                         ids[(a, f)] = cid
-                _insert_many(
-                    conn,
-                    log,
-                    [
-                        {
-                            "sha256": r.sha256,
-                            "lake_path": r.lake_path,
-                            "aircraft_id": r.aircraft_id,
-                            "configuration_id": ids.get((r.aircraft_id, r.configuration.fingerprint))
-                            if r.configuration
-                            else None,
-                            "px4_version": r.px4_version,
-                            "vehicle": r.vehicle,
-                            "start_utc": r.start_utc,
-                            "start_utc_source": r.start_utc_source,
-                            "quality": dict(r.quality),
-                            "ingested_at": now,
-                        }
-                        for r in chunk
-                    ],
-                    ["sha256"],
-                )
+                rows = [
+                    _log_row(r, ids.get((r.aircraft_id, r.configuration.fingerprint)) if r.configuration else None, now)
+                    for r in chunk
+                ]
+                _insert_many(conn, log, rows, ["sha256"])
 
         retrying(work)
 
@@ -365,7 +377,7 @@ def record_runs(engine: sa.Engine, runs: list[RunRecord], batch: int = 1000) -> 
                         ).where(tuning_run.c.dataset_id.in_(sorted({k[0] for k in keys})))
                     )
                 }
-                gains_rows, metric_rows = [], []
+                gains_rows, metric_rows, artefact_rows = [], [], []
                 for r, key in zip(chunk, keys, strict=True):
                     rid = run_ids[key]
                     gains_rows += [
@@ -379,8 +391,11 @@ def record_runs(engine: sa.Engine, runs: list[RunRecord], batch: int = 1000) -> 
                         for g in r.gains
                     ]
                     metric_rows += [{"run_id": rid, "name": n, "value": float(v)} for n, v in r.metrics.items()]
+                    if r.artefacts is not None:
+                        artefact_rows.append({"run_id": rid, "document": dict(r.artefacts)})
                 _insert_many(conn, gain, gains_rows, ["run_id", "loop", "parameter"])
                 _insert_many(conn, metric, metric_rows, ["run_id", "name"])
+                _insert_many(conn, run_artefact, artefact_rows, ["run_id"])
 
         retrying(work)
     refresh_statistics(engine)
@@ -398,12 +413,26 @@ def refresh_statistics(engine: sa.Engine) -> None:
 
 
 def record_quarantine(engine: sa.Engine, path: str, sha256: str, error: str) -> None:
-    """Remember an input that could not be processed, and why (once per sha256)."""
+    """Remember an input that could not be processed, and why (once per sha256; the path made absolute)."""
 
     def work() -> None:
         with engine.begin() as conn:
-            _insert_ignore(
-                conn, quarantine, {"path": path, "sha256": sha256, "error": error, "created_at": _now()}, ["sha256"]
-            )
+            row = {"path": os.path.abspath(path), "sha256": sha256, "error": error, "created_at": _now()}
+            _insert_ignore(conn, quarantine, row, ["sha256"])
 
     retrying(work)
+
+
+def resolve_quarantine(engine: sa.Engine, sha256: str) -> bool:
+    """Mark a quarantined input resolved (kept, with the time) once the same bytes ingest; True if one was."""
+
+    def work() -> bool:
+        with engine.begin() as conn:
+            done = conn.execute(
+                sa.update(quarantine)
+                .where(quarantine.c.sha256 == sha256, quarantine.c.resolved_at.is_(None))
+                .values(resolved_at=_now())
+            )
+            return bool(done.rowcount)
+
+    return retrying(work)

@@ -11,7 +11,7 @@ def test_upgrade_from_empty_creates_every_table(store_url):
     engine = sa.create_engine(store_url)
     assert migrate.current(engine) is None
     migrate.upgrade(engine)
-    assert migrate.current(engine) == migrate.head() == "0001"
+    assert migrate.current(engine) == migrate.head() == "0002"
     names = set(sa.inspect(engine).get_table_names())
     assert {t.name for t in metadata.sorted_tables} <= names
     engine.dispose()
@@ -24,7 +24,7 @@ def test_first_migration_round_trip(store_url):
     assert migrate.current(engine) is None
     assert not {t.name for t in metadata.sorted_tables} & set(sa.inspect(engine).get_table_names())
     migrate.upgrade(engine)
-    assert migrate.current(engine) == "0001"
+    assert migrate.current(engine) == "0002"
     engine.dispose()
 
 
@@ -43,4 +43,27 @@ def test_refuses_a_newer_schema(store_url):
         conn.execute(sa.text("UPDATE alembic_version SET version_num = '9999'"))
     with pytest.raises(StoreSchemaError, match="revision 9999, newer than this ddtune knows"):
         open_engine(store_url)
+    engine.dispose()
+
+
+def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_upgrade(store_url):
+    """A store at 0001 with a log: the upgrade adds log.log_id = the sha256's first 16 hex digits."""
+    engine = sa.create_engine(store_url)
+    migrate.upgrade(engine, "0001")
+    with engine.begin() as conn:
+        conn.execute(sa.text("INSERT INTO aircraft (id, created_at) VALUES ('AC', CURRENT_TIMESTAMP)"))
+        conn.execute(
+            sa.text(
+                "INSERT INTO log (sha256, aircraft_id, quality, ingested_at) "
+                "VALUES (:s, 'AC', '{}', CURRENT_TIMESTAMP)"
+            ),
+            {"s": "ab" * 32},
+        )
+    engine.dispose()
+    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0002: run `ddtune store upgrade`"):
+        open_engine(store_url)
+    engine = open_engine(store_url, for_upgrade=True)
+    migrate.upgrade(engine)
+    with engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT log_id FROM log")).scalar_one() == "ab" * 8
     engine.dispose()

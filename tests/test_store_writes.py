@@ -149,3 +149,63 @@ def test_bulk_writes_match_single_writes_and_are_idempotent(store_url):
     with pytest.raises(LookupError, match="ingest it first"):
         record_runs(engine, [_run("9" * 64, {"wn": 1})])
     engine.dispose()
+
+
+def _contents(engine):
+    """Every stored row of the log-side tables, minus surrogate keys and write times."""
+    out = {}
+    skip = {"id", "created_at", "ingested_at", "configuration_id"}
+    with engine.connect() as conn:
+        for name in ("aircraft", "configuration", "log"):
+            rows = conn.execute(sa.select(tables[name])).mappings().all()
+            out[name] = sorted(
+                json.dumps({k: str(v) for k, v in r.items() if k not in skip}, sort_keys=True) for r in rows
+            )
+    return out
+
+
+def test_bulk_and_single_log_writes_store_the_same_rows(tmp_path):
+    """record_logs and record_log share one row builder per table: renamed aircraft, valid_from moving back."""
+    records = [
+        LogRecord(
+            "f" * 64,
+            "AC1",
+            T0,
+            aircraft_name="Alpha",
+            configuration=ConfigurationRecord("cfg-a", {"payload": "none"}, datetime(2026, 5, 1, tzinfo=UTC)),
+        ),
+        LogRecord(
+            "1" * 64,
+            "AC1",
+            T0,
+            aircraft_name="Alpha II",  # the aircraft renamed
+            configuration=ConfigurationRecord("cfg-a", {"payload": "none"}, datetime(2026, 1, 1, tzinfo=UTC)),
+        ),
+        LogRecord("2" * 64, "AC2", T0, quality={"truncated": True}),
+    ]
+    single = open_engine(f"sqlite:///{tmp_path / 'single.db'}")
+    for r in records:
+        record_log(single, r)
+    bulk = open_engine(f"sqlite:///{tmp_path / 'bulk.db'}")
+    from store.writes import record_logs
+
+    record_logs(bulk, records[:1])
+    record_logs(bulk, records[1:])
+    assert _contents(single) == _contents(bulk)
+    assert any('"name": "Alpha II"' in row for row in _contents(bulk)["aircraft"])
+    assert any("2026-01-01" in row for row in _contents(bulk)["configuration"])
+    single.dispose()
+    bulk.dispose()
+
+
+def test_a_quarantined_input_is_resolved_once_it_ingests(store_url, tmp_path):
+    from store.writes import resolve_quarantine
+
+    engine = open_engine(store_url)
+    record_quarantine(engine, "relative/sitl.ulg", "9" * 64, "the log has no sys_uuid")
+    assert resolve_quarantine(engine, "9" * 64) is True
+    assert resolve_quarantine(engine, "9" * 64) is False  # once
+    with engine.connect() as conn:
+        row = conn.execute(sa.select(tables["quarantine"])).mappings().one()
+    assert row["resolved_at"] is not None and row["path"].startswith("/") and row["path"].endswith("relative/sitl.ulg")
+    engine.dispose()
