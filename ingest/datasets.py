@@ -11,7 +11,16 @@ from . import lake
 from .pairing import aligned_poses
 from .ulog import IngestError
 
-__all__ = ["CHANNELS", "Dataset", "DatasetError", "DetectedWindow", "LakeLog", "detect_windows", "extract"]
+__all__ = [
+    "CHANNELS",
+    "Dataset",
+    "DatasetError",
+    "DetectedWindow",
+    "LakeLog",
+    "detect_windows",
+    "extract",
+    "span",
+]
 
 
 class DatasetError(ValueError):
@@ -35,6 +44,7 @@ CHANNELS: dict[str, dict[str, tuple[str, str, str]]] = {
         "r_inner": ("rates_setpoint", f"{rate}_sp", "command"),
         "r_outer": ("attitude_setpoint", f"{axis}_sp", "command"),
         "y_inner_dot": ("angular_velocity", f"{rate}_dot", "measurement"),
+        "excitation": ("autotune_status", f"rate_sp_{tau}", "command"),
     }
     for axis, rate, tau in (("roll", "p", "x"), ("pitch", "q", "y"), ("yaw", "r", "z"))
 }
@@ -77,7 +87,8 @@ class Dataset:
     """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart).
 
     ``signals`` has ``u``, ``y_inner``, ``y_outer`` and, where logged finely enough, ``r_inner``,
-    ``r_outer`` and (closed-loop kinds) ``y_inner_dot``.
+    ``r_outer``, (closed-loop kinds) ``y_inner_dot`` and (closed-loop-reference) ``excitation``: the
+    rate-setpoint excitation PX4's autotuner logged (``autotune_status``).
     """
 
     log_id: str
@@ -152,6 +163,8 @@ def extract(
     optional = [r for r in ("r_inner", "r_outer") if r not in roles]
     if kind != "open-loop":
         optional.append("y_inner_dot")
+    if kind == "closed-loop-reference" and "excitation" in CHANNELS[loop]:
+        optional.append("excitation")
     frames = {}
     channels = dict(CHANNELS[loop])
     if source == "mocap":
@@ -235,6 +248,34 @@ def extract(
         tuple(warnings),
         detection,
     )
+
+
+def span(log: LakeLog, loop: str, kind: str) -> tuple[float, float]:
+    """(first, last) seconds that every channel of ``kind``'s dataset covers: the widest window to extract.
+
+    Closed-loop kinds include the rate setpoint and the logged derivative (what reconstructing
+    the excitation needs) when the log has them.
+    """
+    if loop not in CHANNELS or kind not in _KIND_NEEDS:
+        raise DatasetError(f"unknown loop {loop!r} or kind {kind!r}")
+    roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
+    if kind != "open-loop":
+        roles += ["r_inner", "y_inner_dot"]
+    first, last = -np.inf, np.inf
+    for role in dict.fromkeys(roles):
+        group, column, _ = CHANNELS[loop][role]
+        frame = _column(log, group, column)
+        if frame is None and (group, column) in _ALTERNATIVES:
+            frame = _column(log, *_ALTERNATIVES[(group, column)])
+        if frame is None:
+            if role in ("u", "y_inner", "y_outer", *_KIND_NEEDS[kind]):
+                raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
+            continue
+        t = frame["t"].to_numpy()
+        first, last = max(first, float(t.min())), min(last, float(t.max()))
+    if not last > first:
+        raise DatasetError(f"log {log.log_id}: the channels of {loop} ({kind}) never overlap in time")
+    return first, last
 
 
 @dataclass(frozen=True)

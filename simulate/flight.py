@@ -352,7 +352,7 @@ def simulate_flight(
         d_in.appendleft(d_raw)
         q_dot = lp_b[0] * d_in[0] + lp_b[1] * d_in[1] + lp_b[2] * d_in[2] - lp_a[1] * d_out[0] - lp_a[2] * d_out[1]
         d_out.appendleft(q_dot)
-        theta_sp = excitation[k] if sc.excitation_at == "pitch_setpoint" else 0.0
+        theta_sp = excitation[k] if sc.excitation_at == "pitch_setpoint" else 0.0 if sc.controllers else np.nan
         theta_seen = theta_est if attitude == "estimator" else theta
         if sc.controllers:
             q_now = (np.cos(theta_seen / 2), 0.0, np.sin(theta_seen / 2), 0.0)
@@ -372,7 +372,7 @@ def simulate_flight(
             )
             tau = float(tau)
         else:
-            rate_sp, tau = 0.0, 0.0
+            rate_sp, tau = np.nan, 0.0  # controllers off: no setpoint is published (the log's NaN)
         if sc.excitation_at == "torque":
             tau += excitation[k]
         saturated = 1 if tau >= 1.0 else -1 if tau <= -1.0 else 0  # the allocator's report, seen next step

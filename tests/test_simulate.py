@@ -99,7 +99,10 @@ def test_simulated_log_round_trips_to_a_dataset(tmp_path, scenario):
     np.testing.assert_array_equal(data.signals["u"], f32(s["tau_y"][sl]))
     # measurements are interpolated at grid times that equal the sample times up to float rounding
     np.testing.assert_allclose(data.signals["y_inner"], f32(s["q"][sl]), rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(data.signals["r_inner"], f32(s["q_sp"][sl]))
+    if scenario == "testbed-open-loop":  # controllers off: no setpoint logged (NaN), so no r_inner
+        assert "r_inner" not in data.signals and np.isnan(s["q_sp"]).all()
+    else:
+        np.testing.assert_array_equal(data.signals["r_inner"], f32(s["q_sp"][sl]))
     np.testing.assert_allclose(data.signals["y_outer"], s["pitch"][sl], atol=4 * F32)
     assert data.gains_in_force["MC_PITCHRATE_P"] == pytest.approx(0.06) and not data.gaps
     assert res.quality["truncated"] is False and res.quality["file_corruption"] is False

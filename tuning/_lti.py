@@ -305,13 +305,18 @@ def feedback_filters(K: Poly, G: StateSpace) -> tuple[np.ndarray, Filter, Filter
     A = np.block([[Ak, -Bk @ Cg], [Bg @ Ck, Ag - Bg @ Dk @ Cg]])
     B = np.vstack([Bk, Bg @ Dk])
     poles = np.linalg.eigvals(A)
+    # the zeros, factor by factor: KG/(1 + KG) keeps K's and G's; K/(1 + KG) K's and G's poles
+    zeros_k = np.roots(np.trim_zeros(np.asarray(K[0], float), "f"))
+    zeros_g = transmission_zeros(G)
     to_y = (A, B, np.hstack([np.zeros((1, Ak.shape[0])), Cg]), np.zeros((1, 1)))
     to_u = (A, B, np.hstack([Ck, -Dk @ Cg]), Dk)
-    return poles, _sections(to_y, poles), _sections(to_u, poles)
+    loop = _sections(to_y, poles, np.concatenate([zeros_k, zeros_g]))
+    sensitivity = _sections(to_u, poles, np.concatenate([zeros_k, np.linalg.eigvals(Ag)]))
+    return poles, loop, sensitivity
 
 
-def _sections(sys: StateSpace, poles: np.ndarray) -> Filter:
-    """A causal filter for ``sys`` as second-order sections of its poles and transmission zeros."""
+def transmission_zeros(sys: StateSpace) -> np.ndarray:
+    """The finite zeros of a SISO (A, B, C, D): the finite generalised eigenvalues of its system pencil."""
     A, B, C, D = sys
     n = A.shape[0]
     pencil = np.block([[A, B], [C, D]])
@@ -319,7 +324,13 @@ def _sections(sys: StateSpace, poles: np.ndarray) -> Filter:
     metric[:n, :n] = np.eye(n)
     with np.errstate(divide="ignore", invalid="ignore"):
         zeros = linalg.eigvals(pencil, metric)
-    zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) < 1e8)]
+    return zeros[np.isfinite(zeros)]
+
+
+def _sections(sys: StateSpace, poles: np.ndarray, zeros: np.ndarray) -> Filter:
+    """A causal filter for ``sys`` as second-order sections of its poles and zeros, its gain from ``sys``."""
+    A, B, C, D = sys
+    n = A.shape[0]
     # scipy's zpk pads missing zeros at the origin (no delay): the relative degree is a shift
     lag = poles.size - zeros.size
     z0 = 1.0 + 2.0 * max(1.0, float(np.max(np.abs(np.concatenate([poles, zeros])), initial=0.0)))

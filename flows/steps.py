@@ -1,0 +1,664 @@
+"""Plain functions that join two stages (no Prefect): ingest and register a log, find its experiments,
+tune a dataset, record the run. The CLI calls them directly; the flows wrap them in tasks.
+
+Method per experiment kind (the documented defaults; a spec overrides them):
+
+* ``open-loop`` — cascade VRFT with the OE(5,5) instrument (Steiglitz–McBride; ARX is biased
+  under output noise, benchmarks/README.md).
+* ``closed-loop-input`` — ū = τ − C_d(r, ω, ω̇) from :func:`tuning.px4.reconstruct_excitation`
+  with the gains in force, then the closed-loop instrument (thesis (4.5), PBSID) with the
+  excitation at the plant input; C_d is both loops as flown (rate law with the log's
+  ``IMU_DGYRO_CUTOFF`` D-term filter, attitude P).
+* ``closed-loop-reference`` — the closed-loop instrument with the excitation at the rate
+  setpoint: PX4's autotuner's logged ``rate_sp`` where the log has it, else
+  r − K_P·(θ_sp − θ) (the attitude law for small angles).
+* position loops (``x-position``, ``y-position``; open-loop only) — the thesis's velocity PID
+  (D on the measurement) and position P (section 6.3), certified on pitch → acceleration with
+  the integrator moved into the controller; gains in PX4's m/s² per m/s.
+
+Automatic reference models (no spec, or ``wn = "auto"``): a second-order model with the plant's
+input delay (estimated from the data), ζ = 0.5 (attitude) or 0.7 with a zero at 1.4·ω_n
+(velocity); ω_n is ``AUTO_FRACTION`` of the largest ω_n in the bounds whose cascade passes both
+certificates (:func:`tuning.reference.search_bandwidth`), and the outer model has ω_n,o =
+``AUTO_OUTER_RATIO``·ω_n,i with ζ = 0.7.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from ingest import IngestError, ingest_file
+from ingest import lake as lake_io
+from ingest.datasets import CHANNELS, Dataset, DatasetError, LakeLog, detect_windows, extract, span
+from ingest.pairing import pair_mocap
+from store.writes import (
+    ConfigurationRecord,
+    GainRecord,
+    LogRecord,
+    RunRecord,
+    record_log,
+    record_quarantine,
+    record_run,
+    resolve_quarantine,
+)
+
+from .spec import ExperimentSpec, Reference, Spec, TuningSpec, Weight
+
+__all__ = [
+    "AUTO_FRACTION",
+    "AUTO_OUTER_RATIO",
+    "TunedRun",
+    "code_version",
+    "datasets_for",
+    "experiments_for",
+    "ingest_and_register",
+    "log_record",
+    "record_tuned_run",
+    "tune_dataset",
+]
+
+AUTO_FRACTION = 0.7  # of the certified bandwidth limit: margin for what one experiment cannot show
+AUTO_OUTER_RATIO = 0.5
+AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.3, 5.0)}
+ATTITUDE_LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude")
+POSITION_LOOPS = ("x-position", "y-position")
+
+
+def code_version() -> str:
+    """The installed ddtune's version: part of every run's identity."""
+    try:
+        return metadata.version("ddtune")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+# --------------------------------------------------------------------------- ingest
+def log_record(meta: dict, aircraft_name: str | None = None) -> LogRecord:
+    """The store's record of a log, from its meta.json (flight logs and mocap files alike)."""
+    start = datetime.fromisoformat(meta["start_utc"]) if meta.get("start_utc") else None
+    config = meta.get("configuration")
+    return LogRecord(
+        meta["sha256"],
+        meta["aircraft_id"],
+        start,
+        meta.get("start_utc_source"),
+        aircraft_name=aircraft_name,
+        configuration=ConfigurationRecord(config["fingerprint"], config["attributes"], start)
+        if config and start
+        else None,
+        lake_path=str(Path("logs") / meta["log_id"]),
+        px4_version=meta.get("px4_version"),
+        vehicle=meta.get("format"),
+        quality=meta.get("quality", {}),
+    )
+
+
+def ingest_and_register(
+    path: str | Path,
+    lake: Path,
+    engine,
+    *,
+    aircraft_id: str | None = None,
+    attributes: dict[str, object] | None = None,
+    units: str | None = None,
+    up: str | None = None,
+    pair_with: str | None = None,
+    body: str | None = None,
+) -> dict:
+    """Ingest one log (any kind), register it in the store, pair a mocap file with ``pair_with``.
+
+    Returns the ingest report (the JSON of ``ddtune ingest``). A file that cannot be ingested is
+    quarantined with the reason and IngestError is raised; a success resolves an earlier
+    quarantine of the same bytes. A mocap file paired with a flight log takes that log's aircraft.
+    """
+    p = Path(path)
+    flight = lake_io.read_meta(lake, pair_with) if pair_with else None
+    if pair_with and flight is None:
+        raise IngestError(f"no log {pair_with!r} in the lake at {lake} to pair {p} with: ingest the flight log first")
+    try:
+        res = ingest_file(
+            p,
+            lake,
+            aircraft_id=flight["aircraft_id"] if flight else aircraft_id,
+            attributes=attributes,
+            units=units,
+            up=up,
+        )
+    except (IngestError, OSError) as exc:
+        if p.is_file():
+            from ingest.ulog import file_sha256
+
+            record_quarantine(engine, str(p), file_sha256(p), str(exc))
+        raise IngestError(str(exc)) from exc
+    meta = lake_io.read_meta(lake, res.log_id)
+    record_log(engine, log_record(meta))
+    resolve_quarantine(engine, res.sha256)
+    report = {
+        "path": str(p),
+        "log_id": res.log_id,
+        "aircraft_id": res.aircraft_id,
+        "format": res.format,
+        "groups": sorted(res.groups),
+        "already_ingested": res.already_ingested,
+        "quality": res.quality,
+        "start_utc_source": meta.get("start_utc_source"),
+    }
+    if flight is not None:
+        pairing = pair_mocap(lake, flight["log_id"], res.log_id, body=body)
+        report["paired"] = {
+            "flight_log_id": pairing.flight_log_id,
+            "source": pairing.source,
+            "offset_s": pairing.alignment.offset,
+            "quality": pairing.alignment.quality,
+            "checks": pairing.checks,
+        }
+    return report
+
+
+# --------------------------------------------------------------------------- experiments
+def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> tuple[list[ExperimentSpec], list[str]]:
+    """The experiments to tune in a log, and why each loop pair was taken or left.
+
+    With a spec that lists experiments, those (a missing kind is found from the log). Without:
+    every loop pair the log carries whose experiment is detected — the kind from the log: no rate
+    setpoint (absent, or NaN: loops off) → open-loop; the autotuner's rate_sp exciting →
+    closed-loop-reference; else closed-loop-input when the reconstructed ū is rich.
+    """
+    log = LakeLog(lake, log_id)
+    notes: list[str] = []
+    if spec is not None and spec.experiments:
+        out = []
+        for e in spec.experiments:
+            kind = e.kind or _kind_of(log, e.loop, notes)
+            if kind is not None:
+                out.append(replace(e, kind=kind))
+        return out, notes
+    out = []
+    for loop in ATTITUDE_LOOPS + POSITION_LOOPS:
+        kind = _kind_of(log, loop, notes)
+        if kind is None:
+            continue
+        try:
+            _window(log, loop, kind, ExperimentSpec(loop, kind))
+        except DatasetError as exc:
+            notes.append(f"{loop}: no {kind} experiment ({exc})")
+            continue
+        out.append(ExperimentSpec(loop, kind))
+        notes.append(f"{loop}: {kind} experiment found")
+    return out, notes
+
+
+def _kind_of(log: LakeLog, loop: str, notes: list[str]) -> str | None:
+    meta = lake_io.read_meta(log.lake, log.log_id) or {}
+    groups = set(meta.get("groups", {}))
+    channels = CHANNELS[loop]
+    needed = {channels[r][0] for r in ("u", "y_inner", "y_outer")}
+    if not needed <= groups:
+        return None
+    r_group, r_column, _ = channels["r_inner"]
+    if loop in POSITION_LOOPS:
+        # position loops off: no velocity setpoint; the experiment is the attitude setpoint's
+        return "open-loop" if not _has_values(log, r_group, r_column) else None
+    if not _has_values(log, r_group, r_column):
+        return "open-loop"
+    if "excitation" in channels and _has_values(log, *channels["excitation"][:2], nonzero=True):
+        return "closed-loop-reference"
+    return "closed-loop-input"
+
+
+def _has_values(log: LakeLog, group: str, column: str, nonzero: bool = False) -> bool:
+    try:
+        frame = lake_io.read_channel(log.lake, group, log.log_id)
+    except FileNotFoundError:
+        return False
+    if column not in frame:
+        return False
+    values = frame[column].to_numpy(dtype=float)
+    values = values[np.isfinite(values)]
+    return bool(values.size and (np.any(values != 0) if nonzero else True))
+
+
+def _window(log: LakeLog, loop: str, kind: str, e: ExperimentSpec) -> tuple[tuple[float, float], tuple[str, ...]]:
+    """The experiment's window: the spec's, or detected on its excitation (ū for closed-loop-input)."""
+    if e.window is not None:
+        return e.window, ()
+    excitation = None
+    if kind == "closed-loop-input":
+        whole = extract(log, loop, kind, window=span(log, loop, kind), sample_time=e.sample_time)
+        excitation = (whole.t, _input_excitation(whole))
+    found = detect_windows(log, loop, kind, excitation=excitation)
+    best = max(found, key=lambda w: w.end - w.start)
+    return (best.start, best.end), best.reasons
+
+
+def datasets_for(lake: Path, log_id: str, experiment: ExperimentSpec) -> Dataset:
+    """The experiment's dataset: window from the spec or detected (on ū for input-excited flights)."""
+    log = LakeLog(lake, log_id)
+    window, reasons = _window(log, experiment.loop, experiment.kind, experiment)
+    data = extract(log, experiment.loop, experiment.kind, window=window, sample_time=experiment.sample_time)
+    return replace(data, detection=reasons)
+
+
+# --------------------------------------------------------------------------- tuning
+@dataclass(frozen=True)
+class TunedRun:
+    """One (log, loop pair) tuned: what the store records and what ``ddtune tune --json`` prints."""
+
+    log_id: str
+    sha256: str
+    aircraft_id: str
+    loop: str
+    kind: str
+    window: tuple[float, float]
+    sample_time: float
+    method: str
+    status: str
+    reason: str
+    gains: dict[str, float] = field(default_factory=dict)
+    previous: dict[str, float | None] = field(default_factory=dict)
+    certificate: dict[str, object] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    metrics: dict[str, float] = field(default_factory=dict)
+    artefacts: dict[str, object] = field(default_factory=dict)
+    spec: dict[str, object] = field(default_factory=dict)
+
+
+def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict) -> TunedRun:
+    """Tune one dataset's loop pair as the experiment says; a failure is a run with status "failed"."""
+    from tuning import NonMinimumPhaseError, TuningInputError
+
+    started = time.perf_counter()
+    base = dict(
+        log_id=meta["log_id"],
+        sha256=meta["sha256"],
+        aircraft_id=meta["aircraft_id"],
+        loop=data.loop,
+        kind=data.kind,
+        window=data.window,
+        sample_time=data.sample_time,
+        spec=_spec_dict(experiment),
+    )
+    try:
+        plan = _plan(data, experiment, meta)
+        result, models, trace = _tune_cascade(data, plan)
+    except (TuningInputError, NonMinimumPhaseError, DatasetError, ValueError) as exc:
+        return TunedRun(method=experiment.tuning.method, status="failed", reason=str(exc), **base)
+    return _outcome(base, data, plan, result, models, trace, time.perf_counter() - started)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What tuning a dataset takes: families, instrument, reference settings and PX4 mapping."""
+
+    axis: str
+    position: bool
+    inner: object
+    outer: object
+    instrument: object
+    instrument_name: str
+    tuning: TuningSpec
+    delay: int
+    version: str
+    params: dict[str, float]
+
+
+def _plan(data: Dataset, e: ExperimentSpec, meta: dict) -> _Plan:
+    from tuning import controllers, identify, px4, vrft
+    from tuning.exceptions import TuningInputError
+
+    t = e.tuning
+    axis = data.loop.split("-")[0]
+    position = data.loop in POSITION_LOOPS
+    params = dict(data.gains_in_force)
+    version = meta.get("px4_version") or "v1.14.0"
+    Ts = data.sample_time
+    s = data.signals
+    if position and data.kind != "open-loop":
+        raise TuningInputError(f"{data.loop}: only open-loop position experiments are tuned so far, not {data.kind}")
+    if t.structure == "pid":
+        inner = controllers.pid(Ts)
+    elif position:
+        inner = controllers.px4_rate(Ts)
+    else:
+        # the family the aircraft flies: PX4's D term on the IMU_DGYRO_CUTOFF-filtered derivative
+        inner = controllers.px4_rate(Ts, feedforward=t.feedforward, d_filter=_d_filter(params, Ts))
+    outer = controllers.proportional()
+    nk = identify.estimate_delay(s["u"], s["y_inner"], 5, 5)
+    choice = t.instrument or ("oe" if data.kind == "open-loop" else "closed-loop")
+    if choice == "closed-loop" and data.kind == "open-loop":
+        raise TuningInputError("instrument 'closed-loop' is for closed-loop data; this experiment is open-loop")
+    if choice in ("oe", "arx", "none") and data.kind != "open-loop":
+        raise TuningInputError(
+            f"instrument {choice!r} on {data.kind} data is biased by the fed-back noise: use 'closed-loop'"
+        )
+    if choice == "oe":
+        instrument = vrft.OE(*t.oe)
+    elif choice == "arx":
+        instrument = vrft.ARX(t.arx[0], t.arx[1])
+    elif choice == "none":
+        instrument = None
+    else:
+        rate_loop = f"{axis}-rate"
+        flown = px4.gains_from_parameters(rate_loop, params, version=version)
+        missing = {"kp", "ki", "kd"} - set(flown)
+        if missing:
+            raise TuningInputError(f"the log lacks the rate gains in force ({sorted(missing)}) that C_d needs")
+        cd_family = controllers.px4_rate(Ts, d_filter=_d_filter(params, Ts))
+        att_p = float(params.get(f"MC_{axis.upper()}_P", 0.0))
+        theta_d = [flown["kp"], flown["ki"], flown["kd"]]
+        cd = ((cd_family, theta_d), (outer, [att_p])) if att_p > 0 else (cd_family, theta_d)
+        if data.kind == "closed-loop-input":
+            excitation, where = _input_excitation(data), "input"
+        else:
+            excitation, where = _reference_excitation(data, att_p), "reference"
+        instrument = vrft.ClosedLoop(excitation, cd, where=where, delay=max(nk - 1, 0))
+    name = choice if instrument is None else instrument.describe()
+    return _Plan(axis, position, inner, outer, instrument, name, t, max(nk - 1, 0), version, params)
+
+
+def _d_filter(params: dict, Ts: float) -> float | None:
+    cutoff = params.get("IMU_DGYRO_CUTOFF")
+    return float(cutoff) if cutoff and 0 < float(cutoff) < 0.5 / Ts else None
+
+
+def _input_excitation(data: Dataset) -> np.ndarray:
+    """ū = τ − C_d(r, ω, ω̇): PX4's rate law replayed with the gains in force (tuning.px4)."""
+    from tuning import px4
+
+    s, params = data.signals, data.gains_in_force
+    axis = data.loop.split("-")[0]
+    missing = [r for r in ("r_inner", "y_inner_dot") if r not in s]
+    if missing:
+        raise DatasetError(
+            f"{data.loop}: reconstructing the excitation needs the logged {' and '.join(missing)} "
+            "(rate setpoint, rate derivative): log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+        )
+    name = {"roll": "ROLL", "pitch": "PITCH", "yaw": "YAW"}[axis]
+    gains = px4.RateGains(
+        p=float(params.get(f"MC_{name}RATE_P", 0.0)),
+        i=float(params.get(f"MC_{name}RATE_I", 0.0)),
+        d=float(params.get(f"MC_{name}RATE_D", 0.0)),
+        ff=float(params.get(f"MC_{name}RATE_FF", 0.0)),
+        k=float(params.get(f"MC_{name}RATE_K", 1.0)),
+        int_lim=float(params.get(f"MC_{name[0]}R_INT_LIM", 0.3)),
+    )
+    return px4.reconstruct_excitation(
+        s["u"], s["r_inner"], s["y_inner"], s["y_inner_dot"], gains, data.sample_time, integral0="zero-mean"
+    )
+
+
+def _reference_excitation(data: Dataset, att_p: float) -> np.ndarray:
+    """The rate-setpoint excitation: the autotuner's logged rate_sp, else r − K_P·(θ_sp − θ)."""
+    s = data.signals
+    if "excitation" in s:
+        return s["excitation"]
+    if "r_outer" not in s or "r_inner" not in s:
+        raise DatasetError(f"{data.loop}: no autotune rate_sp, and no rate and attitude setpoints to recover it")
+    return s["r_inner"] - att_p * (s["r_outer"] - s["y_outer"])
+
+
+def _tune_cascade(data: Dataset, plan: _Plan):
+    """Cascade VRFT (or CbT) at the spec's reference models, or at the automatic ones."""
+    from tuning import cascade, reference
+
+    Ts = data.sample_time
+    s = data.signals
+    t = plan.tuning
+    kind = "position" if plan.position else "attitude"
+
+    def models(ref_i: Reference, ref_o: Reference, wn_i: float, wn_o: float):
+        Mi = _model(ref_i, wn_i, Ts, plan.delay)
+        Mo = _model(ref_o, wn_o, Ts, plan.delay)
+        return Mi, Mo
+
+    def run(Mi, Mo):
+        kwargs = dict(
+            inner=plan.inner,
+            outer=plan.outer,
+            Wi=_weight(t.inner.weight, Ts),
+            Wo=_weight(t.outer.weight, Ts) if t.outer.weight else _default_outer_weight(kind, Ts),
+            method=t.method,
+            certify=t.certify,
+        )
+        if t.method == "vrft":
+            kwargs["instrument"] = plan.instrument
+        if plan.position:
+            kwargs.update(inner_plant_integrates=True, inner_output_rate=s.get("y_inner_dot"))
+        return cascade.tune(s["u"], s["y_inner"], s["y_outer"], Mi, Mo, **kwargs)
+
+    ref_i = t.inner.reference or _auto_reference(kind, "inner")
+    ref_o = t.outer.reference or _auto_reference(kind, "outer")
+    trace = ()
+    if ref_i.wn == "auto":
+        lo, hi = ref_i.bounds or AUTO_BOUNDS[kind]
+
+        def attempt(M):
+            wn = _natural_frequency(M, Ts)
+            return run(M, _model(ref_o, _outer_wn(ref_o, wn), Ts, plan.delay))
+
+        search = reference.search_bandwidth(
+            attempt, ref_i.zeta, Ts, bounds=(lo, hi), delay=plan.delay, zero=_zero(ref_i, None), rtol=0.05
+        )
+        trace = search.trace
+        if search.wn is None:
+            raise ValueError(
+                f"no ω_n in {lo:g}–{hi:g} rad/s gives a cascade that passes both certificates "
+                f"({search.trace[0].reason if search.trace else 'no attempt'}): give the reference models in a spec"
+            )
+        wn_i = AUTO_FRACTION * search.wn
+    else:
+        wn_i = float(ref_i.wn)
+    wn_o = _outer_wn(ref_o, wn_i)
+    Mi, Mo = models(ref_i, ref_o, wn_i, wn_o)
+    return run(Mi, Mo), {"inner": (ref_i, wn_i), "outer": (ref_o, wn_o)}, trace
+
+
+def _auto_reference(kind: str, which: str) -> Reference:
+    if which == "outer":
+        return Reference("auto", 0.7)
+    if kind == "position":
+        return Reference("auto", 0.7, zero=-1.0)  # zero −1: at 1.4·ω_n (resolved in _zero)
+    return Reference("auto", 0.5)
+
+
+def _outer_wn(ref_o: Reference, wn_i: float) -> float:
+    return AUTO_OUTER_RATIO * wn_i if ref_o.wn == "auto" else float(ref_o.wn)
+
+
+def _zero(ref: Reference, wn: float | None) -> float | None:
+    if ref.zero is None or ref.zero > 0:
+        return ref.zero
+    return None if wn is None else 1.4 * wn
+
+
+def _natural_frequency(M, Ts: float) -> float:
+    # the ω_n search_bandwidth chose, back from M's poles (the slowest complex pair)
+    poles = np.roots(np.asarray(M.den[0][0], float))
+    poles = poles[np.abs(poles) > 1e-9]
+    s = np.log(poles) / Ts
+    return float(np.max(np.abs(s)))
+
+
+def _model(ref: Reference, wn: float, Ts: float, delay: int):
+    from tuning import reference
+
+    d = delay if ref.delay is None else round(ref.delay / Ts)
+    return reference.second_order(wn, ref.zeta, Ts, delay=d, pole=ref.pole, zero=_zero(ref, wn))
+
+
+def _weight(w: Weight | None, Ts: float):
+    from tuning import reference
+
+    return None if w is None else reference.butterworth(w.butterworth_order, w.cutoff, Ts)
+
+
+def _default_outer_weight(kind: str, Ts: float):
+    """Thesis tables 6.1 and 6.9: W_o a 9th-order Butterworth at 200 rad/s (attitude), 80 rad/s (position)."""
+    from tuning import reference
+
+    return reference.butterworth(9, 200.0 if kind == "attitude" else 80.0, Ts)
+
+
+def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seconds: float) -> TunedRun:
+    from tuning import px4
+
+    inner_loop = f"{plan.axis}-{'velocity' if plan.position else 'rate'}"
+    outer_loop = f"{plan.axis}-{'position' if plan.position else 'attitude'}"
+    params = plan.params
+    certs = {"inner": result.inner.certificate, "outer": result.outer.certificate}
+    statuses = {c.status for c in certs.values()}
+    flyable = result.inner.family.px4_flyable
+    if not flyable:
+        status = "comparison only"
+        reason = "the SISO PID differentiates the setpoint: stock PX4 cannot fly it"
+    elif statuses == {"pass"}:
+        status, reason = "recommended", "both loops certified: " + "; ".join(c.reason for c in certs.values())
+    elif "fail" in statuses:
+        status = "rejected"
+        reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status == "fail")
+    else:
+        status = "uncertified"
+        reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
+    gains: dict[str, float] = {}
+    if flyable:
+        inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
+        if plan.position:
+            units = "pitch" if plan.axis == "x" else "acceleration"
+            if plan.axis == "y":
+                units = "pitch"  # roll for y: tilt_from_acceleration's a_y = +g·φ
+            gains.update(
+                px4.parameters(
+                    inner_loop,
+                    inner_gains,
+                    version=plan.version,
+                    units=units,
+                    hover_thrust=float(params.get("MPC_THR_HOVER", 0.5)),
+                )
+            )
+        else:
+            rate_k = float(params.get(f"MC_{plan.axis.upper()}RATE_K", 1.0))
+            gains.update(px4.parameters(inner_loop, inner_gains, version=plan.version, rate_k=rate_k))
+        gains.update(px4.parameters(outer_loop, {"kp": result.outer.gains["kp"]}, version=plan.version))
+    previous = {name: (float(params[name]) if name in params else None) for name in gains}
+    passed = [c for c in certs.values() if c.status == "pass"]
+    margins = [float(c.margin) for c in certs.values() if np.isfinite(c.margin)]
+    deltas = [float(c.delta) for c in certs.values() if np.isfinite(c.delta)]
+    certificate = {
+        "status": "pass" if statuses == {"pass"} else ("fail" if "fail" in statuses else "uncertified"),
+        "passed": len(passed) == 2,
+        "margin": min(margins) if margins else None,
+        "delta": max(deltas) if deltas else None,
+    }
+    metrics = {"cost_inner": result.inner.cost, "cost_outer": result.outer.cost, "seconds": seconds}
+    for k, c in certs.items():
+        if np.isfinite(c.delta):
+            metrics[f"certificate_delta_{k}"] = float(c.delta)
+            metrics[f"certificate_margin_{k}"] = float(c.margin)
+    for k, (_, wn) in models.items():
+        metrics[f"wn_{k}"] = float(wn)
+    warnings = tuple(f"inner: {w}" for w in result.inner.warnings) + tuple(f"outer: {w}" for w in result.outer.warnings)
+    artefacts = {
+        "warnings": list(warnings),
+        "certificates": {
+            k: {
+                "status": c.status,
+                "reason": c.reason,
+                "assumptions": list(c.assumptions),
+                "delta": _finite(c.delta),
+                "margin": _finite(c.margin),
+                "band": [_finite(x) for x in c.band],
+                "binding_frequency": _finite(c.binding_frequency),
+            }
+            for k, c in certs.items()
+        },
+        "reference_models": {
+            k: {
+                "wn": wn,
+                "zeta": ref.zeta,
+                "delay_s": plan.delay * data.sample_time if ref.delay is None else ref.delay,
+                "zero": _zero(ref, wn),
+                "pole": ref.pole,
+            }
+            for k, (ref, wn) in models.items()
+        },
+        "instrument": plan.instrument_name,
+        "detection": list(data.detection),
+        "dataset_warnings": list(data.warnings),
+        "gains_tuned": {"inner": result.inner.gains, "outer": result.outer.gains},
+        "bandwidth_search": [
+            {"wn": s.wn, "passed": s.passed, "status": s.status, "margin": _finite(s.margin), "reason": s.reason}
+            for s in trace
+        ],
+    }
+    return TunedRun(
+        method=f"{plan.tuning.method} ({plan.instrument_name})",
+        status=status,
+        reason=reason,
+        gains=gains,
+        previous=previous,
+        certificate=certificate,
+        warnings=warnings,
+        metrics=metrics,
+        artefacts=artefacts,
+        **base,
+    )
+
+
+def _finite(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _spec_dict(e: ExperimentSpec) -> dict:
+    from dataclasses import asdict
+
+    return asdict(e)
+
+
+# --------------------------------------------------------------------------- store
+def record_tuned_run(engine, run: TunedRun) -> int:
+    """Store a tuned run (dataset, gains with the log's values, metrics, artefacts); returns its id."""
+    inner_loop, outer_loop = _loop_names(run)
+    gains = tuple(
+        GainRecord(outer_loop if _is_outer(name) else inner_loop, name, value, run.previous.get(name))
+        for name, value in run.gains.items()
+    )
+    now = datetime.now(UTC)
+    return record_run(
+        engine,
+        RunRecord(
+            log_sha256=run.sha256,
+            loop=run.loop,
+            kind=run.kind,
+            window=run.window,
+            sample_time=run.sample_time,
+            method=run.method[:40],
+            spec=run.spec,
+            code_version=code_version(),
+            status=run.status,
+            reason=run.reason,
+            gains=gains,
+            metrics={k: v for k, v in run.metrics.items() if np.isfinite(v)},
+            started_at=now,
+            finished_at=now,
+            artefacts={**run.artefacts, "method": run.method, "certificate": run.certificate},
+        ),
+    )
+
+
+def _loop_names(run: TunedRun) -> tuple[str, str]:
+    axis = run.loop.split("-")[0]
+    if run.loop in POSITION_LOOPS:
+        return f"{axis}-velocity", f"{axis}-position"
+    return f"{axis}-rate", f"{axis}-attitude"
+
+
+def _is_outer(name: str) -> bool:
+    return name in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MPC_XY_P", "MPC_Z_P")
+
