@@ -65,7 +65,8 @@ __all__ = [
 
 AUTO_FRACTION = 0.7  # of the certified bandwidth limit: margin for what one experiment cannot show
 AUTO_OUTER_RATIO = 0.5
-AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.3, 5.0)}
+# position: thesis 6.3 flew 1.3 rad/s; models matched faster on a simple plant destabilised the real aircraft
+AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.5, 2.0)}
 ATTITUDE_LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude")
 POSITION_LOOPS = ("x-position", "y-position")
 
@@ -439,12 +440,12 @@ def _tune_cascade(data: Dataset, plan: _Plan):
         lo, hi = ref_i.bounds or AUTO_BOUNDS[kind]
 
         def attempt(M):
+            # the search proposes ω_n through M; the models (a zero that scales with ω_n, the outer
+            # loop's ω_n) are rebuilt from it
             wn = _natural_frequency(M, Ts)
-            return run(M, _model(ref_o, _outer_wn(ref_o, wn), Ts, plan.delay))
+            return run(_model(ref_i, wn, Ts, plan.delay), _model(ref_o, _outer_wn(ref_o, wn), Ts, plan.delay))
 
-        search = reference.search_bandwidth(
-            attempt, ref_i.zeta, Ts, bounds=(lo, hi), delay=plan.delay, zero=_zero(ref_i, None), rtol=0.05
-        )
+        search = reference.search_bandwidth(attempt, ref_i.zeta, Ts, bounds=(lo, hi), delay=plan.delay, rtol=0.05)
         trace = search.trace
         if search.wn is None:
             raise ValueError(

@@ -87,7 +87,7 @@ class Dataset:
     """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart).
 
     ``signals`` has ``u``, ``y_inner``, ``y_outer`` and, where logged finely enough, ``r_inner``,
-    ``r_outer``, (closed-loop kinds) ``y_inner_dot`` and (closed-loop-reference) ``excitation``: the
+    ``r_outer``, ``y_inner_dot`` and (closed-loop-reference) ``excitation``: the
     rate-setpoint excitation PX4's autotuner logged (``autotune_status``).
     """
 
@@ -133,11 +133,12 @@ def extract(
     with this log (:func:`ingest.pairing.pair_mocap`; ``mocap`` names it when there are several)
     and the velocity from its central differences, instead of PX4's estimate.
 
-    Closed-loop kinds also carry ``y_inner_dot`` where the log has it: the derivative PX4's D term
-    acts on (``vehicle_angular_velocity.xyz_derivative`` from v1.14, ``vehicle_angular_acceleration``
-    on v1.11–v1.13; the estimated acceleration for position loops), which
-    :func:`tuning.px4.reconstruct_excitation` needs. ``excitation`` = (t, values) is handed to
-    :func:`detect_windows` when the window is found automatically.
+    Datasets also carry ``y_inner_dot`` where the log has it: the derivative PX4's D term acts on
+    (``vehicle_angular_velocity.xyz_derivative`` from v1.14, ``vehicle_angular_acceleration`` on
+    v1.11–v1.13; the estimated acceleration for position loops), which
+    :func:`tuning.px4.reconstruct_excitation` and a velocity loop's certificate need.
+    ``excitation`` = (t, values) is handed to :func:`detect_windows` when the window is found
+    automatically.
     """
     if loop not in CHANNELS:
         raise DatasetError(f"unknown loop {loop!r}; expected one of {', '.join(CHANNELS)}")
@@ -161,8 +162,7 @@ def extract(
         raise DatasetError(f"log {log.log_id} is not in the lake at {log.lake}: ingest it first")
     roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
     optional = [r for r in ("r_inner", "r_outer") if r not in roles]
-    if kind != "open-loop":
-        optional.append("y_inner_dot")
+    optional.append("y_inner_dot")
     if kind == "closed-loop-reference" and "excitation" in CHANNELS[loop]:
         optional.append("excitation")
     frames = {}

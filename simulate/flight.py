@@ -402,15 +402,26 @@ def simulate_flight(
         y_hist.appendleft(y)
     half, half_sp = out["pitch"] / 2, out["pitch_sp"] / 2
     zeros = np.zeros(n)
+    # roll and yaw are held level: their gyros see noise only, and in flight their rate loops answer
+    # it as PX4's would (same derivative filter), so a log's roll/yaw excitation ū is exactly zero
+    quiet = {}
+    for axis, name in (("p", "ROLL"), ("r", "YAW")):
+        rate = gyro_noise * rng.standard_normal(n)
+        rate_dot = signal.lfilter(lp_b, lp_a, np.concatenate([[0.0], np.diff(rate)]) / Ts)
+        if sc.controllers:
+            law = px4.RateGains(
+                p=float(params[f"MC_{name}RATE_P"]),
+                i=float(params[f"MC_{name}RATE_I"]),
+                d=float(params[f"MC_{name}RATE_D"]),
+                k=float(params[f"MC_{name}RATE_K"]),
+            )
+            torque = -px4.reconstruct_excitation(zeros, zeros, rate, rate_dot, law, Ts)
+        quiet[axis] = rate
+        quiet[f"{axis}_dot"] = rate_dot
+        quiet[f"tau_{'x' if axis == 'p' else 'z'}"] = torque if sc.controllers else zeros
+        quiet[f"{axis}_sp"] = zeros if sc.controllers else np.full(n, np.nan)
     out.update(
-        p=gyro_noise * rng.standard_normal(n),
-        r=gyro_noise * rng.standard_normal(n),
-        p_dot=zeros,
-        r_dot=zeros,
-        tau_x=zeros,
-        tau_z=zeros,
-        p_sp=zeros,
-        r_sp=zeros,
+        **quiet,
         qw=np.cos(half),
         qx=zeros,
         qy=np.sin(half),

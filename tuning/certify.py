@@ -233,7 +233,8 @@ def plant_model(
 ) -> control.TransferFunction:
     """The plant model Ĝ that :func:`check` builds M_c from, identified once for many checks.
 
-    Open-loop data: OE(nb, nf, nk) by Steiglitz–McBride, nk estimated (ARX, refined by OE fits).
+    Open-loop data: OE(nb, nf, nk) by Steiglitz–McBride, nk estimated (ARX, refined by OE fits);
+    an unstable fit of the (assumed stable) plant lowers both orders until the fit is stable.
     Closed-loop data (``excitation`` given): PBSID of order nf, p = 40, since an OE or ARX fit
     is biased when u carries fed-back noise.
 
@@ -252,7 +253,16 @@ def plant_model(
     nb, nf = orders
     if excitation is None:
         nk = identify.estimate_delay(sig["u"], sig["y"], nf, nb, output_error=True)
-        return identify.oe(sig["u"], sig["y"], nb, nf, nk, Ts)
+        # The test assumes a stable plant: an unstable fit (a slow mode placed just outside the
+        # circle by noise) is the model's error, so the orders come down until the fit is stable.
+        for lower in range(0, min(nb, nf)):
+            model = identify.oe(sig["u"], sig["y"], nb - lower, nf - lower, nk, Ts)
+            if np.max(np.abs(np.roots(np.asarray(model.den[0][0], float))), initial=0.0) < 1.0:
+                if lower:
+                    note = f"OE({nb},{nf}) was unstable: OE({nb - lower},{nf - lower}) used"
+                    model.warnings = (*model.warnings, note)
+                return model
+        return model
     nk = identify.estimate_delay(sig["u"], sig["y"], nf, nb)
     return identify.pbsid(sig["u"], sig["y"], nf, past=40, delay=max(nk - 1, 0), Ts=Ts).tf()
 
