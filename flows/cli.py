@@ -1,4 +1,4 @@
-"""The ``ddtune`` command line: the store's commands now, and the commands later issues add."""
+"""The ``ddtune`` command line: argparse, a dispatch table and output formatting; the work is in ``flows.work``."""
 
 from __future__ import annotations
 
@@ -13,18 +13,18 @@ __all__ = ["PLANNED_COMMANDS", "main"]
 
 # Commands the architecture promises and later issues add, in data-flow order.
 PLANNED_COMMANDS: dict[str, str] = {
-    "tune": "tune a dataset's loops (VRFT, CbT, unfalsification) and store the run",
     "report": "HTML report: Bode and step responses against the reference model",
-    "demo": "simulate flights, ingest, tune and report, end to end on the embedded defaults",
 }
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
+    "demo": "simulate a small fleet, ingest, tune, certify and store every loop pair, export the .params files",
     "ingest": "ingest PX4 ULogs, ROS 2 MCAP pose bags and Motive/Vicon CSV takes into the lake and the store",
+    "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
-    "export": "write a QGroundControl .params file or PX4 shell lines for a tuning run",
+    "export": "write a QGroundControl .params file or PX4 shell lines for a recommended tuning run",
 }
 
 
@@ -105,8 +105,16 @@ def _parser() -> argparse.ArgumentParser:
     export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
     export.add_argument("run_id", type=int)
     export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")
-    export.add_argument("--vehicle-id", type=int, default=1)
+    export.add_argument("--vehicle-id", type=int, default=1, help="MAVLink system id, 1–255")
     export.add_argument("--out", help="write to this file instead of standard output")
+    export.add_argument("--force", action="store_true", help="export a run that is not 'recommended'")
+    tune = sub.add_parser("tune", help=AVAILABLE["tune"], parents=[common])
+    tune.add_argument("logs", nargs="+", metavar="LOG", help=".ulg files or folders (ingested first) or lake log ids")
+    tune.add_argument("--spec", help="spec TOML (default <log>.ddtune.toml, else the nearest ddtune.toml)")
+    tune.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
+    tune.add_argument("--flow", action="store_true", help="run as a Prefect flow (recorded by Prefect)")
+    demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])
+    demo.add_argument("--out", help="folder for the simulated flights and .params files (default <home>/demo)")
     for name, text in PLANNED_COMMANDS.items():
         sub.add_parser(name, help=f"(not yet available) {text}", add_help=False)
     return parser
@@ -134,42 +142,51 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import sqlalchemy as sa
+    from flows.config import Settings
 
-    import store
-    from store import export, migrate, queries, sql
+    settings = Settings.resolve(args.home, args.lake, args.store)
+    return _COMMANDS[args.command](args, settings)
 
-    if args.command == "store":
-        engine = sa.create_engine(store.default_url(args.store, args.home))
-        if args.action == "upgrade":
-            if str(engine.url).startswith("sqlite:///"):
-                Path(str(engine.url).removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-            before = migrate.current(engine)
-            migrate.upgrade(engine)
-            message = {"before": before, "after": migrate.current(engine), "head": migrate.head()}
-        else:
-            message = {"current": migrate.current(engine), "head": migrate.head()}
-        print(json.dumps(message) if args.json else ", ".join(f"{k}: {v}" for k, v in message.items()))
-        return 0
-    if args.command == "ingest":
-        return _ingest(args)
-    if args.command == "simulate":
-        return _simulate(args)
-    engine = store.open_engine(args.store, home=args.home)
-    if args.command == "gains":
-        frame = queries.gains_over_time(
-            engine,
-            aircraft=args.aircraft,
-            configuration=args.config,
-            parameter=args.param,
-            since=args.since,
-            status=None if args.status == "all" else args.status,
-        )
-        return _emit(frame, args)
-    if args.command == "sql":
-        lake = args.lake or str(store.default_home(args.home) / "lake")
-        return _emit(sql.run_sql(engine, args.query, lake), args)
-    text = export.export_run(engine, args.run_id, args.format, vehicle_id=args.vehicle_id)
+
+def _store(args: argparse.Namespace, settings) -> int:
+    from store import migrate
+
+    engine = settings.engine(for_upgrade=True)
+    if args.action == "upgrade":
+        before = migrate.current(engine)
+        migrate.upgrade(engine)
+        message = {"before": before, "after": migrate.current(engine), "head": migrate.head()}
+    else:
+        message = {"current": migrate.current(engine), "head": migrate.head()}
+    print(json.dumps(message) if args.json else ", ".join(f"{k}: {v}" for k, v in message.items()))
+    return 0
+
+
+def _gains(args: argparse.Namespace, settings) -> int:
+    from store import queries
+
+    frame = queries.gains_over_time(
+        settings.engine(),
+        aircraft=args.aircraft,
+        configuration=args.config,
+        parameter=args.param,
+        since=args.since,
+        status=None if args.status == "all" else args.status,
+    )
+    return _emit(frame, args)
+
+
+def _sql(args: argparse.Namespace, settings) -> int:
+    from store import sql
+
+    return _emit(sql.run_sql(settings.engine(), args.query, str(settings.lake)), args)
+
+
+def _export(args: argparse.Namespace, settings) -> int:
+    from store import export
+
+    engine = settings.engine()
+    text = export.export_run(engine, args.run_id, args.format, vehicle_id=args.vehicle_id, force=args.force)
     if args.out:
         Path(args.out).write_text(text)
     if args.json:
@@ -188,138 +205,119 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _ingest(args: argparse.Namespace) -> int:
+def _ingest(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every input was ingested (damaged ones included), 1 when some could not be."""
-    import store
-    from ingest import IngestError
-    from ingest.ulog import file_sha256
-    from store.writes import record_quarantine
+    from flows import work
 
-    lake = Path(args.lake) if args.lake else store.default_home(args.home) / "lake"
-    inputs: list[Path] = []
-    for raw in args.paths:
-        p = Path(raw)
-        if p.is_dir():
-            inputs += sorted(q for q in p.rglob("*") if q.suffix.lower() in _LOG_SUFFIXES)
-        else:
-            inputs.append(p)
-    engine = store.open_engine(args.store, home=args.home)
-    done, failed = [], []
-    flight = None
+    engine = settings.engine()
+    pair_with = None
     if args.pair_with:
         try:
-            flight = _flight_log(args.pair_with, lake, engine, args.aircraft)
-        except (IngestError, OSError) as exc:
+            pair_with = work.flight_log_id(args.pair_with, settings.lake, engine, args.aircraft)
+        except (ValueError, OSError) as exc:
             return _fail(args.json, f"ddtune ingest: --pair-with {args.pair_with}: {exc}")
-    for path in inputs:
-        suffix = path.suffix.lower()
-        try:
-            if suffix not in _LOG_SUFFIXES:
-                raise IngestError(
-                    f"{path.suffix or 'extensionless'} files are not logs ddtune reads (.ulg, .mcap, .csv)"
-                )
-            if suffix == ".ulg":
-                done.append(_ingested(path, _ingest_ulog(path, lake, engine, args.aircraft)))
-            else:
-                done.append(_ingest_mocap(path, lake, args, flight))
-        except (IngestError, OSError) as exc:
-            failed.append({"path": str(path), "error": str(exc)})
-            if path.is_file() and suffix in _LOG_SUFFIXES:
-                record_quarantine(engine, str(path), file_sha256(path), str(exc))
+    done, failed = work.ingest_paths(
+        args.paths,
+        settings.lake,
+        engine,
+        aircraft_id=args.aircraft,
+        units=args.units,
+        up=args.up,
+        pair_with=pair_with,
+        body=args.body,
+    )
+    if not done and not failed:
+        return _fail(args.json, f"ddtune ingest: no logs (.ulg, .mcap, .csv) in {' '.join(args.paths)}", code=1)
     if args.json:
-        print(json.dumps({"lake": str(lake), "ingested": done, "failed": failed}))
+        print(json.dumps({"lake": str(settings.lake), "ingested": done, "failed": failed}))
     else:
         for d in done:
-            state = "already in the lake" if d["already_ingested"] else f"{len(d['groups'])} channel groups"
-            damage = " (damaged: recorded)" if d["quality"].get("file_corruption") else ""
-            paired = d.get("paired")
-            if paired:
-                state += (
-                    f"; aligned to log {paired['flight_log_id']}: offset {1e3 * paired['offset_s']:.1f} ms,"
-                    f" correlation {paired['quality']:.2f}"
-                )
-            print(f"{d['path']}: log {d['log_id']}, aircraft {d['aircraft_id']}, {state}{damage}")
+            print(_ingest_line(d))
         for f in failed:
-            print(f"{f['path']}: not ingested: {f['error']}", file=sys.stderr)
+            print(f"{f['path']}: not ingested: {f['reason']}", file=sys.stderr)
     return 1 if failed else 0
 
 
-_LOG_SUFFIXES = (".ulg", ".mcap", ".csv")
-
-
-def _ingest_ulog(path: Path, lake: Path, engine, aircraft: str | None):
-    """Ingest one ULog into the lake and register it and its configuration in the store."""
-    from datetime import datetime
-
-    from ingest import ingest_ulog
-    from ingest import lake as ingest_lake
-    from store.writes import ConfigurationRecord, LogRecord, record_log
-
-    res = ingest_ulog(path, lake, aircraft_id=aircraft)
-    meta = ingest_lake.read_meta(lake, res.log_id)
-    start = datetime.fromisoformat(meta["start_utc"])
-    record_log(
-        engine,
-        LogRecord(
-            res.sha256,
-            res.aircraft_id,
-            start,
-            meta["start_utc_source"],
-            lake_path=str(Path("logs") / res.log_id),
-            px4_version=meta["px4_version"],
-            quality=res.quality,
-            configuration=ConfigurationRecord(
-                meta["configuration"]["fingerprint"], meta["configuration"]["attributes"], start
-            ),
-        ),
-    )
-    return res
-
-
-def _flight_log(ref: str, lake: Path, engine, aircraft: str | None) -> dict:
-    """The flight log to pair with: a .ulg path (ingested if needed) or a log id already in the lake."""
-    from ingest import IngestError
-    from ingest import lake as ingest_lake
-
-    if Path(ref).suffix.lower() == ".ulg":
-        res = _ingest_ulog(Path(ref), lake, engine, aircraft)
-        return ingest_lake.read_meta(lake, res.log_id)
-    meta = ingest_lake.read_meta(lake, ref)
-    if meta is None:
-        raise IngestError(
-            f"no log {ref!r} in the lake at {lake}: give a .ulg path or the log id 'ddtune ingest' printed"
+def _ingest_line(d: dict) -> str:
+    state = "already in the lake" if d["already_ingested"] else f"{len(d['groups'])} channel groups"
+    q = d["quality"]
+    damage = []
+    if q.get("file_corruption"):
+        damage.append("corrupted messages skipped")
+    if q.get("truncated"):
+        damage.append(f"truncated ({q.get('truncated_bytes', 0)} bytes lost)")
+    if q.get("dropouts"):
+        damage.append(f"{q['dropouts']} dropouts ({q.get('dropout_seconds', 0):.3f} s)")
+    paired = d.get("paired")
+    if paired:
+        state += (
+            f"; aligned to log {paired['flight_log_id']}: offset {1e3 * paired['offset_s']:.1f} ms,"
+            f" correlation {paired['quality']:.2f}"
         )
-    return meta
+    if d.get("start_utc_source") == "file_mtime":
+        state += "; start time guessed from the file's modification time"
+    tail = f" (damaged: {', '.join(damage)}; recorded)" if damage else ""
+    return f"{d['path']}: log {d['log_id']}, aircraft {d['aircraft_id']}, {state}{tail}"
 
 
-def _ingest_mocap(path: Path, lake: Path, args: argparse.Namespace, flight: dict | None) -> dict:
-    from ingest import IngestError
-    from ingest.pairing import pair_mocap
-    from ingest.pipeline import ingest_mcap, ingest_mocap_csv
+def _tune(args: argparse.Namespace, settings) -> int:
+    """Exit 0 when every input was processed (a rejected tuning is a result), 1 when some input failed."""
+    from flows import work
 
-    aircraft = args.aircraft or (flight["aircraft_id"] if flight else None)
-    if not aircraft:
-        raise IngestError(f"{path}: mocap files carry no vehicle identity: give one with --aircraft or --pair-with")
-    if path.suffix.lower() == ".mcap":
-        if args.up == "y":
-            raise IngestError(f"{path}: ROS bags are ENU, z up (REP 103); --up applies to CSV takes")
-        res = ingest_mcap(path, lake, aircraft_id=aircraft, units=args.units or "m")
+    if args.flow:
+        from flows.tune_flow import tune_flow
+
+        result = tune_flow(
+            [str(x) for x in args.logs], str(settings.home), str(settings.lake), settings.store_url, args.spec,
+            args.aircraft,
+        )
     else:
-        res = ingest_mocap_csv(path, lake, aircraft_id=aircraft, units=args.units, up=args.up)
-    out = _ingested(path, res)
-    if flight is not None:
-        pairing = pair_mocap(lake, flight["log_id"], res.log_id, body=args.body)
-        out["paired"] = {
-            "flight_log_id": pairing.flight_log_id,
-            "source": pairing.source,
-            "offset_s": pairing.alignment.offset,
-            "quality": pairing.alignment.quality,
-            "checks": pairing.checks,
-        }
-    return out
+        result = work.tune_paths(args.logs, settings, spec=args.spec, aircraft_id=args.aircraft)
+    _print_runs(result, args.json)
+    return 1 if result["failed"] else 0
 
 
-def _simulate(args: argparse.Namespace) -> int:
+def _demo(args: argparse.Namespace, settings) -> int:
+    from flows.demo_flow import demo_flow
+
+    out = Path(args.out) if args.out else settings.home / "demo"
+    result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url, quiet=args.json)
+    _print_runs(result, args.json)
+    if not args.json and result.get("exports"):
+        print("\n.params files (ddtune export RUN --out FILE):")
+        for run_id, path in result["exports"].items():
+            print(f"  run {run_id}: {path}")
+    return 1 if result["failed"] else 0
+
+
+def _print_runs(result: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result, default=str))
+        return
+    head = (
+        f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<12} {'margin':>6}"
+        "  gains (tuned ← in log)"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in result["runs"]:
+        margin = r["certificate"].get("margin")
+        shown = ", ".join(
+            f"{k} {v:.4g} ← {r['previous'][k]:.4g}" if r["previous"].get(k) is not None else f"{k} {v:.4g}"
+            for k, v in r["gains"].items()
+            if not k.endswith("RATE_K")
+        )
+        print(
+            f"{r['run_id']:>4}  {(r['aircraft_name'] or r['aircraft']):<14.14} {r['loop']:<15} {r['kind']:<22} "
+            f"{r['status']:<12} {margin if margin is None else format(margin, '.2f'):>6}  {shown}"
+        )
+        if r["status"] != "recommended":
+            print(f"      {r['reason']}")
+    for f in result["failed"]:
+        print(f"{f.get('path') or f.get('log_id')}: {f.get('loop', '')} not tuned: {f['reason']}", file=sys.stderr)
+
+
+def _simulate(args: argparse.Namespace, settings) -> int:
     from simulate.logs import write_scenario
 
     if args.duration is not None and not args.duration > 0:
@@ -344,17 +342,6 @@ def _simulate(args: argparse.Namespace) -> int:
             if path:
                 print(f"{kind}: {path}")
     return 0
-
-
-def _ingested(path: Path, res) -> dict:
-    return {
-        "path": str(path),
-        "log_id": res.log_id,
-        "aircraft_id": res.aircraft_id,
-        "groups": sorted(res.groups),
-        "already_ingested": res.already_ingested,
-        "quality": res.quality,
-    }
 
 
 def _emit(frame, args: argparse.Namespace) -> int:
@@ -387,12 +374,24 @@ def _commands(as_json: bool) -> int:
     return 0
 
 
-def _fail(as_json: bool, message: str) -> int:
+def _fail(as_json: bool, message: str, code: int = 2) -> int:
     if as_json:
         print(json.dumps({"error": message}))
     else:
         print(message, file=sys.stderr)
-    return 2
+    return code
+
+
+_COMMANDS = {
+    "store": _store,
+    "gains": _gains,
+    "sql": _sql,
+    "export": _export,
+    "ingest": _ingest,
+    "tune": _tune,
+    "demo": _demo,
+    "simulate": _simulate,
+}
 
 
 if __name__ == "__main__":

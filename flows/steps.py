@@ -233,7 +233,9 @@ def _window(log: LakeLog, loop: str, kind: str, e: ExperimentSpec) -> tuple[tupl
     if kind == "closed-loop-input":
         whole = extract(log, loop, kind, window=span(log, loop, kind), sample_time=e.sample_time)
         excitation = (whole.t, _input_excitation(whole))
-    found = detect_windows(log, loop, kind, excitation=excitation)
+    # a position experiment's PRBS holds each level ~0.5 s, so a 2 s piece can hold one level throughout
+    segment = 3.0 if loop in POSITION_LOOPS else 2.0
+    found = detect_windows(log, loop, kind, excitation=excitation, segment=segment)
     best = max(found, key=lambda w: w.end - w.start)
     return (best.start, best.end), best.reasons
 

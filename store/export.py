@@ -32,13 +32,35 @@ def changed_gains(engine: sa.Engine, run_id: int) -> list[tuple[str, float]]:
     return [(p, float(v)) for p, v, old in rows if old is None or np.float32(v) != np.float32(old)]
 
 
-def export_run(engine: sa.Engine, run_id: int, fmt: str = "qgc", vehicle_id: int = 1, component_id: int = 1) -> str:
+def export_run(
+    engine: sa.Engine,
+    run_id: int,
+    fmt: str = "qgc",
+    vehicle_id: int = 1,
+    component_id: int = 1,
+    *,
+    force: bool = False,
+) -> str:
     """The run's changed gains as a QGroundControl ``.params`` file (``"qgc"``) or ``"px4-shell"`` lines.
 
     QGC lines are ``vehicle_id<TAB>component_id<TAB>NAME<TAB>value<TAB>9`` (9 = REAL32), after
-    ``#`` comment lines (REFERENCES.md section 4).
+    ``#`` comment lines (REFERENCES.md section 4). Only a ``recommended`` run is exported unless
+    ``force``: a rejected, uncertified or comparison-only tuning is refused naming its status.
     """
+    with engine.connect() as conn:
+        row = conn.execute(sa.select(tuning_run.c.status).where(tuning_run.c.id == run_id)).first()
+    if row is None:
+        raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune gains --json`")
+    if row[0] != "recommended" and not force:
+        raise StoreQueryError(
+            f"run {run_id} is {row[0]!r}, not 'recommended': its gains are not offered for flight "
+            "(pass --force to export them anyway)"
+        )
+    if not 1 <= int(vehicle_id) <= 255:
+        raise StoreQueryError(f"vehicle id {vehicle_id} must be a MAVLink system id from 1 to 255")
     params = changed_gains(engine, run_id)
+    if not params:
+        raise StoreQueryError(f"run {run_id} changes no gain from the values in its log: there is nothing to export")
     if fmt == "qgc":
         lines = [
             f"# Onboard parameters for Vehicle {vehicle_id}, tuned by ddtune run {run_id}",
