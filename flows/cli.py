@@ -139,6 +139,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _run(args)
     except (StoreSchemaError, StoreQueryError, ReadOnlyError, LookupError) as exc:
         return _fail(args.json, f"ddtune {args.command}: {exc}")
+    except Exception as exc:  # a query's or a library's error is a message; anything else is a bug, logged
+        if type(exc).__module__.split(".")[0] in ("duckdb", "_duckdb"):
+            return _fail(args.json, f"ddtune {args.command}: {str(exc).splitlines()[0]}")
+        return _unexpected(args, exc)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -380,6 +384,24 @@ def _fail(as_json: bool, message: str, code: int = 2) -> int:
     else:
         print(message, file=sys.stderr)
     return code
+
+
+def _unexpected(args: argparse.Namespace, exc: BaseException) -> int:
+    """One line for the user; the full trace into <home>/logs/ for a bug report."""
+    import traceback
+    from datetime import UTC, datetime
+
+    from flows.config import Settings
+
+    folder = Settings.resolve(getattr(args, "home", None)).home / "logs"
+    where = folder / f"error-{datetime.now(UTC):%Y%m%dT%H%M%S}.txt"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        where.write_text("".join(traceback.format_exception(exc)), encoding="utf-8")
+        saved = f"; the full trace is in {where}"
+    except OSError:
+        saved = ""
+    return _fail(args.json, f"ddtune {args.command}: unexpected {type(exc).__name__}: {exc}{saved}", code=1)
 
 
 _COMMANDS = {

@@ -23,6 +23,9 @@ class Settings:
         ``--store``, else ``$DDTUNE_STORE_URL``, else ``sqlite:///<home>/store.db``.
     default_store : bool
         True when the store is the default SQLite file in ``home`` (its folder may be created).
+
+    Paths (and SQLite URLs) are made absolute, so that they name the same thing from any working
+    folder, as the flows' task cache keys need.
     """
 
     home: Path
@@ -37,15 +40,17 @@ class Settings:
         Examples
         --------
         >>> from flows.config import Settings
-        >>> s = Settings.resolve(home="/tmp/h", store="sqlite:///x.db")
+        >>> s = Settings.resolve(home="/tmp/h", store="postgresql+psycopg://db/fleet")
         >>> str(s.lake), s.store_url, s.default_store
-        ('/tmp/h/lake', 'sqlite:///x.db', False)
+        ('/tmp/h/lake', 'postgresql+psycopg://db/fleet', False)
         """
-        root = Path(home or os.environ.get("DDTUNE_HOME") or ".ddtune")
+        root = Path(home or os.environ.get("DDTUNE_HOME") or ".ddtune").absolute()
         url = store or os.environ.get("DDTUNE_STORE_URL")
+        if url and url.startswith("sqlite:///") and not url.startswith("sqlite:///:memory:"):
+            url = f"sqlite:///{Path(url.removeprefix('sqlite:///')).absolute()}"
         return cls(
             home=root,
-            lake=Path(lake) if lake else root / "lake",
+            lake=Path(lake).absolute() if lake else root / "lake",
             store_url=url or f"sqlite:///{root / 'store.db'}",
             default_store=not url,
         )

@@ -26,6 +26,7 @@ __all__ = [
     "SpecError",
     "TuningSpec",
     "Weight",
+    "experiment_from_dict",
     "find_spec",
     "load_spec",
     "parse_spec",
@@ -112,6 +113,7 @@ class Spec:
     mocap: tuple[MocapSpec, ...] = ()
     drift_threshold: float = 0.25
     path: Path | None = None
+    aircraft_name: str | None = None  # [aircraft] name: the store's name for the aircraft (it may change)
 
     def as_dict(self) -> dict:
         """The spec as plain data (what the store keeps with each run)."""
@@ -123,6 +125,29 @@ class Spec:
     def digest(self) -> str:
         """sha256 of the spec's canonical JSON: part of a run's identity."""
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True, default=str).encode()).hexdigest()
+
+
+def experiment_from_dict(d: dict) -> ExperimentSpec:
+    """An :class:`ExperimentSpec` back from ``dataclasses.asdict`` (after a JSON round trip: tuples as lists).
+
+    Examples
+    --------
+    >>> import json
+    >>> from dataclasses import asdict
+    >>> from flows.spec import ExperimentSpec, experiment_from_dict
+    >>> e = ExperimentSpec("pitch-attitude", "open-loop", window=(1.0, 9.0))
+    >>> experiment_from_dict(json.loads(json.dumps(asdict(e)))) == e
+    True
+    """
+    t = dict(d["tuning"])
+    for name in ("inner", "outer"):
+        ref, weight = t[name].get("reference"), t[name].get("weight")
+        if ref and ref.get("bounds"):
+            ref = {**ref, "bounds": tuple(ref["bounds"])}
+        t[name] = LoopTuning(Reference(**ref) if ref else None, Weight(**weight) if weight else None)
+    t["oe"], t["arx"] = tuple(t["oe"]), tuple(t["arx"])
+    window = tuple(d["window"]) if d.get("window") else None
+    return ExperimentSpec(d["loop"], d["kind"], window, d["sample_time"], d["source"], TuningSpec(**t))
 
 
 def find_spec(log: str | Path, explicit: str | Path | None = None) -> Path | None:
@@ -189,8 +214,12 @@ y-position, z-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (
         e for i, raw in enumerate(v.list_of_tables(document, "experiment")) if (e := _experiment(v, raw, i))
     )
     aircraft = v.table(document, "aircraft")
-    v.keys(aircraft, "aircraft", {"attributes"})
+    v.keys(aircraft, "aircraft", {"attributes", "name"})
     attributes = v.table(aircraft, "attributes", "aircraft")
+    name = aircraft.get("name")
+    if name is not None and not (isinstance(name, str) and 0 < len(name) <= 200):
+        v.problem("aircraft.name", "must be a string of 1 to 200 characters")
+        name = None
     for key, value in attributes.items():
         if not isinstance(value, str | int | float | bool):
             v.problem(f"aircraft.attributes.{key}", "must be a string, number or boolean")
@@ -200,7 +229,7 @@ y-position, z-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (
     threshold = v.number(drift, "threshold", "drift", default=0.25, low=0.0)
     if v.problems:
         raise SpecError(source, v.problems)
-    return Spec(experiments, dict(attributes), mocap, float(threshold), path)
+    return Spec(experiments, dict(attributes), mocap, float(threshold), path, name)
 
 
 def _experiment(v: _Validator, raw: dict, i: int) -> ExperimentSpec | None:

@@ -69,6 +69,7 @@ AUTO_OUTER_RATIO = 0.5
 AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.5, 2.0)}
 ATTITUDE_LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude")
 POSITION_LOOPS = ("x-position", "y-position")
+MOCAP_SAMPLE_TIME = 0.01  # s: position experiments tuned on a paired mocap stream
 
 
 def code_version() -> str:
@@ -111,6 +112,7 @@ def ingest_and_register(
     up: str | None = None,
     pair_with: str | None = None,
     body: str | None = None,
+    aircraft_name: str | None = None,
 ) -> dict:
     """Ingest one log (any kind), register it in the store, pair a mocap file with ``pair_with``.
 
@@ -138,7 +140,7 @@ def ingest_and_register(
             record_quarantine(engine, str(p), file_sha256(p), str(exc))
         raise IngestError(str(exc)) from exc
     meta = lake_io.read_meta(lake, res.log_id)
-    record_log(engine, log_record(meta))
+    record_log(engine, log_record(meta, aircraft_name))
     resolve_quarantine(engine, res.sha256)
     report = {
         "path": str(p),
@@ -243,8 +245,18 @@ def _window(log: LakeLog, loop: str, kind: str, e: ExperimentSpec) -> tuple[tupl
 def datasets_for(lake: Path, log_id: str, experiment: ExperimentSpec) -> Dataset:
     """The experiment's dataset: window from the spec or detected (on ū for input-excited flights)."""
     log = LakeLog(lake, log_id)
+    if experiment.source == "mocap" and experiment.sample_time is None:
+        # a 100–250 Hz camera system cannot feed a 250 Hz grid; the position loops are slow enough for 100 Hz
+        experiment = replace(experiment, sample_time=MOCAP_SAMPLE_TIME)
     window, reasons = _window(log, experiment.loop, experiment.kind, experiment)
-    data = extract(log, experiment.loop, experiment.kind, window=window, sample_time=experiment.sample_time)
+    data = extract(
+        log,
+        experiment.loop,
+        experiment.kind,
+        window=window,
+        sample_time=experiment.sample_time,
+        source=experiment.source,
+    )
     return replace(data, detection=reasons)
 
 
@@ -664,4 +676,3 @@ def _loop_names(run: TunedRun) -> tuple[str, str]:
 
 def _is_outer(name: str) -> bool:
     return name in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MPC_XY_P", "MPC_Z_P")
-

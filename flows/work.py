@@ -16,7 +16,7 @@ from ingest.discover import MOCAP_SUFFIXES, same_stem_flight_log
 from . import steps
 from .spec import Spec, SpecError, find_spec, load_spec
 
-__all__ = ["flight_log_id", "ingest_paths", "run_entry", "tune_log", "tune_paths"]
+__all__ = ["flight_log_id", "ingest_paths", "run_entry", "spec_path_for", "tune_log", "tune_paths", "with_names"]
 
 
 def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) -> str:
@@ -31,16 +31,27 @@ def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) 
 
 
 def ingest_paths(
-    paths, lake: Path, engine, *, pair_with: str | None = None, attributes=None, **options
+    paths, lake: Path, engine, *, pair_with: str | None = None, spec: str | None = None, **options
 ) -> tuple[list[dict], list[dict]]:
     """Ingest every log found under ``paths``: (reports, failures with ``path`` and ``reason``).
 
-    A mocap file is paired with ``pair_with``, else with the flight log of the same stem given
-    alongside or lying beside it (how ``ddtune simulate`` writes a flight and its bag); a mocap
+    A flight log's configuration attributes come from its spec's ``[aircraft]`` (``spec``, else
+    the spec file found for the log). A mocap file is paired with ``pair_with``, else with the
+    flight log of the same stem given alongside or lying beside it (how ``ddtune simulate``
+    writes a flight and its bag), with the spec's ``[[mocap]]`` keys (body, units, up); a mocap
     file with neither is ingested on its own when ``aircraft_id`` names its aircraft, else
     skipped with the instruction.
     """
     found, refused = discover(paths)
+    # a flight log given on its own brings the mocap files of its name lying beside it
+    beside = [
+        q
+        for p in found
+        if p.suffix.lower() == ".ulg"
+        for q in (p.with_suffix(s) for s in MOCAP_SUFFIXES)
+        if q.is_file()
+    ]
+    found += [q for q in beside if q not in found]
     done: list[dict] = []
     failed = [{"path": str(p), "reason": why} for p, why in refused]
     by_path: dict[Path, str] = {}
@@ -65,8 +76,19 @@ def ingest_paths(
                 )
                 continue
         try:
-            report = steps.ingest_and_register(path, lake, engine, pair_with=partner, attributes=attributes, **options)
-        except (IngestError, OSError) as exc:
+            found_spec = _spec_for(path if path.suffix.lower() == ".ulg" else path.with_suffix(".ulg"), spec)
+            extra = _mocap_keys(found_spec, path) if path.suffix.lower() in MOCAP_SUFFIXES else {}
+            flight_spec = found_spec if path.suffix.lower() == ".ulg" else None
+            report = steps.ingest_and_register(
+                path,
+                lake,
+                engine,
+                pair_with=partner,
+                attributes=dict(flight_spec.attributes) if flight_spec else None,
+                aircraft_name=flight_spec.aircraft_name if flight_spec else None,
+                **{**options, **extra},
+            )
+        except (IngestError, OSError, SpecError) as exc:
             failed.append({"path": str(path), "reason": str(exc)})
             continue
         by_path[path] = report["log_id"]
@@ -90,6 +112,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
         "gains": run.gains,
         "previous": run.previous,
         "certificate": run.certificate,
+        "cost": {"inner": run.metrics.get("cost_inner"), "outer": run.metrics.get("cost_outer")},
         "warnings": list(run.warnings),
     }
 
@@ -127,17 +150,14 @@ def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | N
     for ref in paths:
         p = Path(ref)
         if p.exists():
-            try:
-                loaded = _spec_for(p if p.is_file() else p / "x.ulg", spec)
-            except SpecError as exc:
-                failed.append({"path": str(p), "reason": str(exc)})
-                continue
-            attributes = dict(loaded.attributes) if loaded else None
-            done, bad = ingest_paths([p], settings.lake, engine, aircraft_id=aircraft_id, attributes=attributes)
+            done, bad = ingest_paths([p], settings.lake, engine, aircraft_id=aircraft_id, spec=spec)
             failed += bad
-            flights = [d for d in done if d["format"] == "ulog"]
-            for d in flights:
-                log_spec = _spec_for(Path(d["path"]), spec) if p.is_dir() else loaded
+            for d in (d for d in done if d["format"] == "ulog"):
+                try:
+                    log_spec = _spec_for(Path(d["path"]), spec)
+                except SpecError as exc:
+                    failed.append({"path": d["path"], "reason": str(exc)})
+                    continue
                 r, f = tune_log(d["log_id"], settings.lake, engine, log_spec)
                 runs += r
                 failed += [{"path": d["path"], **x} for x in f]
@@ -156,9 +176,34 @@ def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | N
     return {"runs": runs, "failed": failed}
 
 
+def spec_path_for(log: str | Path, explicit: str | None) -> str | None:
+    """The spec file that applies to a log (``flows.spec.find_spec``), as a string, or None."""
+    found = find_spec(log, explicit)
+    return str(found) if found else None
+
+
 def _spec_for(log: Path, explicit: str | None) -> Spec | None:
     found = find_spec(log, explicit)
     return load_spec(found) if found else None
+
+
+def _mocap_keys(spec: Spec | None, path: Path) -> dict:
+    """The spec's [[mocap]] pairing keys for this file (by name, or the entry without a file)."""
+    if spec is None:
+        return {}
+    for m in spec.mocap:
+        if m.file is None or Path(m.file).name == path.name:
+            return {k: v for k, v in (("body", m.body), ("units", m.units), ("up", m.up)) if v is not None}
+    return {}
+
+
+def with_names(store_url: str, home: str, runs: list[dict], failed: list[dict]) -> dict:
+    """{"runs", "failed"} with each run's aircraft name from the store (the flows' closing step)."""
+    from .config import Settings
+
+    settings = Settings.resolve(home=home, store=store_url)
+    _name_runs(settings.engine(), runs)
+    return {"runs": runs, "failed": failed}
 
 
 def _name_runs(engine, runs: list[dict]) -> None:

@@ -206,9 +206,14 @@ def extract(
         dt = np.diff(t[inside])
         median = float(np.median(dt))
         if median > 1.5 * Ts:
+            remedy = (
+                f"give a sample_time of at least {1e3 * median:.1f} ms (a mocap stream is as fine as its cameras)"
+                if group == "mocap_pose"
+                else f"log with SDLOG_PROFILE {_PROFILE_HINT.get(group, 'HIGH_RATE')}"
+            )
             message = (
                 f"{group}.{column} is logged every {1e3 * median:.1f} ms, coarser than the {1e3 * Ts:.1f} ms "
-                f"grid: it cannot be upsampled; log with SDLOG_PROFILE {_PROFILE_HINT.get(group, 'HIGH_RATE')}"
+                f"grid: it cannot be upsampled; {remedy}"
             )
             if role in roles:
                 raise DatasetError(message)

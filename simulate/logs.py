@@ -346,18 +346,21 @@ def write_scenario(
     duration: float | None = None,
     profile: str = "high-rate",
     offset_s: float = 0.0373,
+    sys_uuid: str | None = None,
+    start_utc: datetime | None = None,
     **flight_options,
 ) -> SimulatedLogs:
     """Simulate a scenario and write ``<scenario>.ulg``, ``<scenario>.mcap`` (mocap scenarios) and ``.truth.json``.
 
     The truth file holds what ingest and tuning should recover: the scenario, the plant
     (numerator and denominator), the parameters in force, the excitation window in the log's
-    seconds, and the mocap clock offset.
+    seconds, and the mocap clock offset. ``sys_uuid`` and ``start_utc`` go into the ULog's info
+    (default: derived from the seed, and 2026-06-01 12:00 UTC).
     """
     flight = simulate_flight(scenario, seed=seed, duration=duration, **flight_options)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ulog = write_flight_ulog(flight, out / f"{scenario}.ulg", profile=profile)
+    ulog = write_flight_ulog(flight, out / f"{scenario}.ulg", profile=profile, sys_uuid=sys_uuid, start_utc=start_utc)
     bag, offset = (None, None)
     if flight.scenario.mocap:
         bag, offset = write_mocap_bag(flight, out / f"{scenario}.mcap", offset_s=offset_s)

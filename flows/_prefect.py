@@ -1,0 +1,38 @@
+"""Prefect, local and quiet by default: configured here, before Prefect is first imported (its settings
+are read then), and re-exported (``from ._prefect import flow, task``) so that no module imports it
+unconfigured."""
+
+from __future__ import annotations
+
+import logging
+import os
+
+__all__ = ["configure", "flow", "task"]
+
+# Measured on the 2-core machine: a first ephemeral run on a fresh Prefect home needs 15–18 s to
+# start its API (20 s is Prefect's default limit); analytics off, nothing sent anywhere.
+_DEFAULTS = {
+    "DO_NOT_TRACK": "1",
+    "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
+}
+# loggers Prefect's background services use outside the "prefect" tree
+_SERVICE_LOGGERS = ("EventsWorker", "APILogWorker")
+
+
+def configure(verbose: bool | None = None) -> None:
+    """Set ddtune's Prefect defaults unless the user set them; quiet unless ``verbose`` (or $DDTUNE_VERBOSE)."""
+    verbose = bool(os.environ.get("DDTUNE_VERBOSE")) if verbose is None else verbose
+    for key, value in _DEFAULTS.items():
+        os.environ.setdefault(key, value)
+    if not verbose:
+        os.environ.setdefault("PREFECT_LOGGING_LEVEL", "CRITICAL")
+        # the in-process API's services log at shutdown (events still in flight): not the user's concern
+        os.environ.setdefault("PREFECT_SERVER_LOGGING_LEVEL", "CRITICAL")
+        for name in _SERVICE_LOGGERS:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+configure()
+
+from prefect import flow, task  # noqa: E402

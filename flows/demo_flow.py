@@ -1,0 +1,40 @@
+"""Demo flow, ddtune's main job on the embedded defaults: simulate a small fleet, ingest, tune, certify,
+store every loop pair and export a QGroundControl .params file for each recommended run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ._prefect import flow
+from .fleet import DEMO_FLEET, write_specs
+from .tasks import export_task, simulate_task
+from .tune_flow import tune_flow
+
+__all__ = ["demo_flow"]
+
+
+@flow(name="ddtune-demo")
+def demo_flow(out: str, home: str, lake: str, store_url: str, quiet: bool = False) -> dict:
+    """{"runs", "failed", "exports"}: the JSON of ``ddtune demo``."""
+    root = Path(out)
+    write_specs(root)
+    flights = [
+        simulate_task.submit(
+            f.scenario,
+            str(f.folder(root)),
+            f.seed,
+            {"sys_uuid": f.sys_uuid, "start_utc": f"{f.day}T12:00:00+00:00"},
+        )
+        for f in DEMO_FLEET
+    ]
+    for future in flights:
+        future.result()
+    result = tune_flow([str(root / "flights")], home, lake, store_url)
+    exports = {
+        r["run_id"]: export_task.submit(
+            r["run_id"], str(root / "params" / f"run-{r['run_id']}.params"), home, lake, store_url
+        )
+        for r in result["runs"]
+        if r["status"] == "recommended"
+    }
+    return {**result, "exports": {run_id: future.result() for run_id, future in exports.items()}}

@@ -1,0 +1,28 @@
+"""Ingest flow: every log under the given paths into the lake and the store, one task per file."""
+
+from __future__ import annotations
+
+from ingest import discover
+from ingest.discover import FLIGHT_SUFFIXES
+
+from ._prefect import flow
+from .tasks import ingest_task
+
+__all__ = ["ingest_flow"]
+
+
+@flow(name="ddtune-ingest")
+def ingest_flow(paths: list[str], home: str, lake: str, store_url: str, options: dict | None = None) -> dict:
+    """Flight logs first (in parallel), then mocap files, each paired with its flight log by name."""
+    found, refused = discover(paths)
+    failed = [{"path": str(p), "reason": why} for p, why in refused]
+    done: list[dict] = []
+    flights = [p for p in found if p.suffix.lower() in FLIGHT_SUFFIXES]
+    mocap = [p for p in found if p.suffix.lower() not in FLIGHT_SUFFIXES]
+    for batch in (flights, mocap):
+        futures = [ingest_task.submit(str(p), home, lake, store_url, options or {}) for p in batch]
+        for future in futures:
+            result = future.result()
+            done += result["ingested"]
+            failed += result["failed"]
+    return {"ingested": done, "failed": failed}

@@ -1,0 +1,148 @@
+"""Prefect tasks: each wraps one plain function of ``flows.steps`` or ``flows.work`` (one task per log or dataset).
+
+Retries are for transient errors only (a locked or unreachable store, a dropped connection);
+results are JSON (ids, paths, numbers: never pickled); cache keys come from content — the log's
+sha256, the experiment spec's hash, ddtune's version and the store and lake they were written
+to — so a re-run of the same log with the same spec and code returns the stored run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+from functools import lru_cache
+from pathlib import Path
+
+from . import steps, work
+from ._prefect import task
+from .config import Settings
+from .spec import experiment_from_dict, load_spec, parse_spec
+
+__all__ = ["experiments_task", "export_task", "ingest_task", "simulate_task", "tune_task"]
+
+
+def _transient(task, task_run, state) -> bool:
+    """Retry only what another attempt can fix: store locks, dropped connections, timeouts."""
+    try:
+        state.result()
+    except Exception as exc:  # the task's own exception, re-raised by Prefect
+        text = f"{type(exc).__name__}: {exc}".lower()
+        return any(word in text for word in ("locked", "busy", "timeout", "connection", "serializ", "deadlock"))
+    return False
+
+
+@lru_cache(maxsize=8)
+def _engine(store_url: str, default_store: bool):
+    import store
+
+    return store.open_engine(store_url, create_parent=default_store)
+
+
+def _settings(home: str, lake: str, store_url: str) -> Settings:
+    return Settings(Path(home), Path(lake), store_url, store_url == Settings.resolve(home=home).store_url)
+
+
+def _key(*parts: object) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _store_identity(store_url: str) -> object:
+    """The store's URL and, for a SQLite file, its inode: a store deleted and created anew is another store."""
+    if store_url.startswith("sqlite:///"):
+        path = Path(store_url.removeprefix("sqlite:///"))
+        return store_url, path.stat().st_ino if path.exists() else None
+    return store_url
+
+
+def _tune_key(context, parameters: dict) -> str:
+    return _key(
+        "tune",
+        parameters["sha256"],
+        parameters["experiment"],
+        steps.code_version(),
+        _store_identity(parameters["store_url"]),
+        parameters["lake"],
+    )
+
+
+@task(name="simulate flight", result_serializer="json", retries=0)
+def simulate_task(scenario: str, out_dir: str, seed: int, options: dict) -> dict:
+    """One simulated flight written as files (``simulate.logs.write_scenario``): their paths."""
+    from datetime import datetime
+
+    from simulate.logs import write_scenario
+
+    if isinstance(options.get("start_utc"), str):
+        options = {**options, "start_utc": datetime.fromisoformat(options["start_utc"])}
+    logs = write_scenario(scenario, out_dir, seed=seed, **options)
+    return {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
+
+
+@task(name="ingest log", result_serializer="json", retries=2, retry_delay_seconds=1, retry_condition_fn=_transient)
+def ingest_task(
+    path: str, home: str, lake: str, store_url: str, options: dict, pair_with: str | None = None
+) -> dict:
+    """One file through ``flows.work.ingest_paths``: {"ingested": [...], "failed": [...]}."""
+    s = _settings(home, lake, store_url)
+    engine = _engine(store_url, s.default_store)
+    done, failed = work.ingest_paths([path], s.lake, engine, pair_with=pair_with, **options)
+    return {"ingested": done, "failed": failed}
+
+
+@task(name="find experiments", result_serializer="json", retries=2, retry_condition_fn=_transient)
+def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
+    """The log's experiments (``steps.experiments_for``), as spec dicts the tune tasks take."""
+    loaded = parse_spec(spec) if spec is not None else None
+    experiments, notes = steps.experiments_for(Path(lake), log_id, loaded)
+    return {"experiments": [asdict(e) for e in experiments], "notes": notes}
+
+
+@task(
+    name="tune dataset",
+    result_serializer="json",
+    persist_result=True,
+    cache_key_fn=_tune_key,
+    retries=2,
+    retry_condition_fn=_transient,
+)
+def tune_task(log_id: str, sha256: str, experiment: dict, home: str, lake: str, store_url: str) -> dict:
+    """One dataset: extract, tune, certify, store (``steps``); {"run": entry} or {"failed": entry}."""
+    from ingest import lake as lake_io
+    from ingest.datasets import DatasetError
+
+    s = _settings(home, lake, store_url)
+    e = experiment_from_dict(experiment)
+    meta = lake_io.read_meta(s.lake, log_id)
+    try:
+        data = steps.datasets_for(s.lake, log_id, e)
+    except DatasetError as exc:
+        return {"failed": {"log_id": log_id, "loop": e.loop, "reason": str(exc)}}
+    run = steps.tune_dataset(data, e, meta)
+    run_id = steps.record_tuned_run(_engine(store_url, s.default_store), run)
+    if run.status == "failed":
+        return {"failed": {"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
+    return {"run": work.run_entry(run, run_id)}
+
+
+@task(name="export params", result_serializer="json", retries=2, retry_condition_fn=_transient)
+def export_task(run_id: int, out: str, home: str, lake: str, store_url: str) -> str:
+    """A recommended run's QGroundControl .params file (``store.export``); its path."""
+    from store import export
+
+    s = _settings(home, lake, store_url)
+    text = export.export_run(_engine(store_url, s.default_store), run_id, "qgc")
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return str(path)
+
+
+def spec_document(path: str | None) -> dict | None:
+    """A spec file as the plain TOML document the tasks pass around (validated here, once)."""
+    if path is None:
+        return None
+    import tomllib
+
+    load_spec(path)  # raises SpecError naming every problem
+    return tomllib.loads(Path(path).read_text(encoding="utf-8"))
