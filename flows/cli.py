@@ -81,7 +81,7 @@ def _parser() -> argparse.ArgumentParser:
     ingest.add_argument(
         "--up", choices=["z", "y"], help="mocap up axis of CSV takes (default: y for Motive, z for Vicon)"
     )
-    from simulate.flight import SCENARIOS
+    from simulate.scenarios import SCENARIOS
 
     simulate = sub.add_parser("simulate", help=AVAILABLE["simulate"], parents=[common])
     simulate.add_argument("scenario", choices=sorted(SCENARIOS), help="the experiment to simulate")

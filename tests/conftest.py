@@ -82,3 +82,32 @@ def run_record(sha, gains=(), spec=None, status="recommended", metrics=None):
         gains=tuple(gains),
         metrics=metrics or {},
     )
+
+
+# --------------------------------------------------------------------------- the shared real logs
+# Tests of real files read them from ../shared/data. Where that folder is missing they skip, except
+# when DDTUNE_REQUIRE_DATA=1 (as .ci/run sets): then they fail, as the PostgreSQL cases do.
+SHARED_DATA = __import__("pathlib").Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def shared_data(kind: str):
+    """``../shared/data/<kind>``, or a skip (a failure under DDTUNE_REQUIRE_DATA=1) when it is missing."""
+    folder = SHARED_DATA / kind
+    if not folder.is_dir():
+        message = f"the shared test data are not at {folder}"
+        if __import__("os").environ.get("DDTUNE_REQUIRE_DATA") == "1":
+            pytest.fail(message + " (DDTUNE_REQUIRE_DATA=1)")
+        pytest.skip(message, allow_module_level=True)
+    return folder
+
+
+# --------------------------------------------------------------------------- Prefect
+@pytest.fixture(scope="session")
+def prefect_harness():
+    """One Prefect test harness for the session (it costs ≈ 11 s to start): flows run against it."""
+    from prefect.testing.utilities import prefect_test_harness
+
+    from flows import _prefect  # noqa: F401  (ddtune's Prefect defaults, before Prefect is imported)
+
+    with prefect_test_harness(server_startup_timeout=120):
+        yield

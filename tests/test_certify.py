@@ -131,3 +131,15 @@ def test_feedback_filters_equal_the_polynomial_closed_loop_where_that_is_well_po
     u = np.random.default_rng(0).standard_normal(500)
     np.testing.assert_allclose(loop(u), lfilter((num, den), u), atol=1e-12)
     np.testing.assert_allclose(sensitivity(u), lfilter((np.polymul(K[0], G[1]), den), u), atol=1e-12)
+
+
+@pytest.mark.parametrize("feedthrough", [0.0, 0.05], ids=["strictly-proper", "feedthrough"])
+def test_the_outer_loops_remainder_realisation_is_the_inner_closed_loop(feedthrough):
+    """family_closed_loop (one realisation of u = C_r·r − C_y·y around G) has the closed loop's response."""
+    from tuning._lti import as_poly, as_state_space, family_closed_loop, freqresp, state_space_freqresp
+
+    fam, theta = controllers.px4_rate(TS, d_filter=30.0), [0.06, 0.08, 0.0015]
+    G = control.tf([feedthrough, 0.2, 0.1], [1, -0.9, 0.1], TS)
+    w = np.linspace(0.1, 700.0, 50)
+    realised = state_space_freqresp(family_closed_loop(as_state_space(G), fam.paths(theta)), w, TS)
+    np.testing.assert_allclose(realised, freqresp(as_poly(validate.closed_loop(G, fam, theta)), w, TS), atol=1e-9)

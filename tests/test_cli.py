@@ -1,10 +1,12 @@
-"""The ddtune console script: version, command list, and the refusal of commands still to come."""
+"""The ddtune console script as users meet it: the installed entry point, its commands, JSON, exit codes."""
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+from conftest import shared_data
 
 from flows import cli
 
@@ -16,7 +18,7 @@ def test_version_flag(capsys):
     assert capsys.readouterr().out.strip() == f"ddtune {cli.version()}"
 
 
-def test_lists_planned_commands(capsys):
+def test_lists_commands(capsys):
     assert cli.main([]) == 0
     out = capsys.readouterr().out
     for name in ("ingest", "tune", "gains", "sql", "export", "demo", "store"):
@@ -26,16 +28,19 @@ def test_lists_planned_commands(capsys):
 def test_json_listing(capsys):
     assert cli.main(["--json", "commands"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["planned"]["demo"].startswith("simulate flights")
+    assert data["available"]["demo"].startswith("simulate a small fleet") and "report" in data["planned"]
 
 
 def test_planned_command_exits_2_with_a_message(capsys):
-    assert cli.main(["tune", "--spec", "x.toml"]) == 2
+    assert cli.main(["report"]) == 2
     assert "not available yet" in capsys.readouterr().err
 
 
+DDTUNE = Path(sys.executable).with_name("ddtune")  # the installed console script, as users run it
+
+
 def test_console_script_is_installed():
-    out = subprocess.run([sys.executable, "-m", "flows.cli", "--version"], capture_output=True, text=True, check=True)
+    out = subprocess.run([str(DDTUNE), "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.startswith("ddtune ")
 
 
@@ -44,7 +49,7 @@ def _ddtune(*args, env_home):
 
     env = {**os.environ, "DDTUNE_HOME": str(env_home)}
     env.pop("DDTUNE_STORE_URL", None)
-    return subprocess.run([sys.executable, "-m", "flows.cli", *args], capture_output=True, text=True, env=env)
+    return subprocess.run([str(DDTUNE), *args], capture_output=True, text=True, env=env)
 
 
 def test_store_commands_end_to_end(tmp_path):
@@ -57,8 +62,8 @@ def test_store_commands_end_to_end(tmp_path):
     from store.writes import GainRecord, LogRecord, record_log, record_run
 
     up = _ddtune("store", "upgrade", "--json", env_home=tmp_path)
-    assert up.returncode == 0 and json.loads(up.stdout)["after"] == "0001"
-    engine = open_engine(home=tmp_path)
+    assert up.returncode == 0 and json.loads(up.stdout)["after"] == "0002"
+    engine = open_engine(f"sqlite:///{tmp_path / 'store.db'}")
     record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC), aircraft_name="Alpha"))
     run = record_run(engine, run_record("a" * 64, (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15),)))
     engine.dispose()
@@ -84,18 +89,14 @@ def test_store_commands_end_to_end(tmp_path):
 
 
 def test_ingest_command(tmp_path):
-    from pathlib import Path
-
-    data = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ulog"
-    if not data.is_dir():
-        pytest.skip(f"the shared test logs are not at {data}")
+    data = shared_data("ulog")
     bad = tmp_path / "bad.ulg"
     bad.write_bytes(b"not a log at all")
     ok = _ddtune("ingest", str(data / "auterion_v1.9_esc_status_log.ulg"), str(bad), "--json", env_home=tmp_path)
     assert ok.returncode == 1
     report = json.loads(ok.stdout)
     assert (
-        report["ingested"][0]["aircraft_id"].startswith("uuid-") and "not a ULog file" in report["failed"][0]["error"]
+        report["ingested"][0]["aircraft_id"].startswith("uuid-") and "not a ULog file" in report["failed"][0]["reason"]
     )
     again = _ddtune("ingest", str(data / "auterion_v1.9_esc_status_log.ulg"), "--json", env_home=tmp_path)
     assert again.returncode == 0 and json.loads(again.stdout)["ingested"][0]["already_ingested"] is True
@@ -112,11 +113,7 @@ def test_ingest_command(tmp_path):
 
 
 def test_ingest_command_takes_bags(tmp_path):
-    from pathlib import Path
-
-    bag = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mcap" / "evo_nav2_turtlebot.mcap"
-    if not bag.is_file():
-        pytest.skip(f"the shared test bags are not at {bag.parent}")
+    bag = shared_data("mcap") / "evo_nav2_turtlebot.mcap"
     anonymous = _ddtune("ingest", str(bag), env_home=tmp_path)
     assert anonymous.returncode == 1 and "--aircraft" in anonymous.stderr
     named = _ddtune("ingest", str(bag), "--aircraft", "turtlebot", "--json", env_home=tmp_path)

@@ -1,9 +1,9 @@
 """MCAP bags: real ROS 2 files, the ENU/FLU → NED/FRD conversion, truncated bags, bags without poses."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA, shared_data
 
 from ingest import IngestError
 from ingest import lake as lake_mod
@@ -11,8 +11,15 @@ from ingest.frames import euler_from_quaternion
 from ingest.pipeline import ingest_mcap
 from ingest.rosbag import enu_flu_to_ned_frd, read_mcap_poses
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mcap"
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the shared test bags are not at {DATA}")
+DATA = SHARED_DATA / "mcap"
+
+
+@pytest.fixture
+def needs_data_fixture():
+    return shared_data("mcap")
+
+
+needs_data = pytest.mark.usefixtures("needs_data_fixture")
 
 
 def _rot(q):

@@ -1,17 +1,15 @@
 """ULog ingestion: every real log in ../shared/data/ulog, the topic map per generation, damage, idempotency."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_data
 
 from ingest import IngestError, ingest_ulog
 from ingest import lake as lake_mod
 from ingest.ulog import read_ulog
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ulog"
-if not DATA.is_dir():
-    pytest.skip(f"the shared test logs are not at {DATA} (CI always has them)", allow_module_level=True)
+DATA = shared_data("ulog")
 LOGS = sorted(DATA.glob("*.ulg"))
 
 

@@ -296,20 +296,22 @@ def feedback_filters(K: Poly, G: StateSpace) -> tuple[np.ndarray, Filter, Filter
     cluster of m: a stable loop can show a pole at |z| = 1.002 and a filter through it
     diverges. So the closed loop is the state-space interconnection of K and G (no polynomial
     product is formed), its poles the eigenvalues, and each filter second-order sections built
-    from those poles, the transmission zeros and the relative degree as a delay. ``G`` is
-    strictly proper; ``K`` is proper.
+    from those poles, the transmission zeros and the relative degree as a delay. ``K`` and ``G``
+    are proper (a feedthrough in both closes an algebraic loop, solved exactly).
     """
     Ak, Bk, Ck, Dk = as_state_space(K, "K")
-    Ag, Bg, Cg, _ = G
-    # r enters K as e = r − y; K's output u drives G
-    A = np.block([[Ak, -Bk @ Cg], [Bg @ Ck, Ag - Bg @ Dk @ Cg]])
-    B = np.vstack([Bk, Bg @ Dk])
+    Ag, Bg, Cg, Dg = G
+    # r enters K as e = r − y, K's output u drives G; with feedthrough in both the loop is algebraic:
+    # u·(1 + D_k·D_g) = C_k·x_k − D_k·C_g·x_g + D_k·r
+    d = 1.0 + float(Dk.item() * Dg.item()) if Dk.size and Dg.size else 1.0
+    A = np.block([[Ak - Bk @ Dg @ Ck / d, -Bk @ Cg / d], [Bg @ Ck / d, Ag - Bg @ Dk @ Cg / d]])
+    B = np.vstack([Bk / d, Bg @ Dk / d])
     poles = np.linalg.eigvals(A)
     # the zeros, factor by factor: KG/(1 + KG) keeps K's and G's; K/(1 + KG) K's and G's poles
     zeros_k = np.roots(np.trim_zeros(np.asarray(K[0], float), "f"))
     zeros_g = transmission_zeros(G)
-    to_y = (A, B, np.hstack([np.zeros((1, Ak.shape[0])), Cg]), np.zeros((1, 1)))
-    to_u = (A, B, np.hstack([Ck, -Dk @ Cg]), Dk)
+    to_y = (A, B, np.hstack([Dg @ Ck / d, Cg / d]), Dg @ Dk / d)
+    to_u = (A, B, np.hstack([Ck / d, -Dk @ Cg / d]), Dk / d)
     loop = _sections(to_y, poles, np.concatenate([zeros_k, zeros_g]))
     sensitivity = _sections(to_u, poles, np.concatenate([zeros_k, np.linalg.eigvals(Ag)]))
     return poles, loop, sensitivity
@@ -341,7 +343,7 @@ def _sections(sys: StateSpace, poles: np.ndarray, zeros: np.ndarray) -> Filter:
 
 
 def family_closed_loop(G: StateSpace, paths: tuple[Poly, Poly]) -> StateSpace:
-    """r → y of u = C_r·r − C_y·y around the strictly proper G, as one minimal interconnection.
+    """r → y of u = C_r·r − C_y·y around the proper G, as one minimal interconnection.
 
     C_r and C_y share their denominator, so the controller is realised once with two inputs
     (a series connection of C_r after G/(1 + C_y·G) would carry C_r's integrator as a mode
@@ -354,13 +356,21 @@ def family_closed_loop(G: StateSpace, paths: tuple[Poly, Poly]) -> StateSpace:
     # the dual of the SIMO realisation of [C_r; −C_y] is a MISO realisation with one state set
     Ad, Bd, Cd, Dd = signal.tf2ss(np.vstack([Nr, -Ny]), Dc)
     Ac, Bc, Cc, Dc2 = Ad.T, Cd.T, Bd.T, Dd.T  # inputs (r, y)
-    Ag, Bg, Cg, _ = G
+    Ag, Bg, Cg, Dg = G
     Br, By = Bc[:, [0]], Bc[:, [1]]
     Dr, Dy = Dc2[:, [0]], Dc2[:, [1]]
-    A = np.block([[Ac, By @ Cg], [Bg @ Cc, Ag + Bg @ Dy @ Cg]])
-    B = np.vstack([Br, Bg @ Dr])
-    C = np.hstack([np.zeros((1, Ac.shape[0])), Cg])
-    return A, B, C, np.zeros((1, 1))
+    # u = C_c·x_c + D_r·r + D_y·y with y = C_g·x_g + D_g·u: solved for u (D_y carries the minus sign)
+    d = 1.0 - float(Dy.item() * Dg.item())
+    Cu, Du = np.hstack([Cc, Dy @ Cg]) / d, Dr / d  # u = Cu·x + Du·r
+    Cy, Dyr = np.hstack([np.zeros((1, Ac.shape[0])), Cg]) + Dg @ Cu, Dg @ Du  # y = Cy·x + Dyr·r
+    A = np.vstack(
+        [
+            np.hstack([Ac, np.zeros((Ac.shape[0], Ag.shape[0]))]) + By @ Cy,
+            np.hstack([np.zeros((Ag.shape[0], Ac.shape[0])), Ag]) + Bg @ Cu,
+        ]
+    )
+    B = np.vstack([Br + By @ Dyr, Bg @ Du])
+    return A, B, Cy, Dyr
 
 
 def series(first: StateSpace, second: StateSpace) -> StateSpace:
