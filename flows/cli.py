@@ -299,7 +299,7 @@ def _print_runs(result: dict, as_json: bool) -> None:
         print(json.dumps(result, default=str))
         return
     head = (
-        f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<12} {'margin':>6}"
+        f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<12} {'margin':>6} {'cost J_i':>9}"
         "  gains (tuned ← in log)"
     )
     print(head)
@@ -313,7 +313,8 @@ def _print_runs(result: dict, as_json: bool) -> None:
         )
         print(
             f"{r['run_id']:>4}  {(r['aircraft_name'] or r['aircraft']):<14.14} {r['loop']:<15} {r['kind']:<22} "
-            f"{r['status']:<12} {margin if margin is None else format(margin, '.2f'):>6}  {shown}"
+            f"{r['status']:<12} {margin if margin is None else format(margin, '.2f'):>6} "
+            f"{_number(r.get('cost', {}).get('inner')):>9}  {shown}"
         )
         if r["status"] != "recommended":
             print(f"      {r['reason']}")
@@ -376,6 +377,10 @@ def _commands(as_json: bool) -> int:
     for name, text in PLANNED_COMMANDS.items():
         print(f"  {name:<10} {text}")
     return 0
+
+
+def _number(x) -> str:
+    return "" if x is None else f"{x:.3g}"
 
 
 def _fail(as_json: bool, message: str, code: int = 2) -> int:

@@ -165,3 +165,62 @@ def test_ingest_reads_a_vicon_take_z_up_unless_told(tmp_path):
     )
     # Nexus labs are Z-up: the take's height 0.5 m (+ the constellation's) is NED z = −(0.5 + c_z)
     assert json.loads(rows.stdout)[0]["z"] == pytest.approx(-(0.5 + 0.09 + MARKERS.mean(axis=0)[2]), abs=1e-6)
+
+
+def test_tune_json_carries_the_documented_keys_and_export_refuses_what_is_not_recommended(tmp_path):
+    """simulate → ddtune tune (ingests, finds the experiment, tunes, stores) → ddtune export, all through the CLI."""
+    sim = _ddtune("simulate", "inflight-torque", "--out", str(tmp_path / "sim"), "--duration", "30", env_home=tmp_path)
+    assert sim.returncode == 0, sim.stderr
+    out = _ddtune("tune", str(tmp_path / "sim" / "inflight-torque.ulg"), "--json", env_home=tmp_path)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert set(result) == {"runs", "failed"} and result["failed"] == []
+    (run,) = result["runs"]
+    keys = {
+        "run_id",
+        "aircraft",
+        "aircraft_name",
+        "log_id",
+        "loop",
+        "kind",
+        "method",
+        "status",
+        "reason",
+        "gains",
+        "previous",
+        "certificate",
+        "warnings",
+    }
+    assert keys <= set(run) and (run["loop"], run["kind"], run["status"]) == (
+        "pitch-attitude",
+        "closed-loop-input",
+        "recommended",
+    )
+    assert run["previous"]["MC_PITCHRATE_P"] == pytest.approx(0.06)
+    params = tmp_path / "tuned.params"
+    done = _ddtune("export", str(run["run_id"]), "--out", str(params), env_home=tmp_path)
+    assert done.returncode == 0 and "MC_PITCHRATE_P" in params.read_text()
+    bad_vehicle = _ddtune("export", str(run["run_id"]), "--vehicle-id", "300", env_home=tmp_path)
+    assert bad_vehicle.returncode == 2 and "1 to 255" in bad_vehicle.stderr
+
+
+def test_usage_errors_exit_2_naming_the_argument(tmp_path):
+    missing = _ddtune("tune", env_home=tmp_path)
+    assert missing.returncode == 2 and "LOG" in missing.stderr
+    unknown = _ddtune("tune", "x.ulg", "--specc", "y.toml", env_home=tmp_path)
+    assert unknown.returncode == 2 and "--specc" in unknown.stderr
+    nothing = _ddtune("tune", str(tmp_path / "missing.ulg"), "--json", env_home=tmp_path)
+    assert nothing.returncode == 1 and "no such file" in json.loads(nothing.stdout)["failed"][0]["reason"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    none = _ddtune("ingest", str(empty), env_home=tmp_path)
+    assert none.returncode == 1 and "no logs" in none.stderr
+
+
+def test_a_bad_spec_names_its_key_path(tmp_path):
+    sim = _ddtune("simulate", "testbed-open-loop", "--out", str(tmp_path), "--duration", "6", env_home=tmp_path)
+    assert sim.returncode == 0
+    (tmp_path / "ddtune.toml").write_text('[[experiment]]\nloop = "pitch-attitude"\nwindow = [5, 1]\n')
+    out = _ddtune("tune", str(tmp_path / "testbed-open-loop.ulg"), "--json", env_home=tmp_path)
+    assert out.returncode == 1
+    assert "experiment[0].window: must be [start, end]" in json.loads(out.stdout)["failed"][0]["reason"]
