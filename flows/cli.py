@@ -181,9 +181,12 @@ def _gains(args: argparse.Namespace, settings) -> int:
 
 
 def _sql(args: argparse.Namespace, settings) -> int:
+    from ingest.lake import channel_views
     from store import sql
 
-    return _emit(sql.run_sql(settings.engine(), args.query, str(settings.lake)), args)
+    views = channel_views(settings.lake)
+    allowed = [settings.lake] if settings.lake.is_dir() else []
+    return _emit(sql.run_sql(settings.engine(), args.query, views, allowed), args)
 
 
 def _export(args: argparse.Namespace, settings) -> int:

@@ -90,3 +90,15 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None,
                 )
             )
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def channel_views(lake: str | os.PathLike) -> dict[str, str]:
+    """{group: Parquet glob} of every canonical group in the lake that holds data (for analyst SQL views)."""
+    channels = Path(lake) / "channels"
+    if not channels.is_dir():
+        return {}
+    return {
+        group.name: str(group / "**" / "*.parquet")
+        for group in sorted(p for p in channels.iterdir() if p.is_dir())
+        if any(group.rglob("*.parquet"))
+    }

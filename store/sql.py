@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import duckdb
@@ -20,7 +21,12 @@ class ReadOnlyError(ValueError):
     """The statement would change something, or is not a single query."""
 
 
-def run_sql(engine: sa.Engine, query: str, lake: str | os.PathLike | None = None) -> pd.DataFrame:
+def run_sql(
+    engine: sa.Engine,
+    query: str,
+    views: Mapping[str, str] | None = None,
+    allowed_directories: Sequence[str | os.PathLike] = (),
+) -> pd.DataFrame:
     """Run one SELECT over the store's tables (by name) and the lake's channel groups (as views).
 
     Read-only by construction, three ways: (1) DuckDB's own parser must find exactly one
@@ -50,19 +56,15 @@ def run_sql(engine: sa.Engine, query: str, lake: str | os.PathLike | None = None
                     if isinstance(column.type, sa.JSON):
                         frame[column.name] = frame[column.name].map(lambda v: None if v is None else json.dumps(v))
                 con.register(table.name, pa.Table.from_pandas(frame, preserve_index=False))
-        allowed = []
-        if lake is not None:
-            channels = Path(lake) / "channels"
-            if channels.is_dir():
-                for group in sorted(p for p in channels.iterdir() if p.is_dir()):
-                    if any(group.rglob("*.parquet")):
-                        pattern = str(group / "**" / "*.parquet").replace("'", "''")
-                        view = group.name.replace('"', '""')
-                        con.execute(
-                            f'CREATE VIEW "{view}" AS SELECT * FROM '
-                            f"read_parquet('{pattern}', hive_partitioning = true)"
-                        )
-                allowed.append(str(Path(lake).resolve()))
+        for name, pattern in (views or {}).items():
+            view = name.replace('"', '""')
+            glob = str(pattern).replace("'", "''")
+            # union_by_name: a column only some logs carry (timestamp_sample_us, p_dot…) is NULL elsewhere
+            con.execute(
+                f'CREATE VIEW "{view}" AS SELECT * FROM '
+                f"read_parquet('{glob}', hive_partitioning = true, union_by_name = true)"
+            )
+        allowed = [str(Path(d).resolve()) for d in allowed_directories]
         con.execute(f"SET allowed_directories = {allowed!r}")
         con.execute("SET enable_external_access = false")
         con.execute("SET lock_configuration = true")

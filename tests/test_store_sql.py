@@ -6,6 +6,7 @@ import pandas as pd
 import pytest
 from conftest import run_record
 
+from ingest.lake import channel_views
 from store import open_engine
 from store.sql import ReadOnlyError, run_sql
 from store.writes import GainRecord, LogRecord, record_log, record_run
@@ -28,10 +29,18 @@ def test_store_tables_and_lake_views_in_one_query(filled):
     engine, lake = filled
     frame = run_sql(engine, "SELECT g.parameter, g.value, r.status FROM gain g JOIN tuning_run r ON g.run_id = r.id")
     assert frame.to_dict("records") == [{"parameter": "MC_PITCHRATE_P", "value": 0.09, "status": "recommended"}]
-    lake_rows = run_sql(engine, "SELECT aircraft_id, log_id, max(q) AS qmax FROM angular_velocity GROUP BY 1, 2", lake)
+    lake_rows = run_sql(
+        engine,
+        "SELECT aircraft_id, log_id, max(q) AS qmax FROM angular_velocity GROUP BY 1, 2",
+        channel_views(lake),
+        [lake],
+    )
     assert lake_rows.to_dict("records") == [{"aircraft_id": "AC-1", "log_id": "L1", "qmax": 0.3}]
     joined = run_sql(
-        engine, "SELECT count(*) AS n FROM angular_velocity v JOIN log l ON l.lake_path = 'logs/' || v.log_id", lake
+        engine,
+        "SELECT count(*) AS n FROM angular_velocity v JOIN log l ON l.lake_path = 'logs/' || v.log_id",
+        channel_views(lake),
+        [lake],
     )
     assert int(joined["n"].iloc[0]) == 3
     spec = run_sql(engine, "SELECT json_extract(spec, '$.wn') AS wn FROM tuning_run")
@@ -52,7 +61,7 @@ def test_store_tables_and_lake_views_in_one_query(filled):
 def test_writes_are_refused(filled, query, message):
     engine, lake = filled
     with pytest.raises(ReadOnlyError, match=message):
-        run_sql(engine, query, lake)
+        run_sql(engine, query, channel_views(lake), [lake])
 
 
 def test_files_outside_the_lake_cannot_be_read(filled, tmp_path):
@@ -60,4 +69,4 @@ def test_files_outside_the_lake_cannot_be_read(filled, tmp_path):
     outside = tmp_path / "secret.csv"
     outside.write_text("a\n1\n")
     with pytest.raises(Exception, match=r"disabled by configuration|Permission"):
-        run_sql(engine, f"SELECT * FROM read_csv('{outside}')", lake)
+        run_sql(engine, f"SELECT * FROM read_csv('{outside}')", channel_views(lake), [lake])
