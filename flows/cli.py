@@ -288,7 +288,14 @@ def _demo(args: argparse.Namespace, settings) -> int:
     from flows.demo_flow import demo_flow
 
     out = Path(args.out) if args.out else settings.home / "demo"
-    result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url, quiet=args.json)
+    run = lambda: demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)  # noqa: E731
+    if not args.json and sys.stderr.isatty():
+        from rich.console import Console  # Prefect's dependency; a status line on a terminal, never in JSON
+
+        with Console(stderr=True).status("ddtune demo: simulating 5 flights, ingesting, tuning, certifying…"):
+            result = run()
+    else:
+        result = run()
     _print_runs(result, args.json)
     if not args.json and result.get("exports"):
         print("\n.params files (ddtune export RUN --out FILE):")

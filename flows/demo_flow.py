@@ -14,7 +14,7 @@ __all__ = ["demo_flow"]
 
 
 @flow(name="ddtune-demo")
-def demo_flow(out: str, home: str, lake: str, store_url: str, quiet: bool = False) -> dict:
+def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
     """{"runs", "failed", "exports"}: the JSON of ``ddtune demo``."""
     root = Path(out)
     write_specs(root)

@@ -193,8 +193,15 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> tuple[list[Ex
             notes.append(f"{loop}: no {kind} experiment ({exc})")
             continue
         out.append(ExperimentSpec(loop, kind))
-        notes.append(f"{loop}: {kind} experiment found")
+        notes.append(f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})")
     return out, notes
+
+
+_KIND_REASONS = {
+    "open-loop": "no rate setpoint in the log (absent, or NaN: the loops were off)",
+    "closed-loop-reference": "PX4's autotuner logged an excitation on the rate setpoint",
+    "closed-loop-input": "the loops were closed and ū = τ − C_d(r, ω, ω̇) is rich",
+}
 
 
 def _kind_of(log: LakeLog, loop: str, notes: list[str]) -> str | None:
@@ -284,8 +291,11 @@ class TunedRun:
     spec: dict[str, object] = field(default_factory=dict)
 
 
-def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict) -> TunedRun:
-    """Tune one dataset's loop pair as the experiment says; a failure is a run with status "failed"."""
+def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: str | None = None) -> TunedRun:
+    """Tune one dataset's loop pair as the experiment says; a failure is a run with status "failed".
+
+    ``chosen``: why the experiment's kind was chosen when the log decided it (kept in the artefacts).
+    """
     from tuning import NonMinimumPhaseError, TuningInputError
 
     started = time.perf_counter()
@@ -304,7 +314,8 @@ def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict) -> Tuned
         result, models, trace = _tune_cascade(data, plan)
     except (TuningInputError, NonMinimumPhaseError, DatasetError, ValueError) as exc:
         return TunedRun(method=experiment.tuning.method, status="failed", reason=str(exc), **base)
-    return _outcome(base, data, plan, result, models, trace, time.perf_counter() - started)
+    run = _outcome(base, data, plan, result, models, trace, time.perf_counter() - started)
+    return replace(run, artefacts={**run.artefacts, "kind_chosen": chosen}) if chosen else run
 
 
 @dataclass(frozen=True)

@@ -106,7 +106,9 @@ def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     retries=2,
     retry_condition_fn=_transient,
 )
-def tune_task(log_id: str, sha256: str, experiment: dict, home: str, lake: str, store_url: str) -> dict:
+def tune_task(
+    log_id: str, sha256: str, experiment: dict, home: str, lake: str, store_url: str, chosen: str | None = None
+) -> dict:
     """One dataset: extract, tune, certify, store (``steps``); {"run": entry} or {"failed": entry}."""
     from ingest import lake as lake_io
     from ingest.datasets import DatasetError
@@ -118,7 +120,7 @@ def tune_task(log_id: str, sha256: str, experiment: dict, home: str, lake: str, 
         data = steps.datasets_for(s.lake, log_id, e)
     except DatasetError as exc:
         return {"failed": {"log_id": log_id, "loop": e.loop, "reason": str(exc)}}
-    run = steps.tune_dataset(data, e, meta)
+    run = steps.tune_dataset(data, e, meta, chosen=chosen)
     run_id = steps.record_tuned_run(_engine(store_url, s.default_store), run)
     if run.status == "failed":
         return {"failed": {"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}

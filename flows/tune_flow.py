@@ -45,7 +45,11 @@ def tune_flow(
         if not experiments:
             failed.append({"log_id": log_id, "reason": "no experiment found: " + "; ".join(future.result()["notes"])})
         sha = lake_io.read_meta(lake, log_id)["sha256"]
-        jobs += [tune_task.submit(log_id, sha, e, home, lake, store_url) for e in experiments]
+        notes = future.result()["notes"]
+        jobs += [
+            tune_task.submit(log_id, sha, e, home, lake, store_url, work.why_kind(notes, e["loop"]))
+            for e in experiments
+        ]
     runs = []
     for job in jobs:
         result = job.result()

@@ -16,7 +16,16 @@ from ingest.discover import MOCAP_SUFFIXES, same_stem_flight_log
 from . import steps
 from .spec import Spec, SpecError, find_spec, load_spec
 
-__all__ = ["flight_log_id", "ingest_paths", "run_entry", "spec_path_for", "tune_log", "tune_paths", "with_names"]
+__all__ = [
+    "flight_log_id",
+    "ingest_paths",
+    "run_entry",
+    "spec_path_for",
+    "tune_log",
+    "tune_paths",
+    "why_kind",
+    "with_names",
+]
 
 
 def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) -> str:
@@ -133,13 +142,18 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
         except DatasetError as exc:
             failed.append({"log_id": log_id, "loop": experiment.loop, "reason": str(exc)})
             continue
-        run = steps.tune_dataset(data, experiment, meta)
+        run = steps.tune_dataset(data, experiment, meta, chosen=why_kind(notes, experiment.loop))
         run_id = steps.record_tuned_run(engine, run)
         if run.status == "failed":
             failed.append({"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason})
             continue
         runs.append(run_entry(run, run_id))
     return runs, failed
+
+
+def why_kind(notes: list[str], loop: str) -> str | None:
+    """The note saying why a loop's experiment kind was chosen from the log (None when the spec gave it)."""
+    return next((n for n in notes if n.startswith(f"{loop}:") and "experiment found" in n), None)
 
 
 def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | None = None) -> dict:
