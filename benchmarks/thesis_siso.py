@@ -89,9 +89,7 @@ def run(seed: int) -> None:
     outer = vrft.tune(
         rbar, th, M_O["unfalsification"], PROP, W=W_O, instrument=vrft.SimulatedOutput(y_hat), certify=False
     )
-    _, outer = cascade._certify_pair(
-        inner, outer, u, q, th, rbar, TS, None, u, enabled=True, outer_integrator="auto", inner_plant_integrates=False
-    )
+    outer = cascade.certify_pair(inner, outer, u, q, th).outer
     rows.append(
         (f"ddtune unfalsification δ={inner.delta:g}", "unfalsification", inner, outer, time.perf_counter() - t0)
     )

@@ -582,6 +582,10 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         "delta": max(deltas) if deltas else None,
     }
     metrics = {"cost_inner": result.inner.cost, "cost_outer": result.outer.cost, "seconds": seconds}
+    model = _model_document(result.plant_model)
+    predicted = _predicted_cost(result, models, data.sample_time, plan)
+    if predicted is not None:
+        metrics["predicted_jmr_inner"] = predicted
     for k, c in certs.items():
         if np.isfinite(c.delta):
             metrics[f"certificate_delta_{k}"] = float(c.delta)
@@ -614,6 +618,7 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
             for k, (ref, wn) in models.items()
         },
         "instrument": plan.instrument_name,
+        "plant_model": model,
         "detection": list(data.detection),
         "dataset_warnings": list(data.warnings),
         "gains_tuned": {"inner": result.inner.gains, "outer": result.outer.gains},
@@ -634,6 +639,38 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         artefacts=artefacts,
         **base,
     )
+
+
+def _model_document(model) -> dict | None:
+    """The certificates' plant model u → y_i as JSON: (num, den) of a transfer function, or (A, B, C, D)."""
+    import control
+
+    if model is None:
+        return None
+    if isinstance(model, control.TransferFunction):
+        return {
+            "num": np.asarray(model.num[0][0], float).tolist(),
+            "den": np.asarray(model.den[0][0], float).tolist(),
+            "dt": float(model.dt),
+            "structure": getattr(model, "structure", None),
+        }
+    return {"state_space": [np.asarray(m, float).tolist() for m in model]}
+
+
+def _predicted_cost(result, models, Ts: float, plan: _Plan) -> float | None:
+    """J_MR of the tuned inner loop on the certificates' model against M_i (mean |T − M|², uniform grid)."""
+    import control
+
+    from tuning import validate
+
+    model = result.plant_model
+    if not isinstance(model, control.TransferFunction):
+        return None
+    ref, wn = models["inner"]
+    T = validate.closed_loop(model, result.inner.family, result.inner.theta)
+    if not validate.is_stable(T):
+        return None
+    return float(validate.model_matching_cost(T, _model(ref, wn, Ts, plan.delay)))
 
 
 def _finite(x) -> float | None:

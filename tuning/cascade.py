@@ -15,7 +15,7 @@ from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import OE, ClosedLoop
 
-__all__ = ["CascadeResult", "inner_reference", "tune"]
+__all__ = ["CascadeResult", "certify_pair", "inner_reference", "tune"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -28,11 +28,15 @@ class CascadeResult:
         The two loops' results.
     inner_reference : ndarray
         r̄_i, the inner loop's virtual setpoint that the outer loop was tuned to produce.
+    plant_model : control.TransferFunction, (A, B, C, D) or None
+        The model u → y_i the certificates were built on (None when not certified), for a
+        predicted closed loop.
     """
 
     inner: vrft.VRFTResult
     outer: vrft.VRFTResult
     inner_reference: np.ndarray
+    plant_model: object = None
 
 
 def tune(
@@ -176,7 +180,7 @@ def tune(
     else:
         raise TuningInputError(f"method must be 'vrft' or 'cbt', got {method!r}")
     closed_loop_data = isinstance(instrument, ClosedLoop)
-    inner_res, outer_res = _certify_pair(
+    inner_res, outer_res, plant = _certify_pair(
         inner_res,
         outer_res,
         u,
@@ -192,7 +196,45 @@ def tune(
         inner_plant_integrates=inner_plant_integrates,
         inner_output_rate=None if inner_output_rate is None else check_signals(rate=inner_output_rate)["rate"],
     )
-    return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar)
+    return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar, plant_model=plant)
+
+
+def certify_pair(
+    inner: vrft.VRFTResult,
+    outer: vrft.VRFTResult,
+    u: np.ndarray,
+    y_inner: np.ndarray,
+    y_outer: np.ndarray,
+    *,
+    excitation: np.ndarray | None = None,
+    outer_integrator: control.TransferFunction | str | None = "auto",
+) -> CascadeResult:
+    """Certify a cascade tuned some other way (e.g. an unfalsified inner loop, a VRFT outer loop) as :func:`tune` does.
+
+    ``inner`` and ``outer`` are the loops' results; r̄_i is formed from ``inner``; ``excitation``
+    is the exogenous ū of closed-loop data (None: open-loop data, u itself).
+    """
+    sig = check_signals(u=u, y_inner=y_inner, y_outer=y_outer)
+    u, y_inner, y_outer = sig["u"], sig["y_inner"], sig["y_outer"]
+    Ts = float(inner.controller.dt)
+    rbar = inner_reference(u, y_inner, inner.family, inner.theta)
+    inner_res, outer_res, plant = _certify_pair(
+        inner,
+        outer,
+        u,
+        y_inner,
+        y_outer,
+        rbar,
+        Ts,
+        excitation,
+        u if excitation is None else excitation,
+        model=None,
+        enabled=True,
+        outer_integrator=outer_integrator,
+        inner_plant_integrates=False,
+        inner_output_rate=None,
+    )
+    return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar, plant_model=plant)
 
 
 def _certify_pair(
@@ -217,6 +259,7 @@ def _certify_pair(
         return (
             vrft.attach_certificate(inner_res, u, y_inner, Ts, enabled=False),
             vrft.attach_certificate(outer_res, rbar, y_inner, Ts, enabled=False),
+            None,
         )
     inner_integrator, measured = None, y_inner
     if inner_plant_integrates and inner_output_rate is not None:
@@ -252,13 +295,13 @@ def _certify_pair(
     if why is not None or model is None:
         cert = certify.uncertified(why or "no inner plant model to build the outer loop's M_c")
         notes = [*outer_res.warnings, f"stability certificate: uncertified: {cert.reason}"]
-        return inner_res, replace(outer_res, certificate=cert, warnings=notes)
+        return inner_res, replace(outer_res, certificate=cert, warnings=notes), model
     # r̄_i → y_i, realised as one interconnection: its poles cluster near 1 (integrators, slow modes)
     remainder = family_closed_loop(as_state_space(model), inner_res.family.paths(inner_res.theta))
     outer_res = vrft.attach_certificate(
         outer_res, rbar, y_inner, Ts, excitation=exogenous, model=remainder, integrator=integrator
     )
-    return inner_res, outer_res
+    return inner_res, outer_res, model
 
 
 def _outer_integrator(option, y_inner: np.ndarray, y_outer: np.ndarray, Ts: float):
