@@ -111,3 +111,23 @@ def prefect_harness():
 
     with prefect_test_harness(server_startup_timeout=120):
         yield
+
+
+# the keys every run of `ddtune tune --json` / `ddtune demo --json` carries (README, JSON output)
+RUN_KEYS = frozenset(
+    {
+        "run_id",
+        "aircraft",
+        "aircraft_name",
+        "log_id",
+        "loop",
+        "kind",
+        "method",
+        "status",
+        "reason",
+        "gains",
+        "previous",
+        "certificate",
+        "warnings",
+    }
+)

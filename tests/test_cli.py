@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import shared_data
+from conftest import RUN_KEYS, shared_data
 
 from flows import cli
 
@@ -176,21 +176,7 @@ def test_tune_json_carries_the_documented_keys_and_export_refuses_what_is_not_re
     result = json.loads(out.stdout)
     assert set(result) == {"runs", "failed"} and result["failed"] == []
     (run,) = result["runs"]
-    keys = {
-        "run_id",
-        "aircraft",
-        "aircraft_name",
-        "log_id",
-        "loop",
-        "kind",
-        "method",
-        "status",
-        "reason",
-        "gains",
-        "previous",
-        "certificate",
-        "warnings",
-    }
+    keys = RUN_KEYS
     assert keys <= set(run) and (run["loop"], run["kind"], run["status"]) == (
         "pitch-attitude",
         "closed-loop-input",

@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import pytest
 import sqlalchemy as sa
+from conftest import RUN_KEYS
 
 from flows import work
 from flows.config import Settings
@@ -71,21 +72,7 @@ def test_every_kind_is_recommended_with_the_direct_paths_gains(direct, flowed):
 
 def test_the_runs_carry_the_documented_keys(flowed):
     _, first, _, _ = flowed
-    keys = {
-        "run_id",
-        "aircraft",
-        "aircraft_name",
-        "log_id",
-        "loop",
-        "kind",
-        "method",
-        "status",
-        "reason",
-        "gains",
-        "previous",
-        "certificate",
-        "warnings",
-    }
+    keys = RUN_KEYS
     for r in first["runs"]:
         assert keys <= set(r) and {"status", "passed", "margin", "delta"} <= set(r["certificate"])
         assert set(r["previous"]) == set(r["gains"]) and all(v is not None for v in r["previous"].values())
