@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from importlib import metadata
@@ -137,6 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return _run(args)
+    except BrokenPipeError:
+        # the reader went away (`ddtune … | head`): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except (StoreSchemaError, StoreQueryError, ReadOnlyError, LookupError) as exc:
         return _fail(args.json, f"ddtune {args.command}: {exc}")
     except Exception as exc:  # a query's or a library's error is a message; anything else is a bug, logged
@@ -339,6 +344,11 @@ def _simulate(args: argparse.Namespace, settings) -> int:
         return _fail(args.json, f"ddtune simulate: --duration {args.duration:g}: must be > 0 seconds")
     if not args.lead >= 0:
         return _fail(args.json, f"ddtune simulate: --lead {args.lead:g}: must be >= 0 seconds")
+    if args.seed < 0:
+        return _fail(args.json, f"ddtune simulate: --seed {args.seed}: must be a whole number >= 0")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        return _fail(args.json, f"ddtune simulate: --out {out}: exists and is not a folder; give a folder instead")
     logs = write_scenario(
         args.scenario,
         args.out,
@@ -360,6 +370,11 @@ def _simulate(args: argparse.Namespace, settings) -> int:
 
 
 def _emit(frame, args: argparse.Namespace) -> int:
+    if frame.empty and not args.json and args.format == "table" and args.command == "gains":
+        filters = {k: getattr(args, k) for k in ("aircraft", "config", "param", "since", "status") if getattr(args, k)}
+        shown = ", ".join(f"--{k} {v}" for k, v in filters.items()) or "none"
+        print(f"no gains match (filters: {shown})", file=sys.stderr)
+        return 0
     if args.json:
         print(frame.to_json(orient="records", date_format="iso"))
         return 0

@@ -10,7 +10,7 @@ from typing import TypeVar
 
 import sqlalchemy as sa
 from sqlalchemy import event
-from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError, OperationalError
 
 from . import migrate
 from .migrate import StoreSchemaError
@@ -37,12 +37,21 @@ def open_engine(url: str, *, create: bool = True, create_parent: bool = True, fo
             folder.mkdir(parents=True, exist_ok=True)
         elif not folder.is_dir():
             raise StoreSchemaError(f"the store's folder {folder} does not exist: create it or give another --store")
-    if url.startswith("sqlite"):
-        engine = sa.create_engine(url, connect_args={"timeout": 60})
-        _tune_sqlite(engine)
-    else:
-        engine = sa.create_engine(url, pool_pre_ping=True)
-    rev = migrate.verify(engine, allow_behind=True)
+    try:
+        if url.startswith("sqlite"):
+            engine = sa.create_engine(url, connect_args={"timeout": 60})
+            _tune_sqlite(engine)
+        else:
+            engine = sa.create_engine(url, pool_pre_ping=True)
+        rev = migrate.verify(engine, allow_behind=True)
+    except (ArgumentError, NoSuchModuleError) as exc:
+        raise StoreSchemaError(
+            f"{url!r} is not a store URL ddtune can open ({str(exc).splitlines()[0]}): give e.g. "
+            "sqlite:///path/to/store.db or postgresql+psycopg://user@host:5432/database"
+        ) from None
+    except OperationalError as exc:
+        detail = str(getattr(exc, "orig", exc)).strip().splitlines()
+        raise StoreSchemaError(f"cannot open the store at {url}: {detail[-1] if detail else exc}") from None
     if rev is None and create:
         retrying(lambda: migrate.upgrade(engine))
     elif not for_upgrade:

@@ -8,9 +8,9 @@ from datetime import UTC, datetime
 import pandas as pd
 import sqlalchemy as sa
 
+from .schema import RUN_STATUSES, dataset, gain, log, tuning_run
 from .schema import aircraft as aircraft_table
 from .schema import configuration as configuration_table
-from .schema import dataset, gain, log, tuning_run
 
 __all__ = ["StoreQueryError", "drift", "fleet_summary", "gains_over_time", "latest_recommended", "parse_since"]
 
@@ -103,6 +103,8 @@ def gains_over_time(
         if since_dt is not None:
             stmt = stmt.where(log.c.start_utc >= since_dt)
         if status is not None:
+            if status not in RUN_STATUSES:
+                raise StoreQueryError(f"unknown status {status!r}: use one of {', '.join(RUN_STATUSES)}, or 'all'")
             stmt = stmt.where(tuning_run.c.status == status)
         return _frame(conn, stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter))
 

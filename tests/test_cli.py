@@ -210,3 +210,72 @@ def test_a_bad_spec_names_its_key_path(tmp_path):
     out = _ddtune("tune", str(tmp_path / "testbed-open-loop.ulg"), "--json", env_home=tmp_path)
     assert out.returncode == 1
     assert "experiment[0].window: must be [start, end]" in json.loads(out.stdout)["failed"][0]["reason"]
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (("sql", "SELECT nope FROM log"), "Binder Error"),
+        (("sql", "SELECT * FROM no_such_table"), "Catalog Error"),
+        (("sql", "SELEC 1"), "syntax error"),
+        (("sql", "SELECT * FROM read_csv('/etc/passwd')"), "Permission Error"),
+        (("simulate", "inflight-torque", "--out", "/etc/passwd"), "exists and is not a folder"),
+        (("simulate", "inflight-torque", "--out", "sim", "--seed", "-1"), "--seed -1: must be a whole number >= 0"),
+        (("--store", "notaurl", "gains"), "'notaurl' is not a store URL"),
+        (("--store", "bogus://x", "gains"), "'bogus://x' is not a store URL"),
+        (("--store", "sqlite:////nonexistent/dir/store.db", "gains"), "/nonexistent/dir does not exist"),
+        (("gains", "--status", "bogus"), "unknown status 'bogus'"),
+    ],
+    ids=[
+        "binder",
+        "catalog",
+        "syntax",
+        "permission",
+        "out-file",
+        "seed",
+        "not-a-url",
+        "no-driver",
+        "no-folder",
+        "status",
+    ],
+)
+def test_errors_are_one_line_never_a_traceback(tmp_path, args, expected):
+    out = _ddtune(*args, env_home=tmp_path)
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    assert expected.lower() in out.stderr.lower() and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    as_json = _ddtune(*args, "--json", env_home=tmp_path)
+    assert expected.lower() in json.loads(as_json.stdout)["error"].lower()
+
+
+def test_a_missing_postgres_database_is_a_message(tmp_path):
+    from conftest import POSTGRES_URL
+
+    url = POSTGRES_URL.rsplit("/", 1)[0] + "/ddtune_no_such_database"
+    out = _ddtune("--store", url, "gains", env_home=tmp_path)
+    if "Connection refused" in out.stderr:
+        pytest.skip("no PostgreSQL server here")
+    assert out.returncode == 2 and "cannot open the store" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_an_empty_gains_query_says_so(tmp_path):
+    out = _ddtune("gains", "--aircraft", "nobody", env_home=tmp_path)
+    assert out.returncode in (0, 2) and "Traceback" not in out.stderr and "Empty DataFrame" not in out.stdout
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path):
+    sim = _ddtune("simulate", "testbed-open-loop", "--out", str(tmp_path / "s"), "--duration", "2", env_home=tmp_path)
+    assert sim.returncode == 0
+    assert _ddtune("ingest", str(tmp_path / "s"), env_home=tmp_path).returncode == 0
+    import os
+
+    env = {**os.environ, "DDTUNE_HOME": str(tmp_path)}
+    done = subprocess.run(
+        f"'{DDTUNE}' sql 'SELECT * FROM angular_velocity' | head -c 10",
+        shell=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert len(done.stdout) == 10  # the query had thousands of rows to print
+    assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
