@@ -36,7 +36,6 @@ import numpy as np
 from ingest import IngestError, ingest_file
 from ingest import lake as lake_io
 from ingest.datasets import CHANNELS, Dataset, DatasetError, LakeLog, detect_windows, extract, span
-from ingest.pairing import pair_mocap
 from store.writes import (
     ConfigurationRecord,
     GainRecord,
@@ -153,6 +152,8 @@ def ingest_and_register(
         "start_utc_source": meta.get("start_utc_source"),
     }
     if flight is not None:
+        from ingest.pairing import pair_mocap
+
         pairing = pair_mocap(lake, flight["log_id"], res.log_id, body=body)
         report["paired"] = {
             "flight_log_id": pairing.flight_log_id,

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from .ulog import IngestError
 
@@ -99,6 +98,8 @@ def _offset(tm, wm, tg, wg, max_offset, rate, cutoff) -> tuple[float, float]:
     grid_g = np.arange(tg[0], tg[-1], dt)
     if grid_m.size < 10 or grid_g.size < 10:
         raise AlignmentError("the streams are too short to align")
+    from scipy import signal  # here, not at import: scipy.signal costs ~1 s to import, and only pairing needs it
+
     sos = signal.butter(4, cutoff, fs=rate, output="sos")
     a = signal.sosfiltfilt(sos, np.interp(grid_m, tm, wm))
     b = signal.sosfiltfilt(sos, np.interp(grid_g, tg, wg))

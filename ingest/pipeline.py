@@ -154,6 +154,11 @@ def ingest_mcap(
     aid = aircraft_id_of({}, aircraft_id)
     poses = read_mcap_poses(p, frame_pair)
     if not poses.sources:
+        if poses.quality.get("truncated"):
+            raise IngestError(
+                f"{p}: the bag is truncated or damaged and no complete chunk with a pose stream could be recovered "
+                f"({poses.quality.get('messages', 0)} messages read before the damage): re-copy the bag"
+            )
         seen = ", ".join(poses.quality.get("ignored_channels", [])) or "none"
         raise IngestError(
             f"{p}: no pose stream (PoseStamped, Odometry, /tf, RigidBodies, VehicleOdometry); its channels: {seen}"

@@ -5,21 +5,24 @@ from __future__ import annotations
 from pathlib import Path
 
 import sqlalchemy as sa
-from alembic import command
-from alembic.config import Config
-from alembic.runtime.migration import MigrationContext
-from alembic.script import ScriptDirectory
 
-__all__ = ["StoreSchemaError", "current", "downgrade", "head", "upgrade", "verify"]
+__all__ = ["REVISIONS", "StoreSchemaError", "current", "downgrade", "head", "upgrade", "verify"]
 
 _SCRIPTS = Path(__file__).with_name("migrations")
+
+# The revisions of store/migrations/versions, oldest first (a test checks them against Alembic's
+# own reading of the scripts): every command checks the schema, and Alembic costs ~0.35 s to import,
+# so it is imported only to migrate.
+REVISIONS = ("0001", "0002")
 
 
 class StoreSchemaError(RuntimeError):
     """The store's schema is not the one this ddtune expects; the message says what to run."""
 
 
-def _config(connection: sa.Connection) -> Config:
+def _config(connection: sa.Connection):
+    from alembic.config import Config
+
     cfg = Config()
     cfg.set_main_option("script_location", str(_SCRIPTS))
     cfg.attributes["connection"] = connection
@@ -28,17 +31,21 @@ def _config(connection: sa.Connection) -> Config:
 
 def head() -> str:
     """The newest revision this code knows."""
-    return ScriptDirectory(str(_SCRIPTS)).get_current_head()
+    return REVISIONS[-1]
 
 
 def current(engine: sa.Engine) -> str | None:
-    """The revision the store is at (None for an empty store)."""
+    """The revision the store is at (None for an empty store), read from Alembic's version table."""
     with engine.connect() as conn:
-        return MigrationContext.configure(conn).get_current_revision()
+        if not sa.inspect(conn).has_table("alembic_version"):
+            return None
+        return conn.execute(sa.text("SELECT version_num FROM alembic_version")).scalar()
 
 
 def upgrade(engine: sa.Engine, revision: str = "head") -> None:
     """Apply pending migrations (``ddtune store upgrade``)."""
+    from alembic import command
+
     verify(engine, allow_behind=True)
     with engine.begin() as conn:
         command.upgrade(_config(conn), revision)
@@ -46,6 +53,8 @@ def upgrade(engine: sa.Engine, revision: str = "head") -> None:
 
 def downgrade(engine: sa.Engine, revision: str) -> None:
     """Revert to ``revision`` (``"base"`` removes every table)."""
+    from alembic import command
+
     with engine.begin() as conn:
         command.downgrade(_config(conn), revision)
 
@@ -53,7 +62,7 @@ def downgrade(engine: sa.Engine, revision: str) -> None:
 def verify(engine: sa.Engine, *, allow_behind: bool = False) -> str | None:
     """Raise StoreSchemaError unless the store is at this code's head (or behind it, when allowed)."""
     rev = current(engine)
-    known = {s.revision for s in ScriptDirectory(str(_SCRIPTS)).walk_revisions()}
+    known = set(REVISIONS)
     if rev is not None and rev not in known:
         raise StoreSchemaError(
             f"the store's schema is at revision {rev}, newer than this ddtune knows (head {head()}): "

@@ -31,8 +31,8 @@ def run_sql(
 
     Read-only by construction, three ways: (1) DuckDB's own parser must find exactly one
     statement and it must be a SELECT (so no INSERT, COPY, ATTACH, CREATE, SET, PRAGMA…); (2) the
-    store's tables are copied into the in-memory DuckDB as Arrow tables, so nothing a query does
-    can reach the store's database; (3) after the lake's views are made, external access is
+    store's tables the query names are copied into the in-memory DuckDB as Arrow tables, so
+    nothing a query does can reach the store's database; (3) after the lake's views are made, external access is
     switched off except for the lake folder and the configuration is locked, so no file outside
     the lake can be read and settings cannot be changed back.
 
@@ -46,10 +46,13 @@ def run_sql(
         raise ReadOnlyError(
             f"only SELECT queries run here (got {statements[0].type.name}): the store and the lake are read-only"
         )
+    # copy only the store tables the query names (DuckDB's parser lists them): a one-table query on a
+    # fleet-sized store does not pay for copying every table
+    named = {name.lower() for name in duckdb.get_table_names(query)}
     con = duckdb.connect(":memory:")
     try:
         with engine.connect() as conn:
-            for table in metadata.sorted_tables:
+            for table in (t for t in metadata.sorted_tables if t.name in named):
                 rows = conn.execute(sa.select(table)).mappings().all()
                 frame = pd.DataFrame(rows, columns=[c.name for c in table.columns])
                 for column in table.columns:  # JSON columns reach DuckDB as text (json_extract works on it)

@@ -109,3 +109,12 @@ def test_bags_without_poses_are_refused_with_their_channels(tmp_path):
     empty.write_bytes(b"")
     with pytest.raises(IngestError, match="empty"):
         read_mcap_poses(empty)
+
+
+def test_a_bag_cut_before_its_first_chunk_says_it_is_truncated(tmp_path):
+    bag = tmp_path / "mocap.mcap"
+    _mocap_bag(bag)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bag.read_bytes()[:400])
+    with pytest.raises(IngestError, match=r"truncated or damaged and no complete chunk .* re-copy the bag"):
+        ingest_mcap(cut, tmp_path / "lake", aircraft_id="x")

@@ -67,3 +67,12 @@ def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_u
     with engine.connect() as conn:
         assert conn.execute(sa.text("SELECT log_id FROM log")).scalar_one() == "ab" * 8
     engine.dispose()
+
+
+def test_the_known_revisions_are_alembics_scripts():
+    """migrate.REVISIONS (read without importing Alembic) lists the migration scripts, oldest first."""
+    from alembic.script import ScriptDirectory
+
+    scripts = ScriptDirectory(str(migrate._SCRIPTS))
+    assert list(migrate.REVISIONS) == [s.revision for s in reversed(list(scripts.walk_revisions()))]
+    assert migrate.head() == scripts.get_current_head()
