@@ -2,8 +2,9 @@
 
 Measures, in one run, the median wall time of ``python -c pass`` (the baseline), ``ddtune
 --version``, ``ddtune --help`` and ``ddtune gains`` on an empty store, and the CLI's overhead on
-an ingest: ``ddtune ingest LOG`` in a fresh process against ``ingest.ingest_ulog`` in-process on
-the same log (the largest of ../shared/data/ulog, or a simulated one), each into a fresh lake.
+an ingest: ``ddtune ingest LOG`` in a fresh process (its store created beforehand, untimed: the
+first use of a store runs its migrations once) against ``ingest.ingest_ulog`` in-process on the
+same log (the largest of ../shared/data/ulog, or a simulated one), each into a fresh lake.
 
 Reproduce:  python benchmarks/cli_startup.py [--repeat N]
 """
@@ -55,6 +56,8 @@ def main() -> None:
 
     cli, inproc = [], []
     for i in range(args.repeat):
+        env = {"DDTUNE_HOME": str(home / f"h{i}"), "PATH": ""}
+        subprocess.run([str(DDTUNE), "store", "upgrade"], check=True, capture_output=True, env=env)  # first use
         t0 = time.perf_counter()
         subprocess.run(
             [str(DDTUNE), "ingest", str(log), "--aircraft", "bench", "--lake", str(home / f"cli{i}")],

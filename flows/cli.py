@@ -132,9 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     if rest:
         return _fail(args.json, f"ddtune {args.command}: unrecognised arguments {' '.join(rest)}")
-    from store import StoreSchemaError
-    from store.queries import StoreQueryError
-    from store.sql import ReadOnlyError
+    from store.errors import ReadOnlyError, StoreQueryError, StoreSchemaError
 
     try:
         return _run(args)

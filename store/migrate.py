@@ -6,6 +6,8 @@ from pathlib import Path
 
 import sqlalchemy as sa
 
+from .errors import StoreSchemaError
+
 __all__ = ["REVISIONS", "StoreSchemaError", "current", "downgrade", "head", "upgrade", "verify"]
 
 _SCRIPTS = Path(__file__).with_name("migrations")
@@ -16,8 +18,6 @@ _SCRIPTS = Path(__file__).with_name("migrations")
 REVISIONS = ("0001", "0002")
 
 
-class StoreSchemaError(RuntimeError):
-    """The store's schema is not the one this ddtune expects; the message says what to run."""
 
 
 def _config(connection: sa.Connection):

@@ -8,6 +8,7 @@ from datetime import UTC, datetime
 import pandas as pd
 import sqlalchemy as sa
 
+from .errors import StoreQueryError
 from .schema import RUN_STATUSES, dataset, gain, log, tuning_run
 from .schema import aircraft as aircraft_table
 from .schema import configuration as configuration_table
@@ -17,8 +18,6 @@ __all__ = ["StoreQueryError", "drift", "fleet_summary", "gains_over_time", "late
 _COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
 
 
-class StoreQueryError(ValueError):
-    """A query names something the store does not have; the message lists close matches."""
 
 
 def parse_since(since: str | datetime | None) -> datetime | None:

@@ -12,13 +12,12 @@ import pandas as pd
 import pyarrow as pa
 import sqlalchemy as sa
 
+from .errors import ReadOnlyError
 from .schema import metadata
 
 __all__ = ["ReadOnlyError", "run_sql"]
 
 
-class ReadOnlyError(ValueError):
-    """The statement would change something, or is not a single query."""
 
 
 def run_sql(
