@@ -98,7 +98,8 @@ def ingest_paths(
                 **{**options, **extra},
             )
         except (IngestError, OSError, SpecError) as exc:
-            failed.append({"path": str(path), "reason": str(exc)})
+            # readers name the file in their messages; the report names it once
+            failed.append({"path": str(path), "reason": str(exc).removeprefix(f"{path}: ")})
             continue
         by_path[path] = report["log_id"]
         done.append(report)
