@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import lake
-from .pairing import aligned_poses
 from .ulog import IngestError
 
 __all__ = [
@@ -471,6 +470,8 @@ def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
     """Position and velocity (central differences) of the loop's axis from the paired mocap stream."""
     axis = loop.split("-")[0]
     try:
+        from .pairing import aligned_poses  # pandas and the pairing maths, only for mocap datasets
+
         pose = aligned_poses(log.lake, log.log_id, name)
     except IngestError as exc:
         raise DatasetError(str(exc)) from exc

@@ -6,9 +6,12 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import pyarrow as pa
+
+if TYPE_CHECKING:
+    import pandas as pd
 import pyarrow.parquet as pq
 
 __all__ = ["channel_path", "log_id_of", "meta_path", "read_channel", "read_meta", "write_json_atomic", "write_table"]
@@ -72,6 +75,7 @@ def read_meta(lake: str | os.PathLike, log_id: str) -> dict | None:
 
 def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None, raw: bool = False) -> pd.DataFrame:
     """A canonical group (or with ``raw`` a raw topic) as a DataFrame (all logs, or one), with the partition columns."""
+    import pandas as pd  # here: writing a log into the lake needs no pandas
     root = Path(lake) / ("raw" if raw else "channels") / group
     if not root.is_dir():
         raise FileNotFoundError(f"the lake at {lake} has no {'raw topic' if raw else 'channel group'} {group!r}")

@@ -9,16 +9,15 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 
 from . import lake
 from .identity import configuration_attributes, fingerprint
-from .motive import read_motive_csv
-from .rosbag import read_mcap_poses
 from .topics import GROUPS, RULES, map_topic
 from .ulog import IngestError, ULogFile, file_sha256, parse_version, read_ulog, start_time_utc
-from .vicon import is_vicon_csv, read_vicon_csv
+
+# The mocap readers (and pandas, which they need) are imported by the functions that use them:
+# a flight log's ingest, the common case, does without them (≈ 0.4 s of a command's start-up).
 
 __all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_mocap_csv", "ingest_ulog"]
 
@@ -152,6 +151,10 @@ def ingest_mcap(
     if done is not None:
         return done
     aid = aircraft_id_of({}, aircraft_id)
+    import pandas as pd
+
+    from .rosbag import read_mcap_poses
+
     poses = read_mcap_poses(p, frame_pair)
     if not poses.sources:
         if poses.quality.get("truncated"):
@@ -227,6 +230,11 @@ def ingest_mocap_csv(
     if done is not None:
         return done
     aid = aircraft_id_of({}, aircraft_id)
+    import pandas as pd
+
+    from .motive import read_motive_csv
+    from .vicon import is_vicon_csv, read_vicon_csv
+
     if p.is_file() and is_vicon_csv(p):
         take = read_vicon_csv(p, units=units, up=up or "z")
         fmt, extra = "vicon-csv", {"rate_hz": take.rate}
