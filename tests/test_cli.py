@@ -279,3 +279,25 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     )
     assert len(done.stdout) == 10  # the query had thousands of rows to print
     assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
+
+
+def test_a_simulated_folder_ingests_in_one_command(tmp_path):
+    """ddtune simulate writes a flight and its bag; ingesting the folder pairs the bag with the flight by name."""
+    sim = _ddtune(
+        "simulate", "position-open-loop", "--out", str(tmp_path / "sim"), "--duration", "8", env_home=tmp_path
+    )
+    assert sim.returncode == 0
+    out = _ddtune("ingest", str(tmp_path / "sim"), "--json", env_home=tmp_path)
+    assert out.returncode == 0, out.stderr
+    done = json.loads(out.stdout)["ingested"]
+    assert [d["format"] for d in done] == ["ulog", "mcap"]
+    assert done[1]["paired"]["flight_log_id"] == done[0]["log_id"] and done[1]["aircraft_id"] == done[0]["aircraft_id"]
+
+
+def test_the_text_line_says_what_is_damaged_and_what_was_guessed(tmp_path):
+    log = shared_data("ulog") / "pyulog_sample.ulg"  # no time_ref_utc or GPS time; logger dropouts
+    out = _ddtune("ingest", str(log), "--aircraft", "sample", env_home=tmp_path)
+    assert out.returncode == 0, out.stderr
+    line = out.stdout.strip()
+    assert "start time guessed from the file's modification time" in line
+    assert "damaged: 4 dropouts" in line and line.count(str(log)) == 1

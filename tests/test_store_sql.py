@@ -70,3 +70,19 @@ def test_files_outside_the_lake_cannot_be_read(filled, tmp_path):
     outside.write_text("a\n1\n")
     with pytest.raises(Exception, match=r"disabled by configuration|Permission"):
         run_sql(engine, f"SELECT * FROM read_csv('{outside}')", channel_views(lake), [lake])
+
+
+def test_a_column_only_a_later_log_has_can_be_queried(filled):
+    """Views read with union_by_name: L1 has no q_dot (a v1.13 log), L2 has it (v1.14+): NULL for L1."""
+    engine, lake = filled
+    part = lake / "channels" / "angular_velocity" / "aircraft_id=AC-1" / "log_id=L2"
+    part.mkdir(parents=True)
+    pd.DataFrame({"t": [0.0], "q": [0.5], "q_dot": [2.0]}).to_parquet(part / "part-0.parquet")
+    rows = run_sql(
+        engine,
+        "SELECT log_id, count(q_dot) AS n, max(q_dot) AS q_dot FROM angular_velocity GROUP BY 1 ORDER BY 1",
+        channel_views(lake),
+        [lake],
+    )
+    assert rows["log_id"].tolist() == ["L1", "L2"] and rows["n"].tolist() == [0, 1]
+    assert pd.isna(rows["q_dot"].iloc[0]) and rows["q_dot"].iloc[1] == 2.0
