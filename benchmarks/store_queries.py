@@ -4,7 +4,9 @@ Fills a fresh store with a fleet — 1,000 aircraft × 100 retunes × 20 gains (
 100,000 logs, datasets and runs; five configurations per aircraft) — with the bulk writers
 (store.writes.record_logs / record_runs), then times gains_over_time (one aircraft, one
 parameter), latest_recommended (one aircraft), drift (one aircraft, one parameter) and
-fleet_summary (one parameter across the fleet), median of several runs. The indexes that make
+fleet_summary (one parameter across the fleet), median of several runs, and ``ddtune sql`` on a
+one-table query against one naming every table (before the sql change every query copied every
+table into DuckDB, so the second is what a one-table query used to cost). The indexes that make
 them fast: log(aircraft_id, start_utc), gain(parameter, run_id), and the natural-key unique
 indexes dataset(log_id, …), tuning_run(dataset_id, …), gain(run_id, …) that the joins walk.
 
@@ -29,9 +31,12 @@ import sqlalchemy as sa
 
 from store import open_engine
 from store.queries import drift, fleet_summary, gains_over_time, latest_recommended
+from store.schema import metadata
+from store.sql import run_sql
 from store.writes import ConfigurationRecord, GainRecord, LogRecord, RunRecord, record_logs, record_runs
 
 RETUNES, GAINS, CONFIGS = 100, 20, 5
+_EVERY_TABLE = "SELECT " + " + ".join(f"(SELECT count(*) FROM {t.name})" for t in metadata.sorted_tables)
 PARAMS = [f"MC_P{k:02d}" for k in range(GAINS)]
 
 
@@ -97,6 +102,9 @@ def bench(url: str, n_aircraft: int) -> dict:
         "latest_recommended ms": 1e3 * _time(lambda: latest_recommended(engine, aircraft=aircraft)),
         "drift ms": 1e3 * _time(lambda: drift(engine, aircraft, "MC_P07")),
         "fleet_summary ms": 1e3 * _time(lambda: fleet_summary(engine, "MC_P07"), repeats=3),
+        # analyst SQL copies only the tables a query names; naming every table is what each query cost before
+        "sql one table ms": 1e3 * _time(lambda: run_sql(engine, "SELECT count(*) FROM aircraft"), repeats=3),
+        "sql every table ms": 1e3 * _time(lambda: run_sql(engine, _EVERY_TABLE), repeats=1),
     }
     engine.dispose()
     return out

@@ -301,3 +301,15 @@ def test_the_text_line_says_what_is_damaged_and_what_was_guessed(tmp_path):
     line = out.stdout.strip()
     assert "start time guessed from the file's modification time" in line
     assert "damaged: 4 dropouts" in line and line.count(str(log)) == 1
+
+
+def test_an_unexpected_error_is_one_line_and_its_trace_is_kept(tmp_path, monkeypatch, capsys):
+    def boom(args, settings):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setitem(cli._COMMANDS, "gains", boom)
+    assert cli.main(["gains", "--home", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ddtune gains: unexpected RuntimeError: a bug; the full trace is in ") and "\n" not in err
+    (trace,) = (tmp_path / "logs").glob("error-*.txt")
+    assert "Traceback" in trace.read_text() and "a bug" in trace.read_text()
