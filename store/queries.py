@@ -62,7 +62,9 @@ def _resolve(conn: sa.Connection, column, name: str, what: str, label_column=Non
     if label_column is not None:
         known += [str(r[0]) for r in conn.execute(sa.select(label_column).distinct()) if r[0]]
     close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
-    hint = f"; close matches: {', '.join(close)}" if close else f"; the store has {len(set(known))} {what}s"
+    count = len(set(known))
+    plural = what if what == "aircraft" or count == 1 else f"{what}s"  # "6 aircraft", "1 parameter"
+    hint = f"; close matches: {', '.join(close)}" if close else f"; the store has {count} {plural}"
     raise StoreQueryError(f"no {what} {name!r} in the store{hint}")
 
 

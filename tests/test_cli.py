@@ -259,8 +259,11 @@ def test_a_missing_postgres_database_is_a_message(tmp_path):
 
 
 def test_an_empty_gains_query_says_so(tmp_path):
-    out = _ddtune("gains", "--aircraft", "nobody", env_home=tmp_path)
-    assert out.returncode in (0, 2) and "Traceback" not in out.stderr and "Empty DataFrame" not in out.stdout
+    out = _ddtune("gains", env_home=tmp_path)
+    assert out.returncode == 0 and out.stdout == "" and "Empty DataFrame" not in out.stdout
+    assert out.stderr.strip() == "no gains match (filters: --status recommended)"
+    unknown = _ddtune("gains", "--aircraft", "Alpha", env_home=tmp_path)
+    assert unknown.returncode == 2 and "the store has 0 aircraft" in unknown.stderr  # not "aircrafts"
 
 
 def test_a_closed_pipe_ends_quietly(tmp_path):
