@@ -62,3 +62,19 @@ def test_errors(run):
         export_run(engine, 999)
     with pytest.raises(ValueError, match="line 1: expected 5 TAB-separated fields"):
         parse_qgc("1 1 MC_X 0.1 9")
+
+
+def test_only_a_recommended_run_with_changed_gains_is_exported(store_url):
+    engine = open_engine(store_url)
+    record_log(engine, LogRecord("b" * 64, "AC-2", datetime(2026, 1, 1, tzinfo=UTC)))
+    same = (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.15, 0.15),)  # the tuning kept the log's value
+    unchanged = record_run(engine, run_record("b" * 64, same, {"wn": 1}))
+    with pytest.raises(StoreQueryError, match=r"changes no gain from the values in its log"):
+        export_run(engine, unchanged)
+    rejected = record_run(engine, run_record("b" * 64, GAINS, {"wn": 2}, "rejected"))
+    with pytest.raises(StoreQueryError, match=r"is 'rejected', not 'recommended'.*--force"):
+        export_run(engine, rejected)
+    assert "MC_PITCHRATE_P" in export_run(engine, rejected, force=True)
+    with pytest.raises(StoreQueryError, match="1 to 255"):
+        export_run(engine, rejected, vehicle_id=0, force=True)
+    engine.dispose()
