@@ -8,6 +8,7 @@ import io
 import mmap
 import os
 import re
+import threading
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -15,6 +16,9 @@ from pathlib import Path
 from pyulog import ULog
 
 __all__ = ["IngestError", "ULogFile", "file_sha256", "parse_version", "read_ulog", "release_version"]
+
+
+_STDOUT_SWAP = threading.Lock()
 
 
 class IngestError(ValueError):
@@ -77,7 +81,10 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None) -> ULogFile:
         )
     out = io.StringIO()
     try:
-        with contextlib.redirect_stdout(out):
+        # redirect_stdout swaps the process-wide sys.stdout: two threads doing it at once (a flow's
+        # parallel ingest tasks) restore each other's buffers and leave sys.stdout a StringIO, which
+        # swallowed the demo's JSON. One parse at a time holds the swap (parsing holds the GIL anyway).
+        with _STDOUT_SWAP, contextlib.redirect_stdout(out):
             ulog = ULog(str(p), None, True)
     except Exception as exc:  # pyulog raises bare exceptions on headers it cannot read
         raise IngestError(f"{p}: pyulog could not read it ({type(exc).__name__}: {exc})") from exc

@@ -136,3 +136,16 @@ def test_a_cut_ulog_ingests_what_it_can_or_says_why(fraction, tmp_path):
         assert str(cut) in str(exc)
         return
     assert res.groups  # a partial ingest, with what could be trusted
+
+
+def test_parallel_parses_leave_stdout_alone(tmp_path):
+    """A flow ingests logs in parallel threads; each parse captures pyulog's prints by swapping sys.stdout.
+    Unserialised, two swaps restored each other's buffers and left sys.stdout a StringIO (the demo's
+    JSON vanished)."""
+    import sys
+    from concurrent.futures import ThreadPoolExecutor
+
+    before = sys.stdout
+    with ThreadPoolExecutor(8) as pool:
+        list(pool.map(lambda _: read_ulog(DATA / "pyulog_sample.ulg"), range(16)))
+    assert sys.stdout is before
