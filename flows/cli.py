@@ -7,7 +7,6 @@ import json
 import os
 import sys
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 
 __all__ = ["PLANNED_COMMANDS", "main"]
@@ -31,10 +30,9 @@ AVAILABLE: dict[str, str] = {
 
 def version() -> str:
     """The installed distribution's version."""
-    try:
-        return metadata.version("ddtune")
-    except metadata.PackageNotFoundError:  # running from a source tree that was never installed
-        return "0+unknown"
+    from flows.config import code_version
+
+    return code_version()
 
 
 def _common(suppress: bool) -> argparse.ArgumentParser:

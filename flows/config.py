@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
-__all__ = ["Settings"]
+
+def code_version() -> str:
+    """The installed ddtune's version (``ddtune --version``, and part of every run's identity)."""
+    try:
+        return metadata.version("ddtune")
+    except metadata.PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
+
+__all__ = ["Settings", "code_version"]
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +46,7 @@ from store.writes import (
     resolve_quarantine,
 )
 
+from .config import code_version
 from .spec import ExperimentSpec, Reference, Spec, TuningSpec, Weight
 
 __all__ = [
@@ -69,14 +69,6 @@ AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.5, 2.0)}
 ATTITUDE_LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude")
 POSITION_LOOPS = ("x-position", "y-position")
 MOCAP_SAMPLE_TIME = 0.01  # s: position experiments tuned on a paired mocap stream
-
-
-def code_version() -> str:
-    """The installed ddtune's version: part of every run's identity."""
-    try:
-        return metadata.version("ddtune")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
 
 
 # --------------------------------------------------------------------------- ingest
@@ -166,13 +158,20 @@ def ingest_and_register(
 
 
 # --------------------------------------------------------------------------- experiments
-def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> tuple[list[ExperimentSpec], list[str]]:
-    """The experiments to tune in a log, and why each loop pair was taken or left.
+Detected = tuple[tuple[float, float], tuple[str, ...]]  # (window, the reasons it was chosen)
+
+
+def experiments_for(
+    lake: Path, log_id: str, spec: Spec | None
+) -> tuple[list[ExperimentSpec], list[str], dict[str, Detected]]:
+    """The experiments to tune in a log, why each loop pair was taken or left, and the windows found.
 
     With a spec that lists experiments, those (a missing kind is found from the log). Without:
     every loop pair the log carries whose experiment is detected — the kind from the log: no rate
     setpoint (absent, or NaN: loops off) → open-loop; the autotuner's rate_sp exciting →
-    closed-loop-reference; else closed-loop-input when the reconstructed ū is rich.
+    closed-loop-reference; else closed-loop-input when the reconstructed ū is rich. The windows
+    found on the way (loop → (window, reasons)) go to :func:`datasets_for`, which need not
+    detect them again.
     """
     log = LakeLog(lake, log_id)
     notes: list[str] = []
@@ -182,20 +181,20 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> tuple[list[Ex
             kind = e.kind or _kind_of(log, e.loop, notes)
             if kind is not None:
                 out.append(replace(e, kind=kind))
-        return out, notes
-    out = []
+        return out, notes, {}
+    out, detected = [], {}
     for loop in ATTITUDE_LOOPS + POSITION_LOOPS:
         kind = _kind_of(log, loop, notes)
         if kind is None:
             continue
         try:
-            _window(log, loop, kind, ExperimentSpec(loop, kind))
+            detected[loop] = _window(log, loop, kind, ExperimentSpec(loop, kind))
         except DatasetError as exc:
             notes.append(f"{loop}: no {kind} experiment ({exc})")
             continue
         out.append(ExperimentSpec(loop, kind))
         notes.append(f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})")
-    return out, notes
+    return out, notes, detected
 
 
 _KIND_REASONS = {
@@ -250,13 +249,17 @@ def _window(log: LakeLog, loop: str, kind: str, e: ExperimentSpec) -> tuple[tupl
     return (best.start, best.end), best.reasons
 
 
-def datasets_for(lake: Path, log_id: str, experiment: ExperimentSpec) -> Dataset:
-    """The experiment's dataset: window from the spec or detected (on ū for input-excited flights)."""
+def datasets_for(lake: Path, log_id: str, experiment: ExperimentSpec, detected: Detected | None = None) -> Dataset:
+    """The experiment's dataset: window from the spec, ``detected`` by :func:`experiments_for`, or detected
+    here (on ū for input-excited flights)."""
     log = LakeLog(lake, log_id)
     if experiment.source == "mocap" and experiment.sample_time is None:
         # a 100–250 Hz camera system cannot feed a 250 Hz grid; the position loops are slow enough for 100 Hz
         experiment = replace(experiment, sample_time=MOCAP_SAMPLE_TIME)
-    window, reasons = _window(log, experiment.loop, experiment.kind, experiment)
+    if experiment.window is None and detected is not None:
+        window, reasons = detected
+    else:
+        window, reasons = _window(log, experiment.loop, experiment.kind, experiment)
     data = extract(
         log,
         experiment.loop,
@@ -290,6 +293,7 @@ class TunedRun:
     metrics: dict[str, float] = field(default_factory=dict)
     artefacts: dict[str, object] = field(default_factory=dict)
     spec: dict[str, object] = field(default_factory=dict)
+    gain_loops: dict[str, str] = field(default_factory=dict)  # PX4 name → the loop it belongs to
 
 
 def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: str | None = None) -> TunedRun:
@@ -553,6 +557,7 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         status = "uncertified"
         reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
     gains: dict[str, float] = {}
+    gain_loops: dict[str, str] = {}
     if flyable:
         inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
         if plan.position:
@@ -571,7 +576,10 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         else:
             rate_k = float(params.get(f"MC_{plan.axis.upper()}RATE_K", 1.0))
             gains.update(px4.parameters(inner_loop, inner_gains, version=plan.version, rate_k=rate_k))
-        gains.update(px4.parameters(outer_loop, {"kp": result.outer.gains["kp"]}, version=plan.version))
+        gain_loops = dict.fromkeys(gains, inner_loop)
+        outer_gains = px4.parameters(outer_loop, {"kp": result.outer.gains["kp"]}, version=plan.version)
+        gains.update(outer_gains)
+        gain_loops.update(dict.fromkeys(outer_gains, outer_loop))
     previous = {name: (float(params[name]) if name in params else None) for name in gains}
     passed = [c for c in certs.values() if c.status == "pass"]
     margins = [float(c.margin) for c in certs.values() if np.isfinite(c.margin)]
@@ -638,6 +646,7 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         warnings=warnings,
         metrics=metrics,
         artefacts=artefacts,
+        gain_loops=gain_loops,
         **base,
     )
 
@@ -688,10 +697,8 @@ def _spec_dict(e: ExperimentSpec) -> dict:
 # --------------------------------------------------------------------------- store
 def record_tuned_run(engine, run: TunedRun) -> int:
     """Store a tuned run (dataset, gains with the log's values, metrics, artefacts); returns its id."""
-    inner_loop, outer_loop = _loop_names(run)
     gains = tuple(
-        GainRecord(outer_loop if _is_outer(name) else inner_loop, name, value, run.previous.get(name))
-        for name, value in run.gains.items()
+        GainRecord(run.gain_loops[name], name, value, run.previous.get(name)) for name, value in run.gains.items()
     )
     now = datetime.now(UTC)
     return record_run(
@@ -714,14 +721,3 @@ def record_tuned_run(engine, run: TunedRun) -> int:
             artefacts={**run.artefacts, "method": run.method, "certificate": run.certificate},
         ),
     )
-
-
-def _loop_names(run: TunedRun) -> tuple[str, str]:
-    axis = run.loop.split("-")[0]
-    if run.loop in POSITION_LOOPS:
-        return f"{axis}-velocity", f"{axis}-position"
-    return f"{axis}-rate", f"{axis}-attitude"
-
-
-def _is_outer(name: str) -> bool:
-    return name in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MPC_XY_P", "MPC_Z_P")

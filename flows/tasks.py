@@ -94,8 +94,8 @@ def ingest_task(
 def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     """The log's experiments (``steps.experiments_for``), as spec dicts the tune tasks take."""
     loaded = parse_spec(spec) if spec is not None else None
-    experiments, notes = steps.experiments_for(Path(lake), log_id, loaded)
-    return {"experiments": [asdict(e) for e in experiments], "notes": notes}
+    experiments, notes, detected = steps.experiments_for(Path(lake), log_id, loaded)
+    return {"experiments": [asdict(e) for e in experiments], "notes": notes, "detected": detected}
 
 
 @task(
@@ -107,24 +107,26 @@ def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     retry_condition_fn=_transient,
 )
 def tune_task(
-    log_id: str, sha256: str, experiment: dict, home: str, lake: str, store_url: str, chosen: str | None = None
+    log_id: str,
+    sha256: str,
+    experiment: dict,
+    home: str,
+    lake: str,
+    store_url: str,
+    chosen: str | None = None,
+    detected: list | None = None,
 ) -> dict:
-    """One dataset: extract, tune, certify, store (``steps``); {"run": entry} or {"failed": entry}."""
+    """One dataset through ``flows.work.tune_experiment``: {"run": entry} or {"failed": entry}.
+
+    ``detected``: the (window, reasons) ``experiments_task`` found for this loop (JSON lists).
+    """
     from ingest import lake as lake_io
-    from ingest.datasets import DatasetError
 
     s = _settings(home, lake, store_url)
-    e = experiment_from_dict(experiment)
+    found = (tuple(detected[0]), tuple(detected[1])) if detected else None
     meta = lake_io.read_meta(s.lake, log_id)
-    try:
-        data = steps.datasets_for(s.lake, log_id, e)
-    except DatasetError as exc:
-        return {"failed": {"log_id": log_id, "loop": e.loop, "reason": str(exc)}}
-    run = steps.tune_dataset(data, e, meta, chosen=chosen)
-    run_id = steps.record_tuned_run(_engine(store_url, s.default_store), run)
-    if run.status == "failed":
-        return {"failed": {"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
-    return {"run": work.run_entry(run, run_id)}
+    engine = _engine(store_url, s.default_store)
+    return work.tune_experiment(s.lake, engine, meta, experiment_from_dict(experiment), chosen, found)
 
 
 @task(name="export params", result_serializer="json", retries=2, retry_condition_fn=_transient)

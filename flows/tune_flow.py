@@ -41,14 +41,22 @@ def tune_flow(
     found = [(log_id, experiments_task.submit(log_id, lake, spec_document(path))) for log_id, path in targets]
     jobs = []
     for log_id, future in found:
-        experiments = future.result()["experiments"]
-        if not experiments:
-            failed.append({"log_id": log_id, "reason": "no experiment found: " + "; ".join(future.result()["notes"])})
+        result = future.result()
+        if not result["experiments"]:
+            failed.append({"log_id": log_id, "reason": "no experiment found: " + "; ".join(result["notes"])})
         sha = lake_io.read_meta(lake, log_id)["sha256"]
-        notes = future.result()["notes"]
         jobs += [
-            tune_task.submit(log_id, sha, e, home, lake, store_url, work.why_kind(notes, e["loop"]))
-            for e in experiments
+            tune_task.submit(
+                log_id,
+                sha,
+                e,
+                home,
+                lake,
+                store_url,
+                work.why_kind(result["notes"], e["loop"]),
+                result["detected"].get(e["loop"]),
+            )
+            for e in result["experiments"]
         ]
     runs = []
     for job in jobs:

@@ -21,6 +21,7 @@ __all__ = [
     "ingest_paths",
     "run_entry",
     "spec_path_for",
+    "tune_experiment",
     "tune_log",
     "tune_paths",
     "why_kind",
@@ -132,24 +133,31 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     meta = lake_io.read_meta(lake, log_id)
     if meta is None:
         return [], [{"log_id": log_id, "reason": f"no log {log_id} in the lake at {lake}: ingest it first"}]
-    experiments, notes = steps.experiments_for(lake, log_id, spec)
+    experiments, notes, detected = steps.experiments_for(lake, log_id, spec)
     if not experiments:
         why = "; ".join(notes) or "the log carries no loop pair ddtune tunes"
         return [], [{"log_id": log_id, "reason": f"no experiment found: {why}"}]
     runs, failed = [], []
     for experiment in experiments:
-        try:
-            data = steps.datasets_for(lake, log_id, experiment)
-        except DatasetError as exc:
-            failed.append({"log_id": log_id, "loop": experiment.loop, "reason": str(exc)})
-            continue
-        run = steps.tune_dataset(data, experiment, meta, chosen=why_kind(notes, experiment.loop))
-        run_id = steps.record_tuned_run(engine, run)
-        if run.status == "failed":
-            failed.append({"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason})
-            continue
-        runs.append(run_entry(run, run_id))
+        chosen = why_kind(notes, experiment.loop)
+        result = tune_experiment(lake, engine, meta, experiment, chosen, detected.get(experiment.loop))
+        runs += [result["run"]] if "run" in result else []
+        failed += [result["failed"]] if "failed" in result else []
     return runs, failed
+
+
+def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | None = None, detected=None) -> dict:
+    """One dataset extracted, tuned, certified and stored: {"run": entry} or {"failed": {log_id, loop, reason}}."""
+    log_id = meta["log_id"]
+    try:
+        data = steps.datasets_for(lake, log_id, experiment, detected)
+    except DatasetError as exc:
+        return {"failed": {"log_id": log_id, "loop": experiment.loop, "reason": str(exc)}}
+    run = steps.tune_dataset(data, experiment, meta, chosen=chosen)
+    run_id = steps.record_tuned_run(engine, run)
+    if run.status == "failed":
+        return {"failed": {"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
+    return {"run": run_entry(run, run_id)}
 
 
 def why_kind(notes: list[str], loop: str) -> str | None:
@@ -198,7 +206,7 @@ def spec_path_for(log: str | Path, explicit: str | None) -> str | None:
 
 
 def _spec_for(log: Path, explicit: str | None) -> Spec | None:
-    found = find_spec(log, explicit)
+    found = spec_path_for(log, explicit)
     return load_spec(found) if found else None
 
 
