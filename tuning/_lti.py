@@ -217,13 +217,18 @@ def spectral_gain(x: np.ndarray, out: np.ndarray, inp: np.ndarray, Ts: float, np
     return np.abs(Pxo / Pxi)
 
 
+def integrate(x: np.ndarray, Ts: float) -> np.ndarray:
+    """Ts/(z − 1)·x from a zero state: y[k] = Ts·Σ_{j<k} x[j] (the ZOH integrator of an angle from its rate)."""
+    return Ts * np.concatenate([[0.0], np.cumsum(x)[:-1]])
+
+
 def _integrator_evidence(y_inner: np.ndarray, y_outer: np.ndarray, Ts: float) -> tuple[float, float]:
     """(slope, fit) of y_o against Ts·Σy_i: slope ≈ 1 with a high fit means y_o = Ts/(z − 1)·y_i.
 
     Levels, not differences (differencing drowns the signal in the angle's noise), with an offset
     and a drift for an estimator's bias.
     """
-    integral = Ts * np.concatenate([[0.0], np.cumsum(y_inner)[:-1]])
+    integral = integrate(y_inner, Ts)
     X = np.column_stack([np.ones_like(integral), np.arange(integral.size, dtype=float), integral])
     coef, *_ = np.linalg.lstsq(X, y_outer, rcond=None)
     resid = y_outer - X @ coef

@@ -9,8 +9,8 @@ import control
 import numpy as np
 
 from . import _virtual_reference as _vr
-from . import cbt, certify, vrft
-from ._lti import as_state_space, check_signals, family_closed_loop, integrates, lfilter, series
+from . import cbt, certify, px4, vrft
+from ._lti import as_state_space, check_signals, family_closed_loop, integrate, integrates, lfilter, series
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import OE, ClosedLoop
@@ -162,7 +162,7 @@ def tune(
             if isinstance(instrument, OE) and inner_model is not None and confirmed:
                 # y_o = Ts/(z − 1)·y_i holds in the data: the inner model, integrated, is the outer
                 # loop's noise-free output, and a second OE fit would only add its own error
-                zeta_o = Ts_i * np.concatenate([[0.0], np.cumsum(zeta_i)[:-1]])
+                zeta_o = integrate(zeta_i, Ts_i)
                 notes_o = [*notes_i, f"outer instrument: the inner {method_i} model followed by Ts/(z − 1) ({figures})"]
                 method_o = f"{method_i} + Ts/(z − 1)"
             else:
@@ -266,7 +266,7 @@ def _certify_pair(
         # a velocity loop: u → ẏ_i (pitch → acceleration) is stable; its integrator moves into K
         confirmed, figures = integrates(inner_output_rate, y_inner, Ts)
         if confirmed:
-            inner_integrator, measured = control.TransferFunction([Ts], [1.0, -1.0], Ts), inner_output_rate
+            inner_integrator, measured = px4.integrator(Ts), inner_output_rate
         else:
             notes = [*inner_res.warnings, f"y_i is not the integral of the rate given for it ({figures})"]
             inner_res = replace(inner_res, warnings=notes)
@@ -315,7 +315,7 @@ def _outer_integrator(option, y_inner: np.ndarray, y_outer: np.ndarray, Ts: floa
     confirmed, figures = integrates(y_inner, y_outer, Ts)
     if not confirmed:
         return None, f"y_o is not the integral of y_i in these data ({figures}): give outer_integrator explicitly"
-    return control.TransferFunction([Ts], [1.0, -1.0], Ts), None
+    return px4.integrator(Ts), None
 
 
 def inner_reference(u: np.ndarray, y_inner: np.ndarray, family: ControllerFamily, theta: Sequence[float]) -> np.ndarray:

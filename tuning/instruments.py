@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from . import identify, simulation
+from . import identify, px4, simulation
 from ._lti import as_poly, check_signals, integrates, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError, TuningInputError
@@ -259,7 +259,7 @@ class ClosedLoop:
         confirmed, figures = integrates(y_inner, y_outer, Ts)
         if confirmed:
             P_i = self._identify(u, y_inner, Ts, notes)
-            return P_i, P_i * control.TransferFunction([Ts], [1.0, -1.0], Ts)
+            return P_i, P_i * px4.integrator(Ts)
         notes.append(f"y_o is not the integral of y_i ({figures}): u → (y_i, y_o) identified jointly")
         return self._identify(u, np.column_stack([y_inner, y_outer]), Ts, notes, extra=1)
 
