@@ -652,7 +652,8 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
 
 
 def _model_document(model) -> dict | None:
-    """The certificates' plant model u → y_i as JSON: (num, den) of a transfer function, or (A, B, C, D)."""
+    """The certificates' plant model u → y_i as JSON: (num, den) of a transfer function, or (A, B, C, D)
+    of a state-space one (a velocity loop's acceleration model followed by its integrator)."""
     import control
 
     if model is None:
@@ -664,7 +665,7 @@ def _model_document(model) -> dict | None:
             "dt": float(model.dt),
             "structure": getattr(model, "structure", None),
         }
-    return {"state_space": [np.asarray(m, float).tolist() for m in model]}
+    return {"state_space": [np.asarray(m, float).tolist() for m in (model.A, model.B, model.C, model.D)]}
 
 
 def _predicted_cost(result, models, Ts: float, plan: _Plan) -> float | None:

@@ -376,11 +376,3 @@ def family_closed_loop(G: StateSpace, paths: tuple[Poly, Poly]) -> StateSpace:
     )
     B = np.vstack([Br + By @ Dyr, Bg @ Du])
     return A, B, Cy, Dyr
-
-
-def series(first: StateSpace, second: StateSpace) -> StateSpace:
-    """``second`` after ``first`` (y = second·first·u) as one realisation, no polynomial product."""
-    A1, B1, C1, D1 = first
-    A2, B2, C2, D2 = second
-    A = np.block([[A1, np.zeros((A1.shape[0], A2.shape[0]))], [B2 @ C1, A2]])
-    return A, np.vstack([B1, B2 @ D1]), np.hstack([D2 @ C1, C2]), D2 @ D1

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import _virtual_reference as _vr
 from . import cbt, certify, px4, vrft
-from ._lti import as_state_space, check_signals, family_closed_loop, integrate, integrates, lfilter, series
+from ._lti import as_state_space, check_signals, family_closed_loop, integrate, integrates, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import OE, ClosedLoop
@@ -28,7 +28,7 @@ class CascadeResult:
         The two loops' results.
     inner_reference : ndarray
         r̄_i, the inner loop's virtual setpoint that the outer loop was tuned to produce.
-    plant_model : control.TransferFunction, (A, B, C, D) or None
+    plant_model : control.TransferFunction, control.StateSpace or None
         The model u → y_i the certificates were built on (None when not certified), for a
         predicted closed loop.
     """
@@ -288,7 +288,8 @@ def _certify_pair(
         integrator=inner_integrator,
     )
     if model is not None and inner_integrator is not None:
-        model = series(as_state_space(model), as_state_space(inner_integrator))  # u → y_i
+        # u → y_i, in state space (python-control's series forms block matrices, not a polynomial product)
+        model = control.ss(inner_integrator) * control.ss(model)
     integrator, why = _outer_integrator(outer_integrator, y_inner, y_outer, Ts)
     if inner_res.certificate.status != "pass":
         why = "the inner loop is not certified, so its closed loop r̄_i → y_i is not known to be stable"
