@@ -313,8 +313,9 @@ def _print_runs(result: dict, as_json: bool) -> None:
         f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<12} {'margin':>6} {'cost J_i':>9}"
         "  gains (tuned ← in log)"
     )
-    print(head)
-    print("-" * len(head))
+    if result["runs"]:
+        print(head)
+        print("-" * len(head))
     for r in result["runs"]:
         margin = r["certificate"].get("margin")
         shown = ", ".join(
@@ -330,7 +331,8 @@ def _print_runs(result: dict, as_json: bool) -> None:
         if r["status"] != "recommended":
             print(f"      {r['reason']}")
     for f in result["failed"]:
-        print(f"{f.get('path') or f.get('log_id')}: {f.get('loop', '')} not tuned: {f['reason']}", file=sys.stderr)
+        what = f"{f['loop']} not tuned" if f.get("loop") else "not tuned"
+        print(f"{f.get('path') or f.get('log_id')}: {what}: {f['reason']}", file=sys.stderr)
 
 
 def _simulate(args: argparse.Namespace, settings) -> int:
