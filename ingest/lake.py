@@ -8,13 +8,23 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
 import pyarrow as pa
 
 if TYPE_CHECKING:
     import pandas as pd
 import pyarrow.parquet as pq
 
-__all__ = ["channel_path", "log_id_of", "meta_path", "read_channel", "read_meta", "write_json_atomic", "write_table"]
+__all__ = [
+    "arrow_table",
+    "channel_path",
+    "log_id_of",
+    "meta_path",
+    "read_channel",
+    "read_meta",
+    "write_json_atomic",
+    "write_table",
+]
 
 
 def log_id_of(sha256: str) -> str:
@@ -52,6 +62,31 @@ def _atomic(path: Path, write) -> None:
         raise
 
 
+def arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
+    """A table of 1-D numpy columns (numbers, or strings as objects) without going through pandas.
+
+    ``pa.table`` of numpy arrays imports pandas whenever it is installed (≈ 0.4 s of a command's
+    start-up); numeric arrays are handed over as buffers instead (a strided view is copied once),
+    string columns as Arrow's offsets and bytes.
+    """
+    return pa.Table.from_arrays([_arrow_array(v) for v in columns.values()], names=list(columns))
+
+
+def _arrow_array(values: np.ndarray) -> pa.Array:
+    a = np.asarray(values)
+    if a.ndim == 1 and a.dtype.kind in "iuf":
+        a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("="))
+        return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a), [None, pa.py_buffer(a)])
+    if a.ndim == 1 and a.dtype.kind == "O" and all(isinstance(v, str) for v in a):
+        encoded = [v.encode() for v in a]
+        offsets = np.zeros(len(a) + 1, np.int32)
+        np.cumsum([len(b) for b in encoded], out=offsets[1:])
+        return pa.Array.from_buffers(
+            pa.string(), len(a), [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))]
+        )
+    return pa.array(a)
+
+
 def write_table(path: Path, table: pa.Table) -> None:
     """Atomically write one Parquet file."""
     _atomic(path, lambda tmp: pq.write_table(table, tmp))
@@ -76,6 +111,7 @@ def read_meta(lake: str | os.PathLike, log_id: str) -> dict | None:
 def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None, raw: bool = False) -> pd.DataFrame:
     """A canonical group (or with ``raw`` a raw topic) as a DataFrame (all logs, or one), with the partition columns."""
     import pandas as pd  # here: writing a log into the lake needs no pandas
+
     root = Path(lake) / ("raw" if raw else "channels") / group
     if not root.is_dir():
         raise FileNotFoundError(f"the lake at {lake} has no {'raw topic' if raw else 'channel group'} {group!r}")
@@ -89,9 +125,9 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None,
     for folder in folders:
         for part in sorted(folder.glob("part-*.parquet")):
             frames.append(
-                pq.read_table(part).to_pandas().assign(
-                    aircraft_id=folder.parent.name.removeprefix("aircraft_id="), log_id=log_id
-                )
+                pq.read_table(part)
+                .to_pandas()
+                .assign(aircraft_id=folder.parent.name.removeprefix("aircraft_id="), log_id=log_id)
             )
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 

@@ -13,8 +13,17 @@ import pyarrow as pa
 
 from . import lake
 from .identity import configuration_attributes, fingerprint
-from .topics import GROUPS, RULES, map_topic
-from .ulog import IngestError, ULogFile, file_sha256, parse_version, read_ulog, start_time_utc
+from .topics import GROUPS, RULES, Rule, map_topic, rule_applies
+from .ulog import (
+    GPS_TOPICS,
+    IngestError,
+    ULogFile,
+    file_sha256,
+    gps_start_utc_us,
+    parse_version,
+    read_ulog,
+    start_time_utc,
+)
 
 # The mocap readers (and pandas, which they need) are imported by the functions that use them:
 # a flight log's ingest, the common case, does without them (≈ 0.4 s of a command's start-up).
@@ -36,6 +45,7 @@ class IngestResult:
     already_ingested: bool = False
     warnings: tuple[str, ...] = ()
     format: str = "ulog"  # ulog | mcap | csv
+    decoder: str | None = None  # a ULog's reader: "fast" (ddtune's) or "pyulog"; None when not parsed
 
 
 def aircraft_id_of(info: dict[str, object], user_id: str | None) -> str:
@@ -63,6 +73,7 @@ def ingest_ulog(
     aircraft_id: str | None = None,
     start_utc: datetime | None = None,
     attributes: dict[str, object] | None = None,
+    decoder: str = "auto",
 ) -> IngestResult:
     """Ingest a ULog into the lake; ingesting the same bytes again is a no-op (hashed, never re-parsed).
 
@@ -72,33 +83,41 @@ def ingest_ulog(
     seconds since the log's start, from ``timestamp_sample`` where the topic has it (when the
     value was true: a torque setpoint carries its gyro sample's) and ``timestamp`` otherwise;
     ``timestamp_us`` as logged, ``timestamp_sample_us`` where the topic has it. ``meta.json`` is
-    written last, so a log without it is incomplete and is ingested again.
+    written last, so a log without it is incomplete and is ingested again. ``decoder``: which
+    ULog reader (:func:`ingest.ulog.read_ulog`); the lake is the same whichever reads the file.
+    Topics are read and written one at a time (the fast path decodes them in bounded batches).
     """
     # hash first: a log already in the lake is never parsed again
     sha, log_id, done = _identity(Path(path), lake_root)
     if done is not None:
         return done
-    log = read_ulog(path, sha256=sha or None)
+    log = read_ulog(path, sha256=sha or None, decoder=decoder)
     aid = aircraft_id_of(log.info, aircraft_id)
-    groups: dict[str, str] = {}
+    fields = {(t.name, t.multi_id): t.fields for t in log.topics}
+    chosen: dict[str, Rule] = {}  # group → the first rule whose topic (instance 0) has its fields
     for group in GROUPS:
         for rule in (r for r in RULES if r.group == group):
-            data = _dataset(log, rule.topic, 0)
-            if data is None:
-                continue
-            columns = map_topic(rule, data)
-            if columns is None:
-                continue
-            lake.write_table(lake.channel_path(lake_root, group, aid, log_id), _table(log, data, columns))
-            groups[group] = rule.topic
-            break
-    raw = []
-    for d in log.ulog.data_list:
-        name = d.name if d.multi_id == 0 else f"{d.name}_{d.multi_id}"
-        raw.append(name)
-        columns = {k.replace("[", "_").replace("]", ""): np.asarray(v) for k, v in d.data.items() if k != "timestamp"}
-        lake.write_table(lake.channel_path(lake_root, name, aid, log_id, raw=True), _table(log, d.data, columns))
-    start, source = start_time_utc(log, start_utc)
+            if rule_applies(rule, fields.get((rule.topic, 0), ())):
+                chosen[group] = rule
+                break
+    gps: dict[str, int | None] = {}
+    for topic, data in log.iter_topics():
+        columns = {k.replace("[", "_").replace("]", ""): v for k, v in data.items() if k != "timestamp"}
+        lake.write_table(
+            lake.channel_path(lake_root, topic.raw_name, aid, log_id, raw=True), _table(log, data, columns)
+        )
+        if topic.multi_id != 0:
+            continue
+        for group, rule in chosen.items():
+            if rule.topic == topic.name:
+                lake.write_table(
+                    lake.channel_path(lake_root, group, aid, log_id), _table(log, data, map_topic(rule, data))
+                )
+        if topic.name in GPS_TOPICS:
+            gps[topic.name] = gps_start_utc_us(data, log.start_us)
+    groups = {group: rule.topic for group, rule in chosen.items()}
+    raw = [t.raw_name for t in log.topics]
+    start, source = start_time_utc(log, start_utc, gps)
     config = configuration_attributes(log.parameters, log.info, attributes)
     meta = {
         "configuration": {"fingerprint": fingerprint(config), "attributes": config},
@@ -117,16 +136,24 @@ def ingest_ulog(
         "parameters": log.parameters,
         "changed_parameters": log.changed_parameters,
         "default_parameters": log.default_parameters,
-        "logged_messages": [
-            {"timestamp_us": int(m.timestamp), "level": m.log_level_str(), "message": m.message}
-            for m in log.ulog.logged_messages
-        ],
-        "dropouts": [{"timestamp_us": int(d.timestamp), "duration_ms": int(d.duration)} for d in log.ulog.dropouts],
+        "logged_messages": log.logged_messages,
+        "dropouts": log.dropouts,
         "groups": groups,
         "raw_topics": raw,
     }
     lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
-    return IngestResult(log.path, log.sha256, log_id, aid, groups, tuple(raw), log.quality, False, tuple(log.warnings))
+    return IngestResult(
+        log.path,
+        log.sha256,
+        log_id,
+        aid,
+        groups,
+        tuple(raw),
+        log.quality,
+        False,
+        tuple(log.warnings),
+        decoder=log.decoder,
+    )
 
 
 def ingest_mcap(
@@ -302,13 +329,6 @@ def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:
     return sha, log_id, None
 
 
-def _dataset(log: ULogFile, topic: str, instance: int) -> dict | None:
-    for d in log.ulog.data_list:
-        if d.name == topic and d.multi_id == instance:
-            return d.data
-    return None
-
-
 def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Table:
     ts = np.asarray(data["timestamp"], dtype=np.int64)
     when = ts
@@ -320,4 +340,4 @@ def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Tabl
         when = np.where(sample > 0, sample, ts)
     out = {"t": (when - log.start_us) / 1e6, **out}
     out.update({k: v for k, v in columns.items() if k not in out})
-    return pa.table(out)
+    return lake.arrow_table(out)

@@ -8,13 +8,14 @@ section 2).
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .frames import euler_from_quaternion, normalise_quaternion
 
-__all__ = ["GROUPS", "RULES", "Rule", "map_topic"]
+__all__ = ["GROUPS", "RULES", "Rule", "map_topic", "rule_applies"]
 
 
 @dataclass(frozen=True)
@@ -186,11 +187,16 @@ RULES += (
 GROUPS = tuple(dict.fromkeys(r.group for r in RULES))
 
 
+def rule_applies(rule: Rule, field_names: Collection[str]) -> bool:
+    """Whether a topic with these fields fills the rule's group (every required field is there)."""
+    return all(f in field_names for f in (*rule.columns.values(), *(rule.quaternion or ())))
+
+
 def map_topic(rule: Rule, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
     """The rule's canonical columns from a topic's fields, or None when a required field is missing."""
-    needed = list(rule.columns.values()) + list(rule.quaternion or ())
-    if any(f not in fields for f in needed):
+    if not rule_applies(rule, fields):
         return None
+    needed = list(rule.columns.values()) + list(rule.quaternion or ())
     out = {col: np.asarray(fields[f], dtype=float) for col, f in rule.columns.items()}
     for col, names in rule.optional.items():
         present = [f for f in ((names,) if isinstance(names, str) else names) if f in fields]

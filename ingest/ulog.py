@@ -1,4 +1,4 @@
-"""Reading PX4 ULog files with pyulog: topics, metadata, parameters, and the log's data-quality facts."""
+"""Reading PX4 ULog files (ddtune's fast decoder or pyulog): topics, metadata, parameters, and data-quality facts."""
 
 from __future__ import annotations
 
@@ -8,40 +8,102 @@ import io
 import mmap
 import os
 import re
+import sys
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from pyulog import ULog
+import numpy as np
 
-__all__ = ["IngestError", "ULogFile", "file_sha256", "parse_version", "read_ulog", "release_version"]
+__all__ = [
+    "FAST_PATH_MIN_BYTES",
+    "GPS_TOPICS",
+    "IngestError",
+    "TopicInstance",
+    "ULogFile",
+    "file_sha256",
+    "gps_start_utc_us",
+    "parse_version",
+    "read_ulog",
+    "release_version",
+    "start_time_utc",
+]
 
 
 _STDOUT_SWAP = threading.Lock()
+# Below this size pyulog reads a log faster than a fresh process loads the fast path's compiled
+# scan (numba, ≈ 0.6 s the first time in a process; benchmarks/ingest_throughput.py measures both).
+FAST_PATH_MIN_BYTES = 16 << 20
+_LEVELS = dict(enumerate(("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG"), 48))
 
 
 class IngestError(ValueError):
     """An input that cannot be ingested at all; the message names the file and what to do."""
 
 
+@dataclass(frozen=True)
+class TopicInstance:
+    """One logged topic instance: its name, instance, field names (pyulog's) and number of records."""
+
+    name: str
+    multi_id: int
+    fields: tuple[str, ...]
+    rows: int
+
+    @property
+    def raw_name(self) -> str:
+        """The lake's name for it under ``raw/``: the topic, with ``_<instance>`` from instance 1 on."""
+        return self.name if self.multi_id == 0 else f"{self.name}_{self.multi_id}"
+
+
 @dataclass
 class ULogFile:
-    """A parsed ULog with everything ingest needs, and what went wrong while reading it."""
+    """A parsed ULog with everything ingest needs, and what went wrong while reading it.
+
+    The same facts whichever reader produced them (``decoder``: ``"fast"``, ddtune's own, or
+    ``"pyulog"``, with ``decoder_reason`` saying why pyulog read it). Topic values are read by
+    :meth:`iter_topics`, a batch at a time on the fast path.
+    """
 
     path: Path
     sha256: str
-    ulog: ULog
     warnings: list[str]
     quality: dict[str, object]
     info: dict[str, object]
     parameters: dict[str, float]
     changed_parameters: list[tuple[int, str, float]]
+    start_us: int
+    topics: tuple[TopicInstance, ...]
+    logged_messages: list[dict[str, object]]
+    dropouts: list[dict[str, int]]
     default_parameters: dict[str, dict[str, float]] = field(default_factory=dict)
+    decoder: str = "pyulog"
+    decoder_reason: str | None = None
+    _source: object = None
 
-    @property
-    def start_us(self) -> int:
-        return int(self.ulog.start_timestamp)
+    def iter_topics(self) -> Iterator[tuple[TopicInstance, dict[str, np.ndarray]]]:
+        """Every topic instance with its fields (pyulog's names: ``x[0]``, ``a.b``), in (name, instance) order.
+
+        The arrays are valid until the next item (the fast path reuses its batch buffers).
+        """
+        if self.decoder == "fast":
+            for topic, (_, records) in zip(self.topics, self._source.iter_topics(), strict=True):
+                yield topic, {name: records[name] for name in records.dtype.names}
+        else:
+            for topic, d in zip(self.topics, self._source.data_list, strict=True):
+                yield topic, d.data
+
+    def dataset(self, name: str, multi_id: int = 0) -> dict[str, np.ndarray]:
+        """One topic instance's fields (KeyError when the log has none)."""
+        if self.decoder == "fast":
+            records = self._source.records(name, multi_id)
+            return {field_name: records[field_name] for field_name in records.dtype.names}
+        for d in self._source.data_list:
+            if (d.name, d.multi_id) == (name, multi_id):
+                return d.data
+        raise KeyError(f"{self.path}: no topic {name!r} instance {multi_id}")
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -53,8 +115,14 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def read_ulog(path: str | os.PathLike, sha256: str | None = None) -> ULogFile:
+def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str = "auto") -> ULogFile:
     """Parse a ULog; damaged files give what can be trusted plus their recorded damage.
+
+    ``decoder``: ``"fast"`` reads the file with ddtune's own decoder (:mod:`ingest.ulog_decode`)
+    unless it cannot read it exactly as pyulog would (corruption, appended data, ...: then pyulog
+    reads it and ``decoder_reason`` says why); ``"pyulog"`` always uses pyulog; ``"auto"`` (the
+    default) is ``"fast"`` for files of at least :data:`FAST_PATH_MIN_BYTES`, or when the fast
+    path is already loaded in this process, and ``"pyulog"`` otherwise. The facts are the same.
 
     pyulog prints its warnings to standard output: they are captured into ``warnings``.
     ``quality`` records ``file_corruption`` (pyulog skipped messages), ``dropouts`` (count and
@@ -67,6 +135,8 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None) -> ULogFile:
     IngestError
         The file is empty, not a ULog, or unreadable; the message says which.
     """
+    if decoder not in ("auto", "fast", "pyulog"):
+        raise ValueError(f"decoder {decoder!r}: expected 'auto', 'fast' or 'pyulog'")
     p = Path(path)
     if not p.is_file():
         raise IngestError(f"{p}: no such file")
@@ -79,6 +149,53 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None) -> ULogFile:
         raise IngestError(
             f"{p}: not a ULog file (its first bytes are {magic!r}, a ULog starts with b'ULog\\x01\\x12\\x35')"
         )
+    reason = None
+    if decoder == "auto" and size < FAST_PATH_MIN_BYTES and "ingest.ulog_scan" not in sys.modules:
+        reason = f"{size} bytes: below {FAST_PATH_MIN_BYTES} pyulog is quicker than loading the compiled scan"
+    elif decoder != "pyulog":
+        try:
+            from .ulog_decode import FastULog, NotFramable
+        except ImportError as exc:  # numba missing or unusable on this platform
+            reason = f"the fast path is unavailable ({exc})"
+        else:
+            try:
+                return _from_fast(p, sha256 or file_sha256(p), FastULog.read(p))
+            except NotFramable as exc:
+                reason = str(exc)
+    return _from_pyulog(p, sha256 or file_sha256(p), size, reason)
+
+
+def _from_fast(p: Path, sha256: str, fast) -> ULogFile:
+    if not fast.subscriptions:
+        raise IngestError(f"{p}: no data message could be read ({fast.size} bytes): the file holds no data")
+    dropouts = [{"timestamp_us": int(t), "duration_ms": int(d)} for t, d in fast.dropouts]
+    quality = _quality(
+        corrupt=False, dropouts=dropouts, cut=fast.missing_bytes, appended=False, size=fast.size, warnings=[]
+    )
+    defaults = {}
+    if fast.has_default_parameters:
+        defaults = {name: dict(fast.default_parameters.get(kind, {})) for kind, name in _DEFAULT_KINDS}
+    return ULogFile(
+        path=p,
+        sha256=sha256,
+        warnings=[],
+        quality=quality,
+        info=_info(fast.info),
+        parameters=dict(fast.initial_parameters),
+        changed_parameters=[(int(t), str(n), float(v)) for t, n, v in fast.changed_parameters],
+        start_us=int(fast.start_timestamp),
+        topics=tuple(TopicInstance(s.name, s.multi_id, s.dtype.names, s.count) for s in fast.subscriptions),
+        logged_messages=[_logged(t, level, text) for t, level, text in fast.logged_messages],
+        dropouts=dropouts,
+        default_parameters=defaults,
+        decoder="fast",
+        _source=fast,
+    )
+
+
+def _from_pyulog(p: Path, sha256: str, size: int, reason: str | None) -> ULogFile:
+    from pyulog import ULog
+
     out = io.StringIO()
     try:
         # redirect_stdout swaps the process-wide sys.stdout: two threads doing it at once (a flow's
@@ -94,36 +211,76 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None) -> ULogFile:
             f"{p}: no data message could be read ({size} bytes; pyulog: {'; '.join(warnings) or 'no warning'}): "
             "the file is cut inside its definitions or holds no data"
         )
-    dropouts = list(ulog.dropouts)
+    dropouts = [{"timestamp_us": int(d.timestamp), "duration_ms": int(d.duration)} for d in ulog.dropouts]
     cut = _bytes_cut(p, size) if not ulog.file_corruption else None
     truncated = bool(cut) or any("end of file" in w.lower() or "truncat" in w.lower() for w in warnings)
-    quality = {
-        "file_corruption": bool(ulog.file_corruption),
-        "dropouts": len(dropouts),
-        "dropout_seconds": float(sum(d.duration for d in dropouts)) / 1e3,
-        "truncated": truncated,
-        "truncated_bytes": cut or 0,
-        "appended_data": bool(ulog.has_data_appended),
-        "size_bytes": size,
-        "pyulog_warnings": len(warnings),
-    }
-    info = {k: (v.decode(errors="replace") if isinstance(v, bytes) else v) for k, v in ulog.msg_info_dict.items()}
+    quality = _quality(
+        corrupt=bool(ulog.file_corruption),
+        dropouts=dropouts,
+        cut=cut or 0,
+        appended=bool(ulog.has_data_appended),
+        size=size,
+        warnings=warnings,
+        truncated=truncated,
+    )
     defaults = {}
     if ulog.has_default_parameters:
-        for kind, name in ((0, "system"), (1, "current_setup")):
+        for kind, name in _DEFAULT_KINDS:
             with contextlib.suppress(Exception):
                 defaults[name] = dict(ulog.get_default_parameters(kind))
     return ULogFile(
         path=p,
-        sha256=sha256 or file_sha256(p),
-        ulog=ulog,
+        sha256=sha256,
         warnings=warnings,
         quality=quality,
-        info=info,
+        info=_info(ulog.msg_info_dict),
         parameters=dict(ulog.initial_parameters),
         changed_parameters=[(int(t), str(n), float(v)) for t, n, v in ulog.changed_parameters],
+        start_us=int(ulog.start_timestamp),
+        topics=tuple(
+            TopicInstance(d.name, d.multi_id, tuple(d.data), len(d.data["timestamp"])) for d in ulog.data_list
+        ),
+        logged_messages=[_logged(m.timestamp, m.log_level, m.message) for m in ulog.logged_messages],
+        dropouts=dropouts,
         default_parameters=defaults,
+        decoder="pyulog",
+        decoder_reason=reason,
+        _source=ulog,
     )
+
+
+_DEFAULT_KINDS = ((0, "system"), (1, "current_setup"))
+
+
+def _quality(
+    *,
+    corrupt: bool,
+    dropouts: list[dict[str, int]],
+    cut: int,
+    appended: bool,
+    size: int,
+    warnings: list[str],
+    truncated: bool | None = None,
+) -> dict[str, object]:
+    return {
+        "file_corruption": corrupt,
+        "dropouts": len(dropouts),
+        "dropout_seconds": float(sum(d["duration_ms"] for d in dropouts)) / 1e3,
+        "truncated": bool(cut) if truncated is None else truncated,
+        "truncated_bytes": cut,
+        "appended_data": appended,
+        "size_bytes": size,
+        "pyulog_warnings": len(warnings),
+    }
+
+
+def _info(raw: dict[str, object]) -> dict[str, object]:
+    return {k: (v.decode(errors="replace") if isinstance(v, bytes) else v) for k, v in raw.items()}
+
+
+def _logged(timestamp: int, level: int, message: str) -> dict[str, object]:
+    """A logged string as meta.json keeps it; ULog stores the level as the ASCII digit '0'–'7'."""
+    return {"timestamp_us": int(timestamp), "level": _LEVELS.get(level, "UNKNOWN"), "message": message}
 
 
 def _bytes_cut(path: Path, size: int) -> int | None:
@@ -165,23 +322,42 @@ def parse_version(info: dict[str, object]) -> str | None:
     return f"v{m.group(1)}" if m else None
 
 
-def start_time_utc(log: ULogFile, user_time: datetime | None = None) -> tuple[datetime, str]:
+GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
+
+
+def gps_start_utc_us(data: dict[str, np.ndarray], start_us: int) -> int | None:
+    """The log's start in UTC µs from a GPS topic's first valid ``time_utc_usec``, or None."""
+    if "time_utc_usec" not in data:
+        return None
+    valid = data["time_utc_usec"] > 0
+    if not valid.any():
+        return None
+    k = int(valid.argmax())
+    return int(data["time_utc_usec"][k]) - (int(data["timestamp"][k]) - start_us)
+
+
+def start_time_utc(
+    log: ULogFile, user_time: datetime | None = None, gps_utc_us: dict[str, int | None] | None = None
+) -> tuple[datetime, str]:
     """The log's start in UTC and where it came from.
 
     ``time_ref_utc`` (seconds, when non-zero), else the first valid GPS ``time_utc_usec`` minus
-    its log time, else ``user_time``, else the file's modification time.
+    its log time (``gps_utc_us``: :func:`gps_start_utc_us` of each :data:`GPS_TOPICS` topic's
+    instance 0, gathered while the topics are read; read here when not given), else
+    ``user_time``, else the file's modification time.
     """
     ref = log.info.get("time_ref_utc")
     if isinstance(ref, int | float) and ref > 0:
         return datetime.fromtimestamp(float(ref), UTC), "time_ref_utc"
-    for topic in ("vehicle_gps_position", "sensor_gps"):
-        with contextlib.suppress(Exception):
-            d = log.ulog.get_dataset(topic, 0).data
-            valid = d["time_utc_usec"] > 0
-            if valid.any():
-                k = int(valid.argmax())
-                utc_us = int(d["time_utc_usec"][k]) - (int(d["timestamp"][k]) - log.start_us)
-                return datetime.fromtimestamp(utc_us / 1e6, UTC), f"{topic}.time_utc_usec"
+    for topic in GPS_TOPICS:
+        if gps_utc_us is not None:
+            utc_us = gps_utc_us.get(topic)
+        elif any((t.name, t.multi_id) == (topic, 0) for t in log.topics):
+            utc_us = gps_start_utc_us(log.dataset(topic), log.start_us)
+        else:
+            utc_us = None
+        if utc_us is not None:
+            return datetime.fromtimestamp(utc_us / 1e6, UTC), f"{topic}.time_utc_usec"
     if user_time is not None:
         return (user_time if user_time.tzinfo else user_time.replace(tzinfo=UTC)), "user"
     return datetime.fromtimestamp(log.path.stat().st_mtime, UTC), "file_mtime"

@@ -69,7 +69,7 @@ def test_dropouts_are_recorded(tmp_path):
 def test_canonical_channels_agree_with_the_raw_fields(name, group, topic, column, field, tmp_path):
     res = _ingest(DATA / name, tmp_path)
     assert res.groups[group] == topic
-    raw = read_ulog(DATA / name).ulog.get_dataset(topic, 0).data
+    raw = read_ulog(DATA / name).dataset(topic)
     frame = lake_mod.read_channel(tmp_path, group, res.log_id)
     np.testing.assert_array_equal(frame[column].to_numpy(), raw[field].astype(float))
     np.testing.assert_array_equal(frame["timestamp_us"].to_numpy(), raw["timestamp"].astype(np.int64))
@@ -78,7 +78,7 @@ def test_canonical_channels_agree_with_the_raw_fields(name, group, topic, column
 def test_thrust_is_ned(tmp_path):
     res = _ingest(DATA / "auterion_v1.8_sitl_6ba1abc7.ulg", tmp_path)
     frame = lake_mod.read_channel(tmp_path, "thrust_setpoint", res.log_id)
-    raw = read_ulog(DATA / "auterion_v1.8_sitl_6ba1abc7.ulg").ulog.get_dataset("actuator_controls_0", 0).data
+    raw = read_ulog(DATA / "auterion_v1.8_sitl_6ba1abc7.ulg").dataset("actuator_controls_0")
     np.testing.assert_array_equal(frame["thrust_z"].to_numpy(), -raw["control[3]"])
 
 

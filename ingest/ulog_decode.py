@@ -1,0 +1,420 @@
+"""ddtune's own ULog reader (the fast path): the definitions in Python, the data section by compiled walks.
+
+It reads what ingest writes and gives exactly what pyulog gives for it (pyulog ≥ 1.3 is the
+reference, kept equal by tests on every shared log and on simulated ones): the header's start
+timestamp, info, initial/changed/default parameters, logged strings, dropouts, and each
+subscription's data messages as one numpy structured array whose dtype is built from its format
+(nested formats flattened as ``outer.inner`` and ``a[i].b``, arrays as ``x[i]``, trailing
+``_padding`` fields dropped, ``bool`` and ``char`` as int8 — pyulog's names and types).
+
+Anything it does not read exactly as pyulog does raises :class:`NotFramable` with the reason, and
+the caller reads the file with pyulog instead: corruption (an unknown or zero-size message, a data
+message before its subscription or of the wrong size), appended data, unknown flags or file
+versions, a re-used msg_id, a format it cannot parse, a file cut inside its definitions.
+
+Memory: the file is mapped, walked in chunks whose pages are released behind the walk, and the
+topics are decoded in batches of bounded size (:meth:`FastULog.iter_topics`), never all at once.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import ulog_scan as scan
+
+__all__ = ["FastULog", "NotFramable", "Subscription"]
+
+# ULog field types: (struct code, the numpy type pyulog gives the field)
+_TYPES: dict[str, tuple[str, type]] = {
+    "int8_t": ("b", np.int8),
+    "uint8_t": ("B", np.uint8),
+    "int16_t": ("h", np.int16),
+    "uint16_t": ("H", np.uint16),
+    "int32_t": ("i", np.int32),
+    "uint32_t": ("I", np.uint32),
+    "int64_t": ("q", np.int64),
+    "uint64_t": ("Q", np.uint64),
+    "float": ("f", np.float32),
+    "double": ("d", np.float64),
+    "bool": ("?", np.int8),
+    "char": ("c", np.int8),
+}
+_MAGIC = b"ULog\x01\x12\x35"
+_PAGE = mmap.PAGESIZE
+_CHUNK = 32 << 20  # bytes walked between releases of the walked pages
+_MAX_FORMAT_ARRAY = 0xFFFF
+
+
+class NotFramable(Exception):  # noqa: N818 - a reason to read the file with pyulog, not an error
+    """The fast path cannot read this file exactly as pyulog does; the message says why."""
+
+
+@dataclass(frozen=True)
+class Subscription:
+    """One subscription of the data section: a topic instance, its record layout and its message count."""
+
+    msg_id: int
+    multi_id: int
+    name: str
+    dtype: np.dtype
+    timestamp_offset: int
+    count: int = 0
+
+    @property
+    def nbytes(self) -> int:
+        return self.count * self.dtype.itemsize
+
+
+@dataclass
+class FastULog:
+    """A ULog read by the fast path. :meth:`read` parses everything but the topics' values."""
+
+    path: Path
+    size: int
+    start_timestamp: int = 0
+    info: dict[str, object] = field(default_factory=dict)
+    initial_parameters: dict[str, int | float] = field(default_factory=dict)
+    changed_parameters: list[tuple[int, str, int | float]] = field(default_factory=list)
+    default_parameters: dict[int, dict[str, int | float]] = field(default_factory=dict)
+    has_default_parameters: bool = False
+    logged_messages: list[tuple[int, int, str]] = field(default_factory=list)  # (timestamp, level, text)
+    dropouts: list[tuple[int, int]] = field(default_factory=list)  # (timestamp, duration ms)
+    subscriptions: list[Subscription] = field(default_factory=list)  # with data, by (name, multi_id)
+    data_start: int = 0
+    data_stop: int = 0  # the start of the first message that does not fit the file (= size when none)
+    missing_bytes: int = 0  # how many bytes that message lacks
+
+    @classmethod
+    def read(cls, path: str | os.PathLike) -> FastULog:
+        """Parse a ULog's definitions and frame its data section (values are decoded by :meth:`iter_topics`).
+
+        Raises
+        ------
+        NotFramable
+            The file needs pyulog (corruption, appended data, ...): the message says why.
+        """
+        p = Path(path)
+        log = cls(p, p.stat().st_size)
+        with _Mapped(p) as m:
+            formats = log._read_definitions(m.mm)
+            log._read_data_section(m, formats)
+        return log
+
+    def iter_topics(self, batch_bytes: int | None = None) -> Iterator[tuple[Subscription, np.ndarray]]:
+        """Each subscription's records as a structured array, in (name, multi_id) order.
+
+        Topics are gathered in batches of at most ``batch_bytes`` of records (default a quarter of
+        the file, at least 32 MB; a larger topic is a batch of its own): one walk of the file per
+        batch. An array is valid until the next batch; copy what must outlive it.
+        """
+        budget = batch_bytes or max(32 << 20, self.size // 4)
+        batches: list[list[Subscription]] = []
+        for sub in self.subscriptions:
+            if batches and sum(s.nbytes for s in batches[-1]) + sub.nbytes <= budget:
+                batches[-1].append(sub)
+            else:
+                batches.append([sub])
+        with _Mapped(self.path, self.size) as m:
+            for batch in batches:
+                yield from self._gather(m, batch)
+
+    def records(self, name: str, multi_id: int = 0) -> np.ndarray:
+        """One topic instance's records (a copy), as :meth:`iter_topics` gives them."""
+        for sub in self.subscriptions:
+            if (sub.name, sub.multi_id) == (name, multi_id):
+                with _Mapped(self.path, self.size) as m:
+                    return next(iter(self._gather(m, [sub])))[1].copy()
+        raise KeyError(f"{self.path}: no topic {name!r} instance {multi_id}")
+
+    # -- definitions -----------------------------------------------------------------------------
+
+    def _read_definitions(self, mm: mmap.mmap) -> dict[str, list[tuple[str, int, str]]]:
+        if self.size < 16 or mm[:7] != _MAGIC:
+            raise NotFramable("the file header is not a ULog's")
+        if mm[7] > 1:
+            raise NotFramable(f"file version {mm[7]} (pyulog warns and reads on)")
+        self.start_timestamp = struct.unpack_from("<Q", mm, 8)[0]
+        formats: dict[str, list[tuple[str, int, str]]] = {}
+        pos = 16
+        while True:
+            if pos + 3 > self.size:
+                raise NotFramable("the file ends inside its definitions")
+            size, kind = struct.unpack_from("<HB", mm, pos)
+            if pos + 3 + size > self.size:
+                raise NotFramable("the file ends inside its definitions")
+            payload = mm[pos + 3 : pos + 3 + size]
+            if kind in b"ALC":
+                self.data_start = pos
+                return formats
+            try:
+                if kind == ord("B"):
+                    self._read_flags(payload, pos)
+                elif kind == ord("F"):
+                    name, fields = _format(payload)
+                    formats[name] = fields
+                elif kind == ord("P"):
+                    _, key, value = _info(payload)
+                    self.initial_parameters[key] = value
+                else:
+                    self._read_common(kind, payload, size)
+            except NotFramable:
+                raise
+            except Exception as exc:  # pyulog flags the file corrupt here and resynchronises
+                raise NotFramable(f"a {chr(kind)!r} message at offset {pos} does not parse ({exc})") from exc
+            pos += 3 + size
+
+    def _read_flags(self, payload: bytes, pos: int) -> None:
+        if pos != 16:
+            raise NotFramable("the flag-bits message is not the first message")
+        if len(payload) != 40:
+            raise NotFramable(f"a flag-bits message of {len(payload)} bytes (40 expected)")
+        compat, incompat = payload[:8], payload[8:16]
+        if incompat[0] & 1:
+            raise NotFramable("the log has appended data")
+        if incompat[0] or any(incompat[1:]):
+            raise NotFramable("unknown incompatible flags")
+        self.has_default_parameters = bool(compat[0] & 1)
+
+    def _read_common(self, kind: int, payload: bytes, size: int) -> None:
+        """The messages both sections may hold: info, multi-info, parameter defaults; others per pyulog."""
+        if kind == ord("I"):
+            _, key, value = _info(payload)
+            self.info[key] = value
+        elif kind == ord("M"):
+            _info(payload[1:])  # multi-info: checked as pyulog parses it, not kept (ingest does not write it)
+        elif kind == ord("Q"):
+            bits = payload[0]
+            _, key, value = _info(payload[1:])
+            for bit in range(8):
+                if bits & (1 << bit):  # pyulog keys a default by (bit value - 1): 0 system, 1 current setup
+                    self.default_parameters.setdefault((1 << bit) - 1, {})[key] = value
+        elif kind == 0 or size == 0 or size > 10000:
+            raise NotFramable(f"a corrupt message header (type {kind}, size {size})")
+        # else: a message type this version does not know, skipped as pyulog skips it
+
+    # -- data section ----------------------------------------------------------------------------
+
+    def _read_data_section(self, m: _Mapped, formats: dict[str, list[tuple[str, int, str]]]) -> None:
+        buf, pos = m.buf, self.data_start
+        state = np.zeros(5, np.int64)
+        others = np.zeros(4096, np.int64)
+        stop = m.walk(lambda a, b: scan.list_other_messages(buf, a, b, self.size, scan._READ, others, state), pos)
+        _check(state, buf)
+        if state[2] > len(others):  # more than the first guess: walk again into a list of the right size
+            others = np.zeros(int(state[2]), np.int64)
+            state[:] = 0
+            m.walk(lambda a, b: scan.list_other_messages(buf, a, b, self.size, scan._READ, others, state), pos)
+        others = others[: int(state[2])]
+        self.data_stop = stop
+        if stop < self.size:  # the last message is cut: what it lacks, its header's included
+            length = int(buf[stop]) | (int(buf[stop + 1]) << 8) if stop + 3 <= self.size else 0
+            self.missing_bytes = stop + 3 + length - self.size
+
+        subs: dict[int, Subscription] = {}
+        for off in others:
+            if buf[off + 2] != ord("A"):
+                continue
+            payload = m.mm[off + 3 : off + 3 + (int(buf[off]) | (int(buf[off + 1]) << 8))]
+            sub = _subscription(payload, formats, off)
+            if sub.msg_id in subs:
+                raise NotFramable(f"msg_id {sub.msg_id} is subscribed twice (offset {off})")
+            subs[sub.msg_id] = sub
+        sizes = np.full(1 << 16, -1, np.int64)
+        ts_offsets = np.zeros(1 << 16, np.int64)
+        for sub in subs.values():
+            sizes[sub.msg_id] = sub.dtype.itemsize
+            ts_offsets[sub.msg_id] = sub.timestamp_offset
+        active = np.zeros(1 << 16, np.bool_)
+        counts = np.zeros(1 << 16, np.int64)
+        other_ts = np.zeros(len(others), np.int64)
+        state[:] = 0
+        state[4] = self.start_timestamp
+        m.walk(
+            lambda a, b: scan.count_data(buf, a, b, self.size, sizes, ts_offsets, active, counts, other_ts, state), pos
+        )
+        _check(state, buf)
+
+        for off, last in zip(others.tolist(), other_ts.tolist(), strict=True):
+            size, kind = int(buf[off]) | (int(buf[off + 1]) << 8), int(buf[off + 2])
+            payload = m.mm[off + 3 : off + 3 + size]
+            try:
+                self._read_data_message(kind, payload, size, last)
+            except NotFramable:
+                raise
+            except Exception as exc:
+                raise NotFramable(f"a {chr(kind)!r} message at offset {off} does not parse ({exc})") from exc
+        self.subscriptions = sorted(
+            (
+                Subscription(s.msg_id, s.multi_id, s.name, s.dtype, s.timestamp_offset, int(counts[s.msg_id]))
+                for s in subs.values()
+                if counts[s.msg_id]
+            ),
+            key=lambda s: (s.name, s.multi_id),
+        )
+        seen = {(s.name, s.multi_id) for s in self.subscriptions}
+        if len(seen) < len(self.subscriptions):
+            raise NotFramable("a topic instance is subscribed under two msg_ids")
+
+    def _read_data_message(self, kind: int, payload: bytes, size: int, last_timestamp: int) -> None:
+        if kind == ord("L"):
+            if size < 9:
+                raise NotFramable(f"a logged string of {size} bytes")
+            level, stamp = struct.unpack_from("<BQ", payload)
+            self.logged_messages.append((stamp, level, payload[9:].decode("utf-8", "ignore")))
+        elif kind == ord("C"):
+            if size < 11:  # tagged strings are checked, not kept: ingest does not write them
+                raise NotFramable(f"a tagged logged string of {size} bytes")
+            payload[11:].decode("utf-8", "ignore")
+        elif kind == ord("P"):
+            _, key, value = _info(payload)
+            self.changed_parameters.append((last_timestamp, key, value))
+        elif kind == ord("O"):
+            if size != 2:
+                raise NotFramable(f"a dropout message of {size} bytes")
+            self.dropouts.append((last_timestamp, struct.unpack("<H", payload)[0]))
+        elif kind in b"AS":
+            pass  # subscriptions are read before; sync markers only count
+        else:
+            self._read_common(kind, payload, size)
+
+    def _gather(self, m: _Mapped, batch: list[Subscription]) -> Iterator[tuple[Subscription, np.ndarray]]:
+        slots = np.full(1 << 16, -1, np.int64)
+        sizes = np.array([s.dtype.itemsize for s in batch], np.int64)
+        bases = np.concatenate([[0], np.cumsum([s.nbytes for s in batch])]).astype(np.int64)
+        for k, sub in enumerate(batch):
+            slots[sub.msg_id] = k
+        cursors = np.zeros(len(batch), np.int64)
+        out = np.empty(int(bases[-1]), np.uint8)
+        buf = m.buf
+        m.walk(
+            lambda a, b: scan.gather_data(buf, a, b, self.size, slots, sizes, bases, cursors, out),
+            self.data_start,
+            self.data_stop,
+        )
+        for k, sub in enumerate(batch):
+            if cursors[k] != sub.count:  # the file changed since it was framed
+                raise NotFramable(f"{sub.name}: {cursors[k]} records gathered, {sub.count} counted")
+            yield sub, out[bases[k] : bases[k + 1]].view(sub.dtype)
+
+
+class _Mapped:
+    """A read-only map of the file, walked in chunks whose pages are released behind the walk."""
+
+    def __init__(self, path: Path, size: int | None = None) -> None:
+        self.path, self.expected = path, size
+
+    def __enter__(self) -> _Mapped:
+        self.file = open(self.path, "rb")  # closed in __exit__
+        self.mm = mmap.mmap(self.file.fileno(), 0, access=mmap.ACCESS_READ)
+        if self.expected is not None and len(self.mm) != self.expected:
+            self.__exit__()
+            raise NotFramable("the file changed size since it was read")
+        self.buf = np.frombuffer(self.mm, np.uint8)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.buf = None  # the array exports the map's buffer: drop it before closing
+        try:
+            self.mm.close()
+        except BufferError:  # an exception's frames still hold a view: the map goes with them
+            pass
+        self.file.close()
+
+    def walk(self, step, pos: int, stop: int | None = None) -> int:
+        """Call ``step(a, b)`` (a kernel walking [a, b), returning where it stopped) chunk by chunk."""
+        stop = len(self.mm) if stop is None else stop
+        released = pos - pos % _PAGE
+        while pos < stop:
+            target = min(pos + _CHUNK, stop)
+            new = step(pos, target)
+            done = new - new % _PAGE
+            if done > released:
+                self.mm.madvise(mmap.MADV_DONTNEED, released, done - released)
+                released = done
+            if new < target:  # a message that does not fit, or a kernel that stopped on an error
+                return new
+            pos = new
+        return pos
+
+
+def _check(state: np.ndarray, buf: np.ndarray) -> None:
+    code, at = int(state[0]), int(state[1])
+    if code == scan.BAD_TYPE:
+        raise NotFramable(
+            f"a message of type {int(buf[at + 2])} and size {int(buf[at]) | int(buf[at + 1]) << 8} "
+            f"at offset {at} (pyulog treats it as corruption or skips it)"
+        )
+    if code == scan.UNSUBSCRIBED:
+        raise NotFramable(f"a data message for an unsubscribed msg_id at offset {at}")
+    if code == scan.BAD_SIZE:
+        raise NotFramable(f"a data message of the wrong size at offset {at}")
+
+
+def _info(payload: bytes) -> tuple[str, str, object]:
+    """(type, key, value) of an info or parameter message, valued as pyulog values them."""
+    key_len = payload[0]
+    typ, key = payload[1 : 1 + key_len].decode("utf-8", "ignore").split(" ")[:2]
+    raw = payload[1 + key_len :]
+    if typ.startswith("char["):
+        return typ, key, raw.decode("utf-8", "ignore")
+    if typ in _TYPES:
+        return typ, key, struct.unpack("<" + _TYPES[typ][0], raw)[0]
+    return typ, key, bytes(raw)
+
+
+def _format(payload: bytes) -> tuple[str, list[tuple[str, int, str]]]:
+    """A format message: its name and fields (type, array length or 0, name)."""
+    parts = payload.decode("utf-8", "ignore").split(":")
+    fields = []
+    for text in parts[1].split(";"):
+        if not text:
+            continue
+        type_str, name = text.split(" ")[:2]
+        if "[" in type_str:
+            length = int(type_str[type_str.index("[") + 1 : type_str.index("]")])
+            if not 0 <= length <= _MAX_FORMAT_ARRAY:
+                raise ValueError(f"array length {length}")
+            fields.append((type_str[: type_str.index("[")], length, name))
+        else:
+            fields.append((type_str, 0, name))
+    return parts[0], fields
+
+
+def _flatten(formats: dict[str, list[tuple[str, int, str]]], name: str, prefix: str = "") -> list[tuple[str, str]]:
+    """(field name, type) of a format with nested formats inlined, in record order."""
+    out: list[tuple[str, str]] = []
+    for typ, length, field_name in formats[name]:
+        names = [f"{prefix}{field_name}[{i}]" for i in range(length)] if length else [f"{prefix}{field_name}"]
+        for full in names:
+            if typ in _TYPES:
+                out.append((full, typ))
+            else:
+                out.extend(_flatten(formats, typ, full + "."))
+    return out
+
+
+def _subscription(payload: bytes, formats: dict[str, list[tuple[str, int, str]]], offset: int) -> Subscription:
+    if len(payload) < 3:
+        raise NotFramable(f"a subscription of {len(payload)} bytes at offset {offset}")
+    multi_id, msg_id = struct.unpack_from("<BH", payload)
+    name = payload[3:].decode("utf-8", "ignore")
+    try:
+        fields = _flatten(formats, name)
+    except (KeyError, RecursionError) as exc:
+        raise NotFramable(f"subscription {name!r} at offset {offset}: its format is not defined") from exc
+    while fields and fields[-1][0].startswith("_padding"):
+        fields.pop()  # a record does not carry its trailing padding
+    if ("timestamp", "uint64_t") not in fields:  # pyulog reads a uint64 there, whatever the field is
+        raise NotFramable(f"subscription {name!r} has no uint64_t timestamp field")
+    try:
+        dtype = np.dtype([(n, _TYPES[t][1]) for n, t in fields]).newbyteorder("<")
+    except ValueError as exc:  # a field name twice
+        raise NotFramable(f"subscription {name!r}: {exc}") from exc
+    return Subscription(msg_id, multi_id, name, dtype, int(dtype.fields["timestamp"][1]))

@@ -1,0 +1,149 @@
+"""Compiled walks over a ULog's data section: framing, counting and gathering of data messages.
+
+The ULog format (PX4 docs, "ULog File Format") frames every message with a 3-byte header, a
+little-endian uint16 payload size and a uint8 type; a data message (``D``) starts its payload with
+a uint16 msg_id. Following the chain of sizes is inherently sequential, so it is compiled (numba,
+``cache=True`` into the user's cache folder: a fresh process loads it, never re-compiles). Each walk
+covers ``[pos, stop)`` and returns the offset of the first message starting at or after ``stop``,
+so that callers can walk a large file in chunks and release the pages they have walked.
+
+Every walk stops at the first message that does not fit the file (a log cut mid-message): its
+start is returned, ``end`` being the file's length. Status codes in ``state[0]``: 0 fine,
+:data:`BAD_TYPE` (a type the fast path does not read), :data:`UNSUBSCRIBED` (a data message before
+its subscription), :data:`BAD_SIZE` (a data message whose size is not its format's); ``state[1]``
+is the offset of the offending message.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["BAD_SIZE", "BAD_TYPE", "UNSUBSCRIBED", "count_data", "gather_data", "list_other_messages"]
+
+BAD_TYPE, UNSUBSCRIBED, BAD_SIZE = 1, 2, 3
+
+
+def _cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return str(Path(base) / "ddtune" / "numba")
+
+
+# numba reads its cache location when it is first imported; a user's own NUMBA_CACHE_DIR wins
+os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
+
+import numba  # noqa: E402  (after the cache folder is set)
+import numpy as np  # noqa: E402
+
+_D = 68  # ord("D")
+_A = 65  # ord("A")
+# the message types the data section may hold and the fast path reads: A C D I L M O P Q S
+_READ = np.zeros(256, np.bool_)
+for _t in b"ACDILMOPQS":
+    _READ[_t] = True
+
+
+@numba.njit(cache=True, nogil=True)
+def _size(buf, pos):
+    return np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8)
+
+
+@numba.njit(cache=True, nogil=True)
+def list_other_messages(buf, pos, stop, end, read, out, state):  # pragma: no cover - compiled
+    """Offsets of the messages that are not data messages, into ``out`` while it has room.
+
+    ``state[2]`` counts them all (a second call with a larger ``out`` collects the rest);
+    ``state[0]`` is :data:`BAD_TYPE` at a type outside ``read`` or a zero size or type.
+    """
+    n = state[2]
+    while pos < stop and pos + 3 <= end:
+        size = _size(buf, pos)
+        kind = buf[pos + 2]
+        if pos + 3 + size > end:
+            break
+        if kind != _D:
+            if size == 0 or not read[kind]:
+                state[0] = BAD_TYPE
+                state[1] = pos
+                return pos
+            if n < out.shape[0]:
+                out[n] = pos
+            n += 1
+        pos += 3 + size
+    state[2] = n
+    return pos
+
+
+@numba.njit(cache=True, nogil=True)
+def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts, state):  # pragma: no cover
+    """Count each subscription's data messages and check them; stamp every other message.
+
+    ``sizes[msg_id]`` is the payload size a subscription's data messages must have (its format's,
+    without the msg_id), ``ts_offsets[msg_id]`` where its uint64 timestamp lies. A subscription is
+    ``active`` from its ``A`` message on. ``other_ts[k]`` receives, for the k-th non-data message
+    (in file order; ``state[3]`` is k), the largest data timestamp before it (the
+    log's running "last timestamp", which changed parameters and dropouts are stamped with);
+    ``other_ts`` has room for every non-data message (:func:`list_other_messages` counted them);
+    ``state[4]`` carries that running value between chunks.
+    """
+    k = state[3]
+    last = state[4]
+    while pos < stop and pos + 3 <= end:
+        size = _size(buf, pos)
+        kind = buf[pos + 2]
+        if pos + 3 + size > end:
+            break
+        if kind == _D:
+            if size < 2:
+                state[0] = BAD_SIZE
+                state[1] = pos
+                return pos
+            msg_id = _size(buf, pos + 3)
+            if not active[msg_id]:
+                state[0] = UNSUBSCRIBED
+                state[1] = pos
+                return pos
+            if size - 2 != sizes[msg_id]:
+                state[0] = BAD_SIZE
+                state[1] = pos
+                return pos
+            counts[msg_id] += 1
+            at = pos + 5 + ts_offsets[msg_id]
+            ts = np.int64(0)
+            for b in range(8):
+                ts |= np.int64(buf[at + b]) << (8 * b)
+            if ts > last:  # uint64 read as int64: a timestamp ≥ 2**63 µs does not occur
+                last = ts
+        else:
+            if kind == _A and size >= 3:
+                active[_size(buf, pos + 4)] = True
+            other_ts[k] = last
+            k += 1
+        pos += 3 + size
+    state[3] = k
+    state[4] = last
+    return pos
+
+
+@numba.njit(cache=True, nogil=True)
+def gather_data(buf, pos, stop, end, slots, sizes, bases, cursors, out):  # pragma: no cover - compiled
+    """Copy the payloads (less the msg_id) of the data messages whose ``slots[msg_id]`` ≥ 0 into ``out``.
+
+    Slot s's records go to ``out[bases[s] + cursors[s] * sizes[s]:]`` one after the other, in file
+    order, packed as the format defines them: a numpy structured dtype reads them in place.
+    """
+    while pos < stop and pos + 3 <= end:
+        size = _size(buf, pos)
+        if pos + 3 + size > end:
+            break
+        if buf[pos + 2] == _D:
+            s = slots[_size(buf, pos + 3)]
+            if s >= 0:
+                n = sizes[s]
+                o = bases[s] + cursors[s] * n
+                src = pos + 5
+                for b in range(n):
+                    out[o + b] = buf[src + b]
+                cursors[s] += 1
+        pos += 3 + size
+    return pos
