@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -16,10 +18,12 @@ if TYPE_CHECKING:
 import pyarrow.parquet as pq
 
 __all__ = [
+    "TableWriter",
     "arrow_table",
     "channel_path",
     "log_id_of",
     "meta_path",
+    "parquet_options",
     "read_channel",
     "read_meta",
     "write_json_atomic",
@@ -87,9 +91,57 @@ def _arrow_array(values: np.ndarray) -> pa.Array:
     return pa.array(a)
 
 
+def parquet_options(schema: pa.Schema) -> dict[str, object]:
+    """The lake's Parquet settings, chosen by measurement (benchmarks/README.md, "Parquet settings").
+
+    zstd level 1; no dictionary (flight data rarely repeats, and trying a dictionary per column
+    was two thirds of the write time); floats ``BYTE_STREAM_SPLIT`` (their exponent bytes compress
+    together) and integers ``DELTA_BINARY_PACKED`` (timestamps and counters step evenly). On the
+    143 MB benchmark log: 34 MB of Parquet written in 0.49 s, against pyarrow's defaults' 141 MB
+    in 1.68 s; DuckDB and pyarrow read both encodings.
+    """
+    encodings = {}
+    for f in schema:
+        if pa.types.is_floating(f.type):
+            encodings[f.name] = "BYTE_STREAM_SPLIT"
+        elif pa.types.is_integer(f.type):
+            encodings[f.name] = "DELTA_BINARY_PACKED"
+    return {"compression": "zstd", "compression_level": 1, "use_dictionary": False, "column_encoding": encodings}
+
+
 def write_table(path: Path, table: pa.Table) -> None:
-    """Atomically write one Parquet file."""
-    _atomic(path, lambda tmp: pq.write_table(table, tmp))
+    """Atomically write one Parquet file (:func:`parquet_options`)."""
+    _atomic(path, lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
+
+
+class TableWriter:
+    """Writes Parquet files (:func:`write_table`) on a background thread while the caller builds the next.
+
+    pyarrow's encoder and fsync release the GIL, so on two cores writing overlaps decoding. At most
+    ``pending`` tables wait, which bounds the memory they hold. Leaving the ``with`` block waits for
+    every write and raises the first error; files written before an error stay (meta.json, written
+    after, is what marks a log complete).
+    """
+
+    def __init__(self, pending: int = 0) -> None:
+        self._pending = pending
+        self._futures: deque[Future] = deque()
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="ddtune-parquet")
+
+    def put(self, path: Path, table: pa.Table) -> None:
+        while len(self._futures) > self._pending:
+            self._futures.popleft().result()
+        self._futures.append(self._pool.submit(write_table, path, table))
+
+    def __enter__(self) -> TableWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            while self._futures:
+                self._futures.popleft().result()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def write_json_atomic(path: Path, document: dict) -> None:

@@ -101,20 +101,17 @@ def ingest_ulog(
                 chosen[group] = rule
                 break
     gps: dict[str, int | None] = {}
-    for topic, data in log.iter_topics():
-        columns = {k.replace("[", "_").replace("]", ""): v for k, v in data.items() if k != "timestamp"}
-        lake.write_table(
-            lake.channel_path(lake_root, topic.raw_name, aid, log_id, raw=True), _table(log, data, columns)
-        )
-        if topic.multi_id != 0:
-            continue
-        for group, rule in chosen.items():
-            if rule.topic == topic.name:
-                lake.write_table(
-                    lake.channel_path(lake_root, group, aid, log_id), _table(log, data, map_topic(rule, data))
-                )
-        if topic.name in GPS_TOPICS:
-            gps[topic.name] = gps_start_utc_us(data, log.start_us)
+    with lake.TableWriter() as writer:  # Parquet is written while the next topic is decoded
+        for topic, data in log.iter_topics():
+            times = _times(log, data)  # shared by the raw table and the groups the topic fills
+            raw_columns = {k.replace("[", "_").replace("]", ""): v for k, v in data.items() if k != "timestamp"}
+            writer.put(lake.channel_path(lake_root, topic.raw_name, aid, log_id, raw=True), _table(times, raw_columns))
+            for group, rule in chosen.items():
+                if (rule.topic, 0) == (topic.name, topic.multi_id):
+                    writer.put(lake.channel_path(lake_root, group, aid, log_id), _table(times, map_topic(rule, data)))
+            if topic.multi_id == 0 and topic.name in GPS_TOPICS:
+                gps[topic.name] = gps_start_utc_us(data, log.start_us)
+            del data, raw_columns  # their views of the batch buffer: it goes before the next batch is gathered
     groups = {group: rule.topic for group, rule in chosen.items()}
     raw = [t.raw_name for t in log.topics]
     start, source = start_time_utc(log, start_utc, gps)
@@ -329,7 +326,8 @@ def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:
     return sha, log_id, None
 
 
-def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Table:
+def _times(log: ULogFile, data: dict) -> dict[str, np.ndarray]:
+    """A topic's time columns: ``t`` (s since the log's start), ``timestamp_us``, ``timestamp_sample_us``."""
     ts = np.asarray(data["timestamp"], dtype=np.int64)
     when = ts
     out = {"timestamp_us": ts}
@@ -338,6 +336,8 @@ def _table(log: ULogFile, data: dict, columns: dict[str, np.ndarray]) -> pa.Tabl
         out["timestamp_sample_us"] = sample
         # the sample time is when the value was true (a torque setpoint carries its gyro sample's)
         when = np.where(sample > 0, sample, ts)
-    out = {"t": (when - log.start_us) / 1e6, **out}
-    out.update({k: v for k, v in columns.items() if k not in out})
-    return lake.arrow_table(out)
+    return {"t": (when - log.start_us) / 1e6, **out}
+
+
+def _table(times: dict[str, np.ndarray], columns: dict[str, np.ndarray]) -> pa.Table:
+    return lake.arrow_table({**times, **{k: v for k, v in columns.items() if k not in times}})

@@ -86,11 +86,11 @@ class ULogFile:
     def iter_topics(self) -> Iterator[tuple[TopicInstance, dict[str, np.ndarray]]]:
         """Every topic instance with its fields (pyulog's names: ``x[0]``, ``a.b``), in (name, instance) order.
 
-        The arrays are valid until the next item (the fast path reuses its batch buffers).
+        Drop each item's arrays before taking the next, or the batches they belong to add up.
         """
         if self.decoder == "fast":
-            for topic, (_, records) in zip(self.topics, self._source.iter_topics(), strict=True):
-                yield topic, {name: records[name] for name in records.dtype.names}
+            for topic, (_, columns) in zip(self.topics, self._source.iter_topics(), strict=True):
+                yield topic, columns
         else:
             for topic, d in zip(self.topics, self._source.data_list, strict=True):
                 yield topic, d.data
@@ -98,8 +98,7 @@ class ULogFile:
     def dataset(self, name: str, multi_id: int = 0) -> dict[str, np.ndarray]:
         """One topic instance's fields (KeyError when the log has none)."""
         if self.decoder == "fast":
-            records = self._source.records(name, multi_id)
-            return {field_name: records[field_name] for field_name in records.dtype.names}
+            return self._source.columns(name, multi_id)
         for d in self._source.data_list:
             if (d.name, d.multi_id) == (name, multi_id):
                 return d.data

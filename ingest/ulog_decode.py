@@ -3,9 +3,9 @@
 It reads what ingest writes and gives exactly what pyulog gives for it (pyulog ≥ 1.3 is the
 reference, kept equal by tests on every shared log and on simulated ones): the header's start
 timestamp, info, initial/changed/default parameters, logged strings, dropouts, and each
-subscription's data messages as one numpy structured array whose dtype is built from its format
-(nested formats flattened as ``outer.inner`` and ``a[i].b``, arrays as ``x[i]``, trailing
-``_padding`` fields dropped, ``bool`` and ``char`` as int8 — pyulog's names and types).
+subscription's fields as contiguous numpy columns, laid out by a numpy structured dtype built from
+its format (nested formats flattened as ``outer.inner`` and ``a[i].b``, arrays as ``x[i]``,
+trailing ``_padding`` fields dropped, ``bool`` and ``char`` as int8 — pyulog's names and types).
 
 Anything it does not read exactly as pyulog does raises :class:`NotFramable` with the reason, and
 the caller reads the file with pyulog instead: corruption (an unknown or zero-size message, a data
@@ -48,7 +48,7 @@ _TYPES: dict[str, tuple[str, type]] = {
 }
 _MAGIC = b"ULog\x01\x12\x35"
 _PAGE = mmap.PAGESIZE
-_CHUNK = 32 << 20  # bytes walked between releases of the walked pages
+_CHUNK = 8 << 20  # bytes walked between releases of the walked pages
 _MAX_FORMAT_ARRAY = 0xFFFF
 
 
@@ -107,12 +107,12 @@ class FastULog:
             log._read_data_section(m, formats)
         return log
 
-    def iter_topics(self, batch_bytes: int | None = None) -> Iterator[tuple[Subscription, np.ndarray]]:
-        """Each subscription's records as a structured array, in (name, multi_id) order.
+    def iter_topics(self, batch_bytes: int | None = None) -> Iterator[tuple[Subscription, dict[str, np.ndarray]]]:
+        """Each subscription's fields as contiguous numpy columns (pyulog's names and types), by (name, multi_id).
 
         Topics are gathered in batches of at most ``batch_bytes`` of records (default a quarter of
         the file, at least 32 MB; a larger topic is a batch of its own): one walk of the file per
-        batch. An array is valid until the next batch; copy what must outlive it.
+        batch, each field copied straight into its own column.
         """
         budget = batch_bytes or max(32 << 20, self.size // 4)
         batches: list[list[Subscription]] = []
@@ -125,12 +125,12 @@ class FastULog:
             for batch in batches:
                 yield from self._gather(m, batch)
 
-    def records(self, name: str, multi_id: int = 0) -> np.ndarray:
-        """One topic instance's records (a copy), as :meth:`iter_topics` gives them."""
+    def columns(self, name: str, multi_id: int = 0) -> dict[str, np.ndarray]:
+        """One topic instance's fields, as :meth:`iter_topics` gives them."""
         for sub in self.subscriptions:
             if (sub.name, sub.multi_id) == (name, multi_id):
                 with _Mapped(self.path, self.size) as m:
-                    return next(iter(self._gather(m, [sub])))[1].copy()
+                    return next(iter(self._gather(m, [sub])))[1]
         raise KeyError(f"{self.path}: no topic {name!r} instance {multi_id}")
 
     # -- definitions -----------------------------------------------------------------------------
@@ -284,24 +284,40 @@ class FastULog:
         else:
             self._read_common(kind, payload, size)
 
-    def _gather(self, m: _Mapped, batch: list[Subscription]) -> Iterator[tuple[Subscription, np.ndarray]]:
+    def _gather(self, m: _Mapped, batch: list[Subscription]) -> Iterator[tuple[Subscription, dict[str, np.ndarray]]]:
         slots = np.full(1 << 16, -1, np.int64)
-        sizes = np.array([s.dtype.itemsize for s in batch], np.int64)
-        bases = np.concatenate([[0], np.cumsum([s.nbytes for s in batch])]).astype(np.int64)
+        first_field, offsets, widths, kinds = [0], [], [], []
         for k, sub in enumerate(batch):
             slots[sub.msg_id] = k
-        cursors = np.zeros(len(batch), np.int64)
+            for name in sub.dtype.names:
+                kind, offset = sub.dtype.fields[name][:2]
+                offsets.append(offset)
+                widths.append(kind.itemsize)
+                kinds.append(kind)
+            first_field.append(len(offsets))
+        counts = np.repeat([s.count for s in batch], np.diff(first_field))
+        lengths = counts * np.array(widths, np.int64)
+        # each column starts on a multiple of 8 bytes, so that the buffer has one view per width
+        bases = np.concatenate([[0], np.cumsum(-(-lengths // 8) * 8)]).astype(np.int64)
+        rows = np.zeros(len(batch), np.int64)
         out = np.empty(int(bases[-1]), np.uint8)
+        views = out, out.view(np.uint16), out.view(np.uint32), out.view(np.uint64)
         buf = m.buf
+        first, offs, wide = (np.array(v, np.int64) for v in (first_field, offsets, widths))
         m.walk(
-            lambda a, b: scan.gather_data(buf, a, b, self.size, slots, sizes, bases, cursors, out),
+            lambda a, b: scan.gather_columns(buf, a, b, self.size, slots, first, offs, wide, bases, rows, *views),
             self.data_start,
             self.data_stop,
         )
         for k, sub in enumerate(batch):
-            if cursors[k] != sub.count:  # the file changed since it was framed
-                raise NotFramable(f"{sub.name}: {cursors[k]} records gathered, {sub.count} counted")
-            yield sub, out[bases[k] : bases[k + 1]].view(sub.dtype)
+            if rows[k] != sub.count:  # the file changed since it was framed
+                raise NotFramable(f"{sub.name}: {rows[k]} records gathered, {sub.count} counted")
+            fields = range(first_field[k], first_field[k + 1])
+            columns = {
+                name: out[bases[f] : bases[f] + lengths[f]].view(kinds[f])
+                for name, f in zip(sub.dtype.names, fields, strict=True)
+            }
+            yield sub, columns
 
 
 class _Mapped:

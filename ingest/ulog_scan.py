@@ -1,4 +1,4 @@
-"""Compiled walks over a ULog's data section: framing, counting and gathering of data messages.
+"""Compiled walks over a ULog's data section: framing, counting, and gathering data messages into columns.
 
 The ULog format (PX4 docs, "ULog File Format") frames every message with a 3-byte header, a
 little-endian uint16 payload size and a uint8 type; a data message (``D``) starts its payload with
@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["BAD_SIZE", "BAD_TYPE", "UNSUBSCRIBED", "count_data", "gather_data", "list_other_messages"]
+__all__ = ["BAD_SIZE", "BAD_TYPE", "UNSUBSCRIBED", "count_data", "gather_columns", "list_other_messages"]
 
 BAD_TYPE, UNSUBSCRIBED, BAD_SIZE = 1, 2, 3
 
@@ -126,11 +126,25 @@ def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts,
 
 
 @numba.njit(cache=True, nogil=True)
-def gather_data(buf, pos, stop, end, slots, sizes, bases, cursors, out):  # pragma: no cover - compiled
-    """Copy the payloads (less the msg_id) of the data messages whose ``slots[msg_id]`` ≥ 0 into ``out``.
+def _load(buf, at, width):
+    """A little-endian unsigned integer of ``width`` bytes at ``buf[at]`` (compiled to one load)."""
+    v = np.uint64(0)
+    for b in range(width):
+        v |= np.uint64(buf[at + b]) << np.uint64(8 * b)
+    return v
 
-    Slot s's records go to ``out[bases[s] + cursors[s] * sizes[s]:]`` one after the other, in file
-    order, packed as the format defines them: a numpy structured dtype reads them in place.
+
+@numba.njit(cache=True, nogil=True)
+def gather_columns(
+    buf, pos, stop, end, slots, first_field, offsets, widths, bases, rows, out8, out16, out32, out64
+):  # pragma: no cover
+    """Copy every field of the data messages whose ``slots[msg_id]`` ≥ 0 into its own column.
+
+    Slot s's fields are ``first_field[s]`` to ``first_field[s + 1]``; field f lies ``offsets[f]``
+    bytes into a record (after the msg_id), is ``widths[f]`` bytes wide (1, 2, 4 or 8), and its
+    column starts ``bases[f]`` bytes into the output buffer, whose ``out8``…``out64`` are views
+    (bases are multiples of 8); ``rows[s]`` counts the records copied so far. Columns come out
+    contiguous, in file order: each is a numpy array of its field's type, read in place.
     """
     while pos < stop and pos + 3 <= end:
         size = _size(buf, pos)
@@ -139,11 +153,19 @@ def gather_data(buf, pos, stop, end, slots, sizes, bases, cursors, out):  # prag
         if buf[pos + 2] == _D:
             s = slots[_size(buf, pos + 3)]
             if s >= 0:
-                n = sizes[s]
-                o = bases[s] + cursors[s] * n
+                row = rows[s]
                 src = pos + 5
-                for b in range(n):
-                    out[o + b] = buf[src + b]
-                cursors[s] += 1
+                for f in range(first_field[s], first_field[s + 1]):
+                    w = widths[f]
+                    a = src + offsets[f]
+                    if w == 4:
+                        out32[bases[f] // 4 + row] = np.uint32(_load(buf, a, 4))
+                    elif w == 8:
+                        out64[bases[f] // 8 + row] = _load(buf, a, 8)
+                    elif w == 1:
+                        out8[bases[f] + row] = buf[a]
+                    else:
+                        out16[bases[f] // 2 + row] = np.uint16(_load(buf, a, 2))
+                rows[s] = row + 1
         pos += 3 + size
     return pos

@@ -210,13 +210,14 @@ def test_damage_is_handed_to_pyulog_with_the_reason(tmp_path):
             FastULog.read(tmp_path / name)
 
 
-def test_the_fast_path_reads_in_batches_and_pages_are_released(tmp_path):
+def test_the_fast_path_reads_in_batches(tmp_path):
     path = _every_message_log(tmp_path / "all.ulg")
     log = FastULog.read(path)
-    whole = [(s.name, s.multi_id, r.copy()) for s, r in log.iter_topics()]
-    small = [(s.name, s.multi_id, r.copy()) for s, r in log.iter_topics(batch_bytes=1)]  # one topic per walk
-    assert [w[:2] for w in whole] == [s[:2] for s in small]
-    assert all(w[2].tobytes() == s[2].tobytes() for w, s in zip(whole, small, strict=True))
+    whole = [(s.name, s.multi_id, c) for s, c in log.iter_topics()]
+    small = [(s.name, s.multi_id, c) for s, c in log.iter_topics(batch_bytes=1)]  # one topic per walk
+    assert [w[:2] for w in whole] == [s[:2] for s in small] and len(whole) == 3
+    for (*_, a), (*_, b) in zip(whole, small, strict=True):
+        assert list(a) == list(b) and all(a[k].tobytes() == b[k].tobytes() and a[k].flags.c_contiguous for k in a)
 
 
 def test_auto_reads_small_logs_with_pyulog_unless_the_fast_path_is_loaded(tmp_path):
