@@ -195,15 +195,10 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="1-minute logs and a fleet of 10")
     args = parser.parse_args()
     minutes, small_minutes, fleet = (1.0, 3.2, 10) if args.quick else (10.0, 32.0, 50)
-    import numba
-    import pyarrow
-    import pyulog
+    from importlib.metadata import version
 
-    print(
-        f"Python {sys.version.split()[0]}, numpy {np.__version__}, pyarrow {pyarrow.__version__}, "
-        f"pyulog {pyulog.__version__ if hasattr(pyulog, '__version__') else '?'}, numba {numba.__version__}; "
-        f"{os.cpu_count()} cores"
-    )
+    libraries = ", ".join(f"{name} {version(name)}" for name in ("numpy", "pyarrow", "pyulog", "numba"))
+    print(f"Python {sys.version.split()[0]}, {libraries}; {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         tiny = small_message_log(root / "tiny.ulg", 0.01)

@@ -35,6 +35,17 @@ def version() -> str:
     return code_version()
 
 
+class _Version(argparse.Action):
+    """``--version``, looked up when asked for (reading the installed metadata costs every command ≈ 25 ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"ddtune {version()}")  # on stdout, as argparse's own version action prints
+        parser.exit()
+
+
 def _common(suppress: bool) -> argparse.ArgumentParser:
     # The same options before or after the command; after it they must not reset what came before.
     kw = {"default": argparse.SUPPRESS} if suppress else {}
@@ -53,7 +64,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Data-driven retuning of multirotor cascaded PID loops from their own flight logs.",
         parents=[_common(suppress=False)],
     )
-    parser.add_argument("--version", action="version", version=f"ddtune {version()}")
+    parser.add_argument("--version", action=_Version, help="show ddtune's version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.add_parser("commands", help=AVAILABLE["commands"], parents=[common])
     store = sub.add_parser("store", help=AVAILABLE["store"], parents=[common])
@@ -79,6 +90,12 @@ def _parser() -> argparse.ArgumentParser:
     ingest.add_argument("--units", choices=["m", "mm"], help="mocap length units (default: the file's, else m)")
     ingest.add_argument(
         "--up", choices=["z", "y"], help="mocap up axis of CSV takes (default: y for Motive, z for Vicon)"
+    )
+    ingest.add_argument(
+        "--decoder",
+        choices=["auto", "fast", "pyulog"],
+        default="auto",
+        help="ULog reader: ddtune's fast decoder, pyulog, or auto (fast from 16 MB; the lake is the same)",
     )
     from simulate.scenarios import SCENARIOS
 
@@ -233,6 +250,7 @@ def _ingest(args: argparse.Namespace, settings) -> int:
         up=args.up,
         pair_with=pair_with,
         body=args.body,
+        decoder=args.decoder,
     )
     if not done and not failed:
         return _fail(args.json, f"ddtune ingest: no logs (.ulg, .mcap, .csv) in {' '.join(args.paths)}", code=1)

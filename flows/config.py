@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 
 def code_version() -> str:
     """The installed ddtune's version (``ddtune --version``, and part of every run's identity)."""
+    from importlib import metadata  # ≈ 25 ms: only the commands that ask pay it
+
     try:
         return metadata.version("ddtune")
     except metadata.PackageNotFoundError:  # a source tree that was never installed

@@ -104,6 +104,7 @@ def ingest_and_register(
     pair_with: str | None = None,
     body: str | None = None,
     aircraft_name: str | None = None,
+    decoder: str = "auto",
 ) -> dict:
     """Ingest one log (any kind), register it in the store, pair a mocap file with ``pair_with``.
 
@@ -123,6 +124,7 @@ def ingest_and_register(
             attributes=attributes,
             units=units,
             up=up,
+            decoder=decoder,
         )
     except (IngestError, OSError) as exc:
         if p.is_file():
@@ -140,6 +142,7 @@ def ingest_and_register(
         "format": res.format,
         "groups": sorted(res.groups),
         "already_ingested": res.already_ingested,
+        "decoder": res.decoder,
         "quality": res.quality,
         "start_utc_source": meta.get("start_utc_source"),
     }

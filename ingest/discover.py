@@ -69,20 +69,22 @@ def ingest_file(
     attributes: dict[str, object] | None = None,
     units: str | None = None,
     up: str | None = None,
+    decoder: str = "auto",
 ) -> IngestResult:
     """Ingest one log into the lake with the reader its suffix calls for.
 
     ``.ulg``: :func:`ingest.ingest_ulog` (``aircraft_id`` only for logs without ``sys_uuid``;
-    ``attributes`` enter the configuration fingerprint). ``.mcap``: a ROS 2 bag's poses
-    (``units``; ROS bags are ENU, so ``up`` must be unset or ``"z"``). ``.csv``: a Motive or
-    Vicon take (``units``, ``up``). Mocap files carry no identity: ``aircraft_id`` is required.
+    ``attributes`` enter the configuration fingerprint; ``decoder`` picks the ULog reader).
+    ``.mcap``: a ROS 2 bag's poses (``units``; ROS bags are ENU, so ``up`` must be unset or ``"z"``).
+    ``.csv``: a Motive or Vicon take (``units``, ``up``). Mocap files carry no identity: ``aircraft_id`` is required.
     """
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix not in LOG_SUFFIXES:
         raise IngestError(f"{p}: {p.suffix or 'extensionless'} files are not logs ddtune reads (.ulg, .mcap, .csv)")
     if suffix in FLIGHT_SUFFIXES:
-        return replace(ingest_ulog(p, lake, aircraft_id=aircraft_id, attributes=attributes), format="ulog")
+        res = ingest_ulog(p, lake, aircraft_id=aircraft_id, attributes=attributes, decoder=decoder)
+        return replace(res, format="ulog")
     if not aircraft_id:
         raise IngestError(f"{p}: mocap files carry no vehicle identity: give one with --aircraft or pair it with a log")
     if suffix == ".mcap":

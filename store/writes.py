@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 import sqlalchemy as sa
-from sqlalchemy.dialects import postgresql, sqlite
 
 from .engine import retrying
 from .schema import (
@@ -107,15 +106,21 @@ def spec_hash(spec: Mapping[str, object]) -> str:
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _insert_ignore(conn: sa.Connection, table: sa.Table, values: Mapping[str, object], keys: Iterable[str]) -> None:
+def _insert(conn: sa.Connection):
+    """The connection's dialect's INSERT (with ON CONFLICT), imported on use: importing the
+    PostgreSQL dialect (asyncio with it) cost every SQLite command ≈ 35 ms of start-up."""
     dialect = conn.dialect.name
     if dialect == "postgresql":
-        stmt = postgresql.insert(table).values(**values).on_conflict_do_nothing(index_elements=list(keys))
+        from sqlalchemy.dialects.postgresql import insert
     elif dialect == "sqlite":
-        stmt = sqlite.insert(table).values(**values).on_conflict_do_nothing(index_elements=list(keys))
+        from sqlalchemy.dialects.sqlite import insert
     else:  # pragma: no cover - the store supports SQLite and PostgreSQL
         raise RuntimeError(f"unsupported database {dialect!r}: use SQLite or PostgreSQL")
-    conn.execute(stmt)
+    return insert
+
+
+def _insert_ignore(conn: sa.Connection, table: sa.Table, values: Mapping[str, object], keys: Iterable[str]) -> None:
+    conn.execute(_insert(conn)(table).values(**values).on_conflict_do_nothing(index_elements=list(keys)))
 
 
 def _id_of(conn: sa.Connection, table: sa.Table, where: Mapping[str, object]) -> int | str:
@@ -273,9 +278,7 @@ def record_run(engine: sa.Engine, run: RunRecord) -> int:
 def _insert_many(conn: sa.Connection, table: sa.Table, rows: list[dict], keys: list[str]) -> None:
     if not rows:
         return
-    dialect = conn.dialect.name
-    module = postgresql if dialect == "postgresql" else sqlite
-    conn.execute(module.insert(table).on_conflict_do_nothing(index_elements=keys), rows)
+    conn.execute(_insert(conn)(table).on_conflict_do_nothing(index_elements=keys), rows)
 
 
 def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) -> None:

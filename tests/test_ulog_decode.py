@@ -228,3 +228,58 @@ def test_auto_reads_small_logs_with_pyulog_unless_the_fast_path_is_loaded(tmp_pa
     assert read_ulog(path, decoder="pyulog").decoder == "pyulog"
     with pytest.raises(ValueError, match="decoder"):
         read_ulog(path, decoder="numba")
+
+
+_PROBE = """
+import sys
+from ingest.ulog import read_ulog
+assert "numba" not in sys.modules  # importing ingest does not load the compiled scan
+log = read_ulog(sys.argv[1], decoder="fast")
+for _ in log.iter_topics():
+    pass
+import ingest.ulog_scan as scan
+kernels = (scan.list_other_messages, scan.count_data, scan.gather_columns)
+print(log.decoder, sum(sum(k.stats.cache_misses.values()) for k in kernels),
+      sum(sum(k.stats.cache_hits.values()) for k in kernels))
+"""
+
+
+def test_the_compiled_scan_is_cached_in_the_users_cache_folder(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    path = _every_message_log(tmp_path / "all.ulg")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"XDG_CACHE_HOME": str(tmp_path / "c")}
+    runs = [
+        subprocess.run([sys.executable, "-c", _PROBE, str(path)], env=env, capture_output=True, text=True, check=True)
+        for _ in range(2)
+    ]
+    (first, first_misses, _), (second, second_misses, second_hits) = (r.stdout.split() for r in runs)
+    assert first == second == "fast"
+    assert int(first_misses) == 3  # compiled once, by the first process ...
+    assert int(second_misses) == 0 and int(second_hits) == 3  # ... loaded by the next
+    assert any((tmp_path / "c" / "ddtune" / "numba").rglob("*.nbi"))
+
+
+def test_commands_that_read_no_ulog_do_not_load_numba():
+    import subprocess
+    import sys
+
+    code = "import sys, flows.cli, ingest, ingest.pipeline, store; assert 'numba' not in sys.modules, 'numba loaded'"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("decoder", ["fast", "pyulog"])
+def test_a_flight_log_ingests_without_pandas(tmp_path, decoder):
+    """pyarrow imports pandas (≈ 0.4 s) whenever it converts a numpy array: the lake's tables never ask it to."""
+    import subprocess
+    import sys
+
+    path = _every_message_log(tmp_path / "all.ulg")
+    code = (
+        "import sys\nfrom ingest import ingest_ulog\n"
+        f"ingest_ulog({str(path)!r}, {str(tmp_path / 'lake')!r}, aircraft_id='x', decoder={decoder!r})\n"
+        "assert 'pandas' not in sys.modules, 'pandas loaded'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
