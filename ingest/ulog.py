@@ -8,6 +8,7 @@ import io
 import mmap
 import os
 import re
+import struct
 import sys
 import threading
 from collections.abc import Iterator
@@ -169,7 +170,12 @@ def _from_fast(p: Path, sha256: str, fast) -> ULogFile:
         raise IngestError(f"{p}: no data message could be read ({fast.size} bytes): the file holds no data")
     dropouts = [{"timestamp_us": int(t), "duration_ms": int(d)} for t, d in fast.dropouts]
     quality = _quality(
-        corrupt=False, dropouts=dropouts, cut=fast.missing_bytes, appended=False, size=fast.size, warnings=[]
+        corrupt=False,
+        dropouts=dropouts,
+        cut=fast.missing_bytes,
+        appended=fast.has_data_appended,
+        size=fast.size,
+        warnings=[],
     )
     defaults = {}
     if fast.has_default_parameters:
@@ -282,23 +288,24 @@ def _logged(timestamp: int, level: int, message: str) -> dict[str, object]:
     return {"timestamp_us": int(timestamp), "level": _LEVELS.get(level, "UNKNOWN"), "message": message}
 
 
-def _bytes_cut(path: Path, size: int) -> int | None:
+def _bytes_cut(path: Path, size: int) -> int:
     """How many bytes the last message lacks when the file ends inside it (pyulog drops it silently).
 
-    Walks the message headers (uint16 size, uint8 type) from the end of the 16-byte file header.
-    Appended-data files and corrupt files (pyulog resynchronises on those) are not walked: None.
+    Walks the message headers (uint16 size, uint8 type) from the end of the 16-byte file header,
+    or, when data was appended, from the last appended-data offset (where pyulog reads last).
     """
     with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
         return _walk(data, size)
 
 
-def _walk(data, size: int) -> int | None:
+def _walk(data, size: int) -> int:
     offset = 16
+    if size >= 19 + 40 and data[18] == ord("B") and data[19 + 8] & 1:  # the flag bits: data appended
+        appended = [o for o in struct.unpack_from("<3Q", data, 19 + 16) if o]
+        if appended and appended[-1] < size:
+            offset = appended[-1]
     while offset + 3 <= size:
-        length = data[offset] | (data[offset + 1] << 8)
-        if data[offset + 2] == ord("B") and offset + 3 + length <= size and data[offset + 3 + 8] & 1:
-            return None  # appended data: offsets point elsewhere
-        offset += 3 + length
+        offset += 3 + (data[offset] | (data[offset + 1] << 8))
     if offset == size:
         return 0
     return offset + 3 - size if offset + 3 > size and offset < size else offset - size

@@ -9,8 +9,9 @@ trailing ``_padding`` fields dropped, ``bool`` and ``char`` as int8 — pyulog's
 
 Anything it does not read exactly as pyulog does raises :class:`NotFramable` with the reason, and
 the caller reads the file with pyulog instead: corruption (an unknown or zero-size message, a data
-message before its subscription or of the wrong size), appended data, unknown flags or file
-versions, a re-used msg_id, a format it cannot parse, a file cut inside its definitions.
+message before its subscription or of the wrong size), unknown flags or file versions, a msg_id
+subscribed twice, a format it cannot parse, a file cut inside its definitions. Appended data is
+read as pyulog reads it: segments ending at each appended offset, subscriptions per segment.
 
 Memory: the file is mapped, walked in chunks whose pages are released behind the walk, and the
 topics are decoded in batches of bounded size (:meth:`FastULog.iter_topics`), never all at once.
@@ -18,11 +19,12 @@ topics are decoded in batches of bounded size (:meth:`FastULog.iter_topics`), ne
 
 from __future__ import annotations
 
+import itertools
 import mmap
 import os
 import struct
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +67,7 @@ class Subscription:
     name: str
     dtype: np.dtype
     timestamp_offset: int
+    segment: int = 0  # which segment of the data section (appended data adds segments)
     count: int = 0
 
     @property
@@ -87,9 +90,13 @@ class FastULog:
     logged_messages: list[tuple[int, int, str]] = field(default_factory=list)  # (timestamp, level, text)
     dropouts: list[tuple[int, int]] = field(default_factory=list)  # (timestamp, duration ms)
     subscriptions: list[Subscription] = field(default_factory=list)  # with data, by (name, multi_id)
+    has_data_appended: bool = False
+    appended_offsets: list[int] = field(default_factory=list)
     data_start: int = 0
-    data_stop: int = 0  # the start of the first message that does not fit the file (= size when none)
-    missing_bytes: int = 0  # how many bytes that message lacks
+    # (start, where the walk stopped, end) of each segment of the data section: one, or one more per
+    # appended-data offset; a segment's messages are those that fit before its end
+    segments: list[tuple[int, int, int]] = field(default_factory=list)
+    missing_bytes: int = 0  # how many bytes the file's last message lacks (0: it is whole)
 
     @classmethod
     def read(cls, path: str | os.PathLike) -> FastULog:
@@ -176,11 +183,15 @@ class FastULog:
         if len(payload) != 40:
             raise NotFramable(f"a flag-bits message of {len(payload)} bytes (40 expected)")
         compat, incompat = payload[:8], payload[8:16]
-        if incompat[0] & 1:
-            raise NotFramable("the log has appended data")
-        if incompat[0] or any(incompat[1:]):
+        if incompat[0] & ~1 or any(incompat[1:]):
             raise NotFramable("unknown incompatible flags")
         self.has_default_parameters = bool(compat[0] & 1)
+        if incompat[0] & 1:  # data appended: where each appended segment starts (trailing zeros unused)
+            offsets = list(struct.unpack_from("<3Q", payload, 16))
+            while offsets and offsets[-1] == 0:
+                offsets.pop()
+            self.appended_offsets = offsets
+            self.has_data_appended = True
 
     def _read_common(self, kind: int, payload: bytes, size: int) -> None:
         """The messages both sections may hold: info, multi-info, parameter defaults; others per pyulog."""
@@ -202,27 +213,45 @@ class FastULog:
     # -- data section ----------------------------------------------------------------------------
 
     def _read_data_section(self, m: _Mapped, formats: dict[str, list[tuple[str, int, str]]]) -> None:
-        buf, pos = m.buf, self.data_start
+        """Each segment of the data section (one, or more when data was appended) as pyulog reads it:
+        messages that fit before the next segment's offset, subscriptions that hold for one segment,
+        the running last timestamp carried on."""
+        bounds = [self.data_start, *self.appended_offsets, self.size]
+        if any(b <= a for a, b in itertools.pairwise(bounds)):
+            raise NotFramable(f"appended-data offsets {self.appended_offsets} out of order or past the file's end")
+        last = self.start_timestamp
+        subscriptions: list[Subscription] = []
+        for segment, (start, end) in enumerate(itertools.pairwise(bounds)):
+            subs, stop, last = self._read_segment(m, formats, segment, start, end, last)
+            subscriptions += subs
+            self.segments.append((start, stop, end))
+        stop = self.segments[-1][1]
+        if stop < self.size:  # the last message is cut: what it lacks, its header's included
+            length = int(m.buf[stop]) | (int(m.buf[stop + 1]) << 8) if stop + 3 <= self.size else 0
+            self.missing_bytes = stop + 3 + length - self.size
+        self.subscriptions = sorted(subscriptions, key=lambda s: (s.name, s.multi_id))
+        if len({(s.name, s.multi_id) for s in self.subscriptions}) < len(self.subscriptions):
+            raise NotFramable("a topic instance is subscribed under two msg_ids")
+
+    def _read_segment(self, m: _Mapped, formats, segment: int, start: int, end: int, last: int):
+        """(subscriptions with data, where the walk stopped, the last timestamp) of one segment."""
+        buf = m.buf
         state = np.zeros(5, np.int64)
         others = np.zeros(4096, np.int64)
-        stop = m.walk(lambda a, b: scan.list_other_messages(buf, a, b, self.size, scan._READ, others, state), pos)
+        stop = m.walk(lambda a, b: scan.list_other_messages(buf, a, b, end, scan._READ, others, state), start, end)
         _check(state, buf)
         if state[2] > len(others):  # more than the first guess: walk again into a list of the right size
             others = np.zeros(int(state[2]), np.int64)
             state[:] = 0
-            m.walk(lambda a, b: scan.list_other_messages(buf, a, b, self.size, scan._READ, others, state), pos)
+            m.walk(lambda a, b: scan.list_other_messages(buf, a, b, end, scan._READ, others, state), start, end)
         others = others[: int(state[2])]
-        self.data_stop = stop
-        if stop < self.size:  # the last message is cut: what it lacks, its header's included
-            length = int(buf[stop]) | (int(buf[stop + 1]) << 8) if stop + 3 <= self.size else 0
-            self.missing_bytes = stop + 3 + length - self.size
 
         subs: dict[int, Subscription] = {}
         for off in others:
             if buf[off + 2] != ord("A"):
                 continue
             payload = m.mm[off + 3 : off + 3 + (int(buf[off]) | (int(buf[off + 1]) << 8))]
-            sub = _subscription(payload, formats, off)
+            sub = _subscription(payload, formats, off, segment)
             if sub.msg_id in subs:
                 raise NotFramable(f"msg_id {sub.msg_id} is subscribed twice (offset {off})")
             subs[sub.msg_id] = sub
@@ -235,32 +264,23 @@ class FastULog:
         counts = np.zeros(1 << 16, np.int64)
         other_ts = np.zeros(len(others), np.int64)
         state[:] = 0
-        state[4] = self.start_timestamp
+        state[4] = last
         m.walk(
-            lambda a, b: scan.count_data(buf, a, b, self.size, sizes, ts_offsets, active, counts, other_ts, state), pos
+            lambda a, b: scan.count_data(buf, a, b, end, sizes, ts_offsets, active, counts, other_ts, state), start, end
         )
         _check(state, buf)
 
-        for off, last in zip(others.tolist(), other_ts.tolist(), strict=True):
+        for off, stamp in zip(others.tolist(), other_ts.tolist(), strict=True):
             size, kind = int(buf[off]) | (int(buf[off + 1]) << 8), int(buf[off + 2])
             payload = m.mm[off + 3 : off + 3 + size]
             try:
-                self._read_data_message(kind, payload, size, last)
+                self._read_data_message(kind, payload, size, stamp)
             except NotFramable:
                 raise
             except Exception as exc:
                 raise NotFramable(f"a {chr(kind)!r} message at offset {off} does not parse ({exc})") from exc
-        self.subscriptions = sorted(
-            (
-                Subscription(s.msg_id, s.multi_id, s.name, s.dtype, s.timestamp_offset, int(counts[s.msg_id]))
-                for s in subs.values()
-                if counts[s.msg_id]
-            ),
-            key=lambda s: (s.name, s.multi_id),
-        )
-        seen = {(s.name, s.multi_id) for s in self.subscriptions}
-        if len(seen) < len(self.subscriptions):
-            raise NotFramable("a topic instance is subscribed under two msg_ids")
+        with_data = [replace(s, count=int(counts[s.msg_id])) for s in subs.values() if counts[s.msg_id]]
+        return with_data, stop, int(state[4])
 
     def _read_data_message(self, kind: int, payload: bytes, size: int, last_timestamp: int) -> None:
         if kind == ord("L"):
@@ -287,8 +307,7 @@ class FastULog:
     def _gather(self, m: _Mapped, batch: list[Subscription]) -> Iterator[tuple[Subscription, dict[str, np.ndarray]]]:
         slots = np.full(1 << 16, -1, np.int64)
         first_field, offsets, widths, kinds = [0], [], [], []
-        for k, sub in enumerate(batch):
-            slots[sub.msg_id] = k
+        for sub in batch:
             for name in sub.dtype.names:
                 kind, offset = sub.dtype.fields[name][:2]
                 offsets.append(offset)
@@ -304,11 +323,20 @@ class FastULog:
         views = out, out.view(np.uint16), out.view(np.uint32), out.view(np.uint64)
         buf = m.buf
         first, offs, wide = (np.array(v, np.int64) for v in (first_field, offsets, widths))
-        m.walk(
-            lambda a, b: scan.gather_columns(buf, a, b, self.size, slots, first, offs, wide, bases, rows, *views),
-            self.data_start,
-            self.data_stop,
-        )
+        for segment, (start, stop, end) in enumerate(self.segments):
+            if not any(s.segment == segment for s in batch):
+                continue
+            slots[:] = -1  # msg_ids name other topics in other segments
+            for k, sub in enumerate(batch):
+                if sub.segment == segment:
+                    slots[sub.msg_id] = k
+            m.walk(
+                lambda a, b, end=end: scan.gather_columns(
+                    buf, a, b, end, slots, first, offs, wide, bases, rows, *views
+                ),
+                start,
+                stop,
+            )
         for k, sub in enumerate(batch):
             if rows[k] != sub.count:  # the file changed since it was framed
                 raise NotFramable(f"{sub.name}: {rows[k]} records gathered, {sub.count} counted")
@@ -416,7 +444,9 @@ def _flatten(formats: dict[str, list[tuple[str, int, str]]], name: str, prefix: 
     return out
 
 
-def _subscription(payload: bytes, formats: dict[str, list[tuple[str, int, str]]], offset: int) -> Subscription:
+def _subscription(
+    payload: bytes, formats: dict[str, list[tuple[str, int, str]]], offset: int, segment: int
+) -> Subscription:
     if len(payload) < 3:
         raise NotFramable(f"a subscription of {len(payload)} bytes at offset {offset}")
     multi_id, msg_id = struct.unpack_from("<BH", payload)
@@ -433,4 +463,4 @@ def _subscription(payload: bytes, formats: dict[str, list[tuple[str, int, str]]]
         dtype = np.dtype([(n, _TYPES[t][1]) for n, t in fields]).newbyteorder("<")
     except ValueError as exc:  # a field name twice
         raise NotFramable(f"subscription {name!r}: {exc}") from exc
-    return Subscription(msg_id, multi_id, name, dtype, int(dtype.fields["timestamp"][1]))
+    return Subscription(msg_id, multi_id, name, dtype, int(dtype.fields["timestamp"][1]), segment)

@@ -16,11 +16,10 @@ from simulate.ulog_writer import Topic, write_ulog
 
 DATA = shared_data("ulog")
 LOGS = sorted(DATA.glob("*.ulg"))
-# the shared logs pyulog reads with corruption or appended data: the fast path hands them to pyulog
+# the shared logs pyulog reads with corruption: the fast path hands them to pyulog
 NEEDS_PYULOG = {
     "auterion_v1.17_corrupt_actuator_armed_wrong_size.ulg": "type 0 and size 0",
     "auterion_v1.17_corrupt_unregistered_msg_id.ulg": "type 122",
-    "pyulog_sample_appended_multiple.ulg": "appended data",
 }
 
 
@@ -168,12 +167,15 @@ def test_every_message_type_gives_the_same_lake(tmp_path):
     assert "_padding1_0" not in esc.column_names  # trailing padding is not logged
 
 
-def test_appended_data_is_read_by_pyulog_and_equal(tmp_path):
-    path = _every_message_log(tmp_path / "appended.ulg", appended=True)
-    assert "appended data" in read_ulog(path, decoder="fast").decoder_reason
-    fast, _, a, b = _lakes(path, tmp_path)
-    assert fast.decoder == "pyulog" and fast.quality["appended_data"] is True
-    assert "vehicle_status" in fast.raw_topics
+@pytest.mark.parametrize("cut", [0, 3, 20])
+def test_appended_data_gives_the_same_lake(tmp_path, cut):
+    whole = _every_message_log(tmp_path / "appended.ulg", appended=True).read_bytes()
+    path = tmp_path / "cut.ulg"
+    path.write_bytes(whole[: len(whole) - cut])
+    fast, slow, a, b = _lakes(path, tmp_path)
+    assert fast.decoder == "fast" and fast.quality["appended_data"] is True
+    assert "vehicle_status" in fast.raw_topics  # the appended segment's own subscription
+    assert fast.quality["truncated"] is bool(cut) and fast.quality["truncated_bytes"] == slow.quality["truncated_bytes"]
     _assert_same_lake(a, b)
 
 
