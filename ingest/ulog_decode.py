@@ -77,7 +77,22 @@ class Subscription:
 
 @dataclass
 class FastULog:
-    """A ULog read by the fast path. :meth:`read` parses everything but the topics' values."""
+    """A ULog read by the fast path. :meth:`read` parses everything but the topics' values.
+
+    Examples
+    --------
+    >>> import tempfile, numpy as np
+    >>> from simulate.ulog_writer import Topic, write_ulog
+    >>> from ingest.ulog_decode import FastULog
+    >>> baro = Topic("sensor_baro", [("uint64_t", "timestamp"), ("float", "pressure")],
+    ...              {"timestamp": np.array([1000, 2000]), "pressure": np.array([1013.25, 1013.0])})
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     log = FastULog.read(write_ulog(f"{d}/x.ulg", [baro], parameters={"SYS_AUTOSTART": 4001}))
+    ...     [(s.name, columns["pressure"].tolist()) for s, columns in log.iter_topics()]
+    [('sensor_baro', [1013.25, 1013.0])]
+    >>> log.initial_parameters
+    {'SYS_AUTOSTART': 4001}
+    """
 
     path: Path
     size: int
@@ -105,7 +120,7 @@ class FastULog:
         Raises
         ------
         NotFramable
-            The file needs pyulog (corruption, appended data, ...): the message says why.
+            The file needs pyulog (corruption, unknown flags, ...): the message says why.
         """
         p = Path(path)
         log = cls(p, p.stat().st_size)

@@ -49,6 +49,23 @@ def _size(buf, pos):
 
 
 @numba.njit(cache=True, nogil=True)
+def _stopped(state, code, pos):
+    """Record why a walk stopped at ``pos`` (``state[0]`` the code, ``state[1]`` the offset)."""
+    state[0] = code
+    state[1] = pos
+    return pos
+
+
+@numba.njit(cache=True, nogil=True)
+def _fitting_size(buf, pos, end):
+    """The payload size of the message at ``pos``, or -1 when its header or payload runs past ``end``."""
+    if pos + 3 > end:
+        return -1
+    size = _size(buf, pos)
+    return size if pos + 3 + size <= end else -1
+
+
+@numba.njit(cache=True, nogil=True)
 def list_other_messages(buf, pos, stop, end, read, out, state):  # pragma: no cover - compiled
     """Offsets of the messages that are not data messages, into ``out`` while it has room.
 
@@ -56,16 +73,14 @@ def list_other_messages(buf, pos, stop, end, read, out, state):  # pragma: no co
     ``state[0]`` is :data:`BAD_TYPE` at a type outside ``read`` or a zero size or type.
     """
     n = state[2]
-    while pos < stop and pos + 3 <= end:
-        size = _size(buf, pos)
-        kind = buf[pos + 2]
-        if pos + 3 + size > end:
+    while pos < stop:
+        size = _fitting_size(buf, pos, end)
+        if size < 0:
             break
+        kind = buf[pos + 2]
         if kind != _D:
             if size == 0 or not read[kind]:
-                state[0] = BAD_TYPE
-                state[1] = pos
-                return pos
+                return _stopped(state, BAD_TYPE, pos)
             if n < out.shape[0]:
                 out[n] = pos
             n += 1
@@ -88,25 +103,19 @@ def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts,
     """
     k = state[3]
     last = state[4]
-    while pos < stop and pos + 3 <= end:
-        size = _size(buf, pos)
-        kind = buf[pos + 2]
-        if pos + 3 + size > end:
+    while pos < stop:
+        size = _fitting_size(buf, pos, end)
+        if size < 0:
             break
+        kind = buf[pos + 2]
         if kind == _D:
             if size < 2:
-                state[0] = BAD_SIZE
-                state[1] = pos
-                return pos
+                return _stopped(state, BAD_SIZE, pos)
             msg_id = _size(buf, pos + 3)
             if not active[msg_id]:
-                state[0] = UNSUBSCRIBED
-                state[1] = pos
-                return pos
+                return _stopped(state, UNSUBSCRIBED, pos)
             if size - 2 != sizes[msg_id]:
-                state[0] = BAD_SIZE
-                state[1] = pos
-                return pos
+                return _stopped(state, BAD_SIZE, pos)
             counts[msg_id] += 1
             at = pos + 5 + ts_offsets[msg_id]
             ts = np.int64(0)
@@ -146,9 +155,9 @@ def gather_columns(
     (bases are multiples of 8); ``rows[s]`` counts the records copied so far. Columns come out
     contiguous, in file order: each is a numpy array of its field's type, read in place.
     """
-    while pos < stop and pos + 3 <= end:
-        size = _size(buf, pos)
-        if pos + 3 + size > end:
+    while pos < stop:
+        size = _fitting_size(buf, pos, end)
+        if size < 0:
             break
         if buf[pos + 2] == _D:
             s = slots[_size(buf, pos + 3)]
