@@ -162,6 +162,8 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str =
                 return _from_fast(p, sha256 or file_sha256(p), FastULog.read(p))
             except NotFramable as exc:
                 reason = str(exc)
+            except Exception as exc:  # the fast path's own fault, or a file it cannot map: pyulog reads it
+                reason = f"the fast path failed ({type(exc).__name__}: {exc})"
     return _from_pyulog(p, sha256 or file_sha256(p), size, reason)
 
 

@@ -285,3 +285,14 @@ def test_a_flight_log_ingests_without_pandas(tmp_path, decoder):
         "assert 'pandas' not in sys.modules, 'pandas loaded'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_fault_of_the_fast_path_falls_back_to_pyulog(tmp_path, monkeypatch):
+    from ingest import ulog_decode
+
+    def broken(path):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(ulog_decode.FastULog, "read", broken)
+    log = read_ulog(_every_message_log(tmp_path / "all.ulg"), decoder="fast")
+    assert log.decoder == "pyulog" and log.decoder_reason == "the fast path failed (RuntimeError: a bug)"
