@@ -97,7 +97,8 @@ def ingest_ulog(
     chosen: dict[str, Rule] = {}  # group → the first rule whose topic (instance 0) has its fields
     for group in GROUPS:
         for rule in (r for r in RULES if r.group == group):
-            if rule_applies(rule, fields.get((rule.topic, 0), ())):
+            topic_fields = fields.get((rule.topic, 0), ())
+            if "timestamp" in topic_fields and rule_applies(rule, topic_fields):
                 chosen[group] = rule
                 break
     gps: dict[str, int | None] = {}
@@ -327,7 +328,12 @@ def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:
 
 
 def _times(log: ULogFile, data: dict) -> dict[str, np.ndarray]:
-    """A topic's time columns: ``t`` (s since the log's start), ``timestamp_us``, ``timestamp_sample_us``."""
+    """A topic's time columns: ``t`` (s since the log's start), ``timestamp_us``, ``timestamp_sample_us``.
+
+    None of them for a topic without ``timestamp`` (a damaged format): it is kept raw, off the time axis.
+    """
+    if "timestamp" not in data:
+        return {}
     ts = np.asarray(data["timestamp"], dtype=np.int64)
     when = ts
     out = {"timestamp_us": ts}

@@ -245,7 +245,7 @@ def _from_pyulog(p: Path, sha256: str, size: int, reason: str | None) -> ULogFil
         changed_parameters=[(int(t), str(n), float(v)) for t, n, v in ulog.changed_parameters],
         start_us=int(ulog.start_timestamp),
         topics=tuple(
-            TopicInstance(d.name, d.multi_id, tuple(d.data), len(d.data["timestamp"])) for d in ulog.data_list
+            TopicInstance(d.name, d.multi_id, tuple(d.data), len(next(iter(d.data.values())))) for d in ulog.data_list
         ),
         logged_messages=[_logged(m.timestamp, m.log_level, m.message) for m in ulog.logged_messages],
         dropouts=dropouts,
@@ -335,7 +335,7 @@ GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
 
 def gps_start_utc_us(data: dict[str, np.ndarray], start_us: int) -> int | None:
     """The log's start in UTC µs from a GPS topic's first valid ``time_utc_usec``, or None."""
-    if "time_utc_usec" not in data:
+    if "time_utc_usec" not in data or "timestamp" not in data:
         return None
     valid = data["time_utc_usec"] > 0
     if not valid.any():

@@ -277,11 +277,13 @@ class FastULog:
             ts_offsets[sub.msg_id] = sub.timestamp_offset
         active = np.zeros(1 << 16, np.bool_)
         counts = np.zeros(1 << 16, np.int64)
-        other_ts = np.zeros(len(others), np.int64)
+        other_ts = np.zeros(len(others), np.uint64)
+        last_ts = np.array([last], np.uint64)
         state[:] = 0
-        state[4] = last
         m.walk(
-            lambda a, b: scan.count_data(buf, a, b, end, sizes, ts_offsets, active, counts, other_ts, state), start, end
+            lambda a, b: scan.count_data(buf, a, b, end, sizes, ts_offsets, active, counts, other_ts, last_ts, state),
+            start,
+            end,
         )
         _check(state, buf)
 
@@ -295,7 +297,7 @@ class FastULog:
             except Exception as exc:
                 raise NotFramable(f"a {chr(kind)!r} message at offset {off} does not parse ({exc})") from exc
         with_data = [replace(s, count=int(counts[s.msg_id])) for s in subs.values() if counts[s.msg_id]]
-        return with_data, stop, int(state[4])
+        return with_data, stop, int(last_ts[0])
 
     def _read_data_message(self, kind: int, payload: bytes, size: int, last_timestamp: int) -> None:
         if kind == ord("L"):

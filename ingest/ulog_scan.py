@@ -49,6 +49,15 @@ def _size(buf, pos):
 
 
 @numba.njit(cache=True, nogil=True)
+def _load(buf, at, width):
+    """A little-endian unsigned integer of ``width`` bytes at ``buf[at]`` (compiled to one load)."""
+    v = np.uint64(0)
+    for b in range(width):
+        v |= np.uint64(buf[at + b]) << np.uint64(8 * b)
+    return v
+
+
+@numba.njit(cache=True, nogil=True)
 def _stopped(state, code, pos):
     """Record why a walk stopped at ``pos`` (``state[0]`` the code, ``state[1]`` the offset)."""
     state[0] = code
@@ -90,7 +99,7 @@ def list_other_messages(buf, pos, stop, end, read, out, state):  # pragma: no co
 
 
 @numba.njit(cache=True, nogil=True)
-def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts, state):  # pragma: no cover
+def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts, last_ts, state):  # pragma: no cover
     """Count each subscription's data messages and check them; stamp every other message.
 
     ``sizes[msg_id]`` is the payload size a subscription's data messages must have (its format's,
@@ -98,11 +107,11 @@ def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts,
     ``active`` from its ``A`` message on. ``other_ts[k]`` receives, for the k-th non-data message
     (in file order; ``state[3]`` is k), the largest data timestamp before it (the
     log's running "last timestamp", which changed parameters and dropouts are stamped with);
-    ``other_ts`` has room for every non-data message (:func:`list_other_messages` counted them);
-    ``state[4]`` carries that running value between chunks.
+    ``other_ts`` (uint64) has room for every non-data message (:func:`list_other_messages` counted
+    them); ``last_ts[0]`` (uint64, as ULog timestamps are) carries that running value between chunks.
     """
     k = state[3]
-    last = state[4]
+    last = last_ts[0]
     while pos < stop:
         size = _fitting_size(buf, pos, end)
         if size < 0:
@@ -118,10 +127,8 @@ def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts,
                 return _stopped(state, BAD_SIZE, pos)
             counts[msg_id] += 1
             at = pos + 5 + ts_offsets[msg_id]
-            ts = np.int64(0)
-            for b in range(8):
-                ts |= np.int64(buf[at + b]) << (8 * b)
-            if ts > last:  # uint64 read as int64: a timestamp ≥ 2**63 µs does not occur
+            ts = _load(buf, at, 8)
+            if ts > last:
                 last = ts
         else:
             if kind == _A and size >= 3:
@@ -130,17 +137,8 @@ def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts,
             k += 1
         pos += 3 + size
     state[3] = k
-    state[4] = last
+    last_ts[0] = last
     return pos
-
-
-@numba.njit(cache=True, nogil=True)
-def _load(buf, at, width):
-    """A little-endian unsigned integer of ``width`` bytes at ``buf[at]`` (compiled to one load)."""
-    v = np.uint64(0)
-    for b in range(width):
-        v |= np.uint64(buf[at + b]) << np.uint64(8 * b)
-    return v
 
 
 @numba.njit(cache=True, nogil=True)

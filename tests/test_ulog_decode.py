@@ -296,3 +296,29 @@ def test_a_fault_of_the_fast_path_falls_back_to_pyulog(tmp_path, monkeypatch):
     monkeypatch.setattr(ulog_decode.FastULog, "read", broken)
     log = read_ulog(_every_message_log(tmp_path / "all.ulg"), decoder="fast")
     assert log.decoder == "pyulog" and log.decoder_reason == "the fast path failed (RuntimeError: a bug)"
+
+
+def test_random_damage_gives_the_same_lake(tmp_path):
+    """Bytes overwritten at random (and some files cut): whichever reader the fast path hands a file
+    to, the lake is pyulog's. Found this way: a timestamp ≥ 2**63 µs (the running last timestamp is
+    unsigned), and a damaged format without ``timestamp`` (kept raw, off the time axis)."""
+    from ingest import IngestError
+
+    whole = _every_message_log(tmp_path / "whole.ulg").read_bytes()
+    rng = np.random.default_rng(0)
+    decoders = []
+    for k in range(60):
+        data = bytearray(whole)
+        for _ in range(rng.integers(1, 4)):
+            data[int(rng.integers(16, len(data)))] = int(rng.integers(0, 256))
+        if rng.random() < 0.3:
+            data = data[: int(rng.integers(len(data) // 2, len(data)))]
+        path = tmp_path / f"damaged{k}.ulg"
+        path.write_bytes(bytes(data))
+        try:
+            fast, _, a, b = _lakes(path, tmp_path / f"lakes{k}", aircraft="x")
+        except IngestError:
+            continue
+        decoders.append(fast.decoder)
+        _assert_same_lake(a, b)
+    assert decoders.count("fast") > 30 and decoders.count("pyulog") > 5  # both readers were exercised
