@@ -316,3 +316,20 @@ def test_an_unexpected_error_is_one_line_and_its_trace_is_kept(tmp_path, monkeyp
     assert err.startswith("ddtune gains: unexpected RuntimeError: a bug; the full trace is in ") and "\n" not in err
     (trace,) = (tmp_path / "logs").glob("error-*.txt")
     assert "Traceback" in trace.read_text() and "a bug" in trace.read_text()
+
+
+@pytest.mark.parametrize(
+    ("flag", "expected"), [((), "pyulog"), (("--decoder", "fast"), "fast"), (("--decoder", "pyulog"), "pyulog")]
+)
+def test_ingest_says_which_reader_read_each_log(tmp_path, flag, expected):
+    from simulate.ulog_writer import Topic, write_ulog
+
+    baro = Topic(
+        "sensor_baro",
+        [("uint64_t", "timestamp"), ("float", "pressure")],
+        {"timestamp": [1000, 2000], "pressure": [1013.25, 1013.0]},
+    )
+    log = write_ulog(tmp_path / "small.ulg", [baro])  # small: auto reads it with pyulog
+    out = _ddtune("ingest", str(log), "--aircraft", "x", "--json", *flag, env_home=tmp_path / "home")
+    assert out.returncode == 0, out.stderr
+    assert [d["decoder"] for d in json.loads(out.stdout)["ingested"]] == [expected]
