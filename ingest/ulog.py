@@ -119,7 +119,7 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str =
     """Parse a ULog; damaged files give what can be trusted plus their recorded damage.
 
     ``decoder``: ``"fast"`` reads the file with ddtune's own decoder (:mod:`ingest.ulog_decode`)
-    unless it cannot read it exactly as pyulog would (corruption, appended data, ...: then pyulog
+    unless it cannot read it exactly as pyulog would (corruption, unknown flags, ...: then pyulog
     reads it and ``decoder_reason`` says why); ``"pyulog"`` always uses pyulog; ``"auto"`` (the
     default) is ``"fast"`` for files of at least :data:`FAST_PATH_MIN_BYTES`, or when the fast
     path is already loaded in this process, and ``"pyulog"`` otherwise. The facts are the same.
