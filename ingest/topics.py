@@ -187,16 +187,20 @@ RULES += (
 GROUPS = tuple(dict.fromkeys(r.group for r in RULES))
 
 
+def _required(rule: Rule) -> tuple[str, ...]:
+    return (*rule.columns.values(), *(rule.quaternion or ()))
+
+
 def rule_applies(rule: Rule, field_names: Collection[str]) -> bool:
     """Whether a topic with these fields fills the rule's group (every required field is there)."""
-    return all(f in field_names for f in (*rule.columns.values(), *(rule.quaternion or ())))
+    return all(f in field_names for f in _required(rule))
 
 
 def map_topic(rule: Rule, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
     """The rule's canonical columns from a topic's fields, or None when a required field is missing."""
     if not rule_applies(rule, fields):
         return None
-    needed = list(rule.columns.values()) + list(rule.quaternion or ())
+    needed = _required(rule)
     out = {col: np.asarray(fields[f], dtype=float) for col, f in rule.columns.items()}
     for col, names in rule.optional.items():
         present = [f for f in ((names,) if isinstance(names, str) else names) if f in fields]

@@ -24,6 +24,7 @@ __all__ = [
     "IngestError",
     "TopicInstance",
     "ULogFile",
+    "bytes_missing",
     "file_sha256",
     "gps_start_utc_us",
     "parse_version",
@@ -307,10 +308,23 @@ def _walk(data, size: int) -> int:
         if appended and appended[-1] < size:
             offset = appended[-1]
     while offset + 3 <= size:
-        offset += 3 + (data[offset] | (data[offset + 1] << 8))
-    if offset == size:
+        after = offset + 3 + (data[offset] | (data[offset + 1] << 8))
+        if after > size:
+            break
+        offset = after
+    return bytes_missing(data, offset, size)
+
+
+def bytes_missing(data, offset: int, size: int) -> int:
+    """How many bytes the message starting at ``offset`` lacks, its header's included (0 at the file's end).
+
+    ``data``: the file's bytes (an mmap, bytes or a uint8 array); ``offset``: where a walk of the
+    message headers stopped because the message there does not fit the ``size`` bytes.
+    """
+    if offset >= size:
         return 0
-    return offset + 3 - size if offset + 3 > size and offset < size else offset - size
+    length = int(data[offset]) | (int(data[offset + 1]) << 8) if offset + 3 <= size else 0
+    return offset + 3 + length - size
 
 
 def release_version(raw: object) -> str | None:

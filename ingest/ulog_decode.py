@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import ulog_scan as scan
+from .ulog import bytes_missing
 
 __all__ = ["FastULog", "NotFramable", "Subscription"]
 
@@ -240,10 +241,7 @@ class FastULog:
             subs, stop, last = self._read_segment(m, formats, segment, start, end, last)
             subscriptions += subs
             self.segments.append((start, stop, end))
-        stop = self.segments[-1][1]
-        if stop < self.size:  # the last message is cut: what it lacks, its header's included
-            length = int(m.buf[stop]) | (int(m.buf[stop + 1]) << 8) if stop + 3 <= self.size else 0
-            self.missing_bytes = stop + 3 + length - self.size
+        self.missing_bytes = bytes_missing(m.buf, self.segments[-1][1], self.size)
         self.subscriptions = sorted(subscriptions, key=lambda s: (s.name, s.multi_id))
         if len({(s.name, s.multi_id) for s in self.subscriptions}) < len(self.subscriptions):
             raise NotFramable("a topic instance is subscribed under two msg_ids")
@@ -253,12 +251,18 @@ class FastULog:
         buf = m.buf
         state = np.zeros(5, np.int64)
         others = np.zeros(4096, np.int64)
-        stop = m.walk(lambda a, b: scan.list_other_messages(buf, a, b, end, scan._READ, others, state), start, end)
+        stop = m.walk(
+            lambda a, b: scan.list_other_messages(buf, a, b, end, scan.DATA_SECTION_TYPES, others, state), start, end
+        )
         _check(state, buf)
         if state[2] > len(others):  # more than the first guess: walk again into a list of the right size
             others = np.zeros(int(state[2]), np.int64)
             state[:] = 0
-            m.walk(lambda a, b: scan.list_other_messages(buf, a, b, end, scan._READ, others, state), start, end)
+            m.walk(
+                lambda a, b: scan.list_other_messages(buf, a, b, end, scan.DATA_SECTION_TYPES, others, state),
+                start,
+                end,
+            )
         others = others[: int(state[2])]
 
         subs: dict[int, Subscription] = {}

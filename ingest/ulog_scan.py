@@ -19,7 +19,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["BAD_SIZE", "BAD_TYPE", "UNSUBSCRIBED", "count_data", "gather_columns", "list_other_messages"]
+__all__ = [
+    "BAD_SIZE",
+    "BAD_TYPE",
+    "DATA_SECTION_TYPES",
+    "UNSUBSCRIBED",
+    "count_data",
+    "gather_columns",
+    "list_other_messages",
+]
 
 BAD_TYPE, UNSUBSCRIBED, BAD_SIZE = 1, 2, 3
 
@@ -38,9 +46,9 @@ import numpy as np  # noqa: E402
 _D = 68  # ord("D")
 _A = 65  # ord("A")
 # the message types the data section may hold and the fast path reads: A C D I L M O P Q S
-_READ = np.zeros(256, np.bool_)
+DATA_SECTION_TYPES = np.zeros(256, np.bool_)
 for _t in b"ACDILMOPQS":
-    _READ[_t] = True
+    DATA_SECTION_TYPES[_t] = True
 
 
 @numba.njit(cache=True, nogil=True)
