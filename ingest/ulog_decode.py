@@ -19,6 +19,7 @@ topics are decoded in batches of bounded size (:meth:`FastULog.iter_topics`), ne
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import mmap
 import os
@@ -126,7 +127,7 @@ class FastULog:
         p = Path(path)
         log = cls(p, p.stat().st_size)
         with _Mapped(p) as m:
-            formats = log._read_definitions(m.mm)
+            formats = log._read_definitions(m)
             log._read_data_section(m, formats)
         return log
 
@@ -158,7 +159,8 @@ class FastULog:
 
     # -- definitions -----------------------------------------------------------------------------
 
-    def _read_definitions(self, mm: mmap.mmap) -> dict[str, list[tuple[str, int, str]]]:
+    def _read_definitions(self, m: _Mapped) -> dict[str, list[tuple[str, int, str]]]:
+        mm = m.mm
         if self.size < 16 or mm[:7] != _MAGIC:
             raise NotFramable("the file header is not a ULog's")
         if mm[7] > 1:
@@ -169,14 +171,13 @@ class FastULog:
         while True:
             if pos + 3 > self.size:
                 raise NotFramable("the file ends inside its definitions")
-            size, kind = struct.unpack_from("<HB", mm, pos)
+            kind, size, payload = m.message(pos)
             if pos + 3 + size > self.size:
                 raise NotFramable("the file ends inside its definitions")
-            payload = mm[pos + 3 : pos + 3 + size]
             if kind in b"ALC":
                 self.data_start = pos
                 return formats
-            try:
+            with _parsing(kind, pos):
                 if kind == ord("B"):
                     self._read_flags(payload, pos)
                 elif kind == ord("F"):
@@ -187,10 +188,6 @@ class FastULog:
                     self.initial_parameters[key] = value
                 else:
                     self._read_common(kind, payload, size)
-            except NotFramable:
-                raise
-            except Exception as exc:  # pyulog flags the file corrupt here and resynchronises
-                raise NotFramable(f"a {chr(kind)!r} message at offset {pos} does not parse ({exc})") from exc
             pos += 3 + size
 
     def _read_flags(self, payload: bytes, pos: int) -> None:
@@ -250,26 +247,26 @@ class FastULog:
         """(subscriptions with data, where the walk stopped, the last timestamp) of one segment."""
         buf = m.buf
         state = np.zeros(5, np.int64)
-        others = np.zeros(4096, np.int64)
-        stop = m.walk(
-            lambda a, b: scan.list_other_messages(buf, a, b, end, scan.DATA_SECTION_TYPES, others, state), start, end
-        )
-        _check(state, buf)
-        if state[2] > len(others):  # more than the first guess: walk again into a list of the right size
-            others = np.zeros(int(state[2]), np.int64)
+
+        def list_others(room: int) -> tuple[np.ndarray, int]:
+            out = np.zeros(room, np.int64)
             state[:] = 0
-            m.walk(
-                lambda a, b: scan.list_other_messages(buf, a, b, end, scan.DATA_SECTION_TYPES, others, state),
-                start,
-                end,
+            stop = m.walk(
+                lambda a, b: scan.list_other_messages(buf, a, b, end, scan.DATA_SECTION_TYPES, out, state), start, end
             )
+            _check(state, buf)
+            return out, stop
+
+        others, stop = list_others(4096)
+        if state[2] > len(others):  # more than the first guess: walk again into a list of the right size
+            others, stop = list_others(int(state[2]))
         others = others[: int(state[2])]
 
         subs: dict[int, Subscription] = {}
         for off in others:
-            if buf[off + 2] != ord("A"):
+            kind, _, payload = m.message(off)
+            if kind != ord("A"):
                 continue
-            payload = m.mm[off + 3 : off + 3 + (int(buf[off]) | (int(buf[off + 1]) << 8))]
             sub = _subscription(payload, formats, off, segment)
             if sub.msg_id in subs:
                 raise NotFramable(f"msg_id {sub.msg_id} is subscribed twice (offset {off})")
@@ -292,14 +289,9 @@ class FastULog:
         _check(state, buf)
 
         for off, stamp in zip(others.tolist(), other_ts.tolist(), strict=True):
-            size, kind = int(buf[off]) | (int(buf[off + 1]) << 8), int(buf[off + 2])
-            payload = m.mm[off + 3 : off + 3 + size]
-            try:
+            kind, size, payload = m.message(off)
+            with _parsing(kind, off):
                 self._read_data_message(kind, payload, size, stamp)
-            except NotFramable:
-                raise
-            except Exception as exc:
-                raise NotFramable(f"a {chr(kind)!r} message at offset {off} does not parse ({exc})") from exc
         with_data = [replace(s, count=int(counts[s.msg_id])) for s in subs.values() if counts[s.msg_id]]
         return with_data, stop, int(last_ts[0])
 
@@ -392,6 +384,11 @@ class _Mapped:
             pass
         self.file.close()
 
+    def message(self, offset: int) -> tuple[int, int, bytes]:
+        """(type, payload size, payload) of the message at ``offset``."""
+        size, kind = struct.unpack_from("<HB", self.mm, offset)
+        return kind, size, self.mm[offset + 3 : offset + 3 + size]
+
     def walk(self, step, pos: int, stop: int | None = None) -> int:
         """Call ``step(a, b)`` (a kernel walking [a, b), returning where it stopped) chunk by chunk."""
         stop = len(self.mm) if stop is None else stop
@@ -407,6 +404,17 @@ class _Mapped:
                 return new
             pos = new
         return pos
+
+
+@contextlib.contextmanager
+def _parsing(kind: int, offset: int) -> Iterator[None]:
+    """A message that does not parse (pyulog flags the file corrupt and resynchronises): NotFramable."""
+    try:
+        yield
+    except NotFramable:
+        raise
+    except Exception as exc:
+        raise NotFramable(f"a {chr(kind)!r} message at offset {offset} does not parse ({exc})") from exc
 
 
 def _check(state: np.ndarray, buf: np.ndarray) -> None:
