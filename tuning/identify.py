@@ -208,7 +208,13 @@ def oe(
         F = reflect_into_unit_circle(np.concatenate([[1.0], a]))
         try:
             a_new, b_new, _, d_new = _arx_fit(
-                signal.lfilter([1.0], F, u_in), signal.lfilter([1.0], F, y), nf, nb, nk, intercept=k > 0
+                signal.lfilter([1.0], F, u_in),
+                signal.lfilter([1.0], F, y),
+                nf,
+                nb,
+                nk,
+                intercept=k > 0,
+                free_response=F,
             )
         except NotIdentifiableError:
             break  # the filtered data degenerated: keep the last well-posed estimate
@@ -226,10 +232,25 @@ def oe(
         denq = np.convolve(denq, [1.0, -1.0])
     num, den = _from_q(np.concatenate([np.zeros(nk), b]), denq)
     offset = d / (1.0 + float(np.sum(a))) if k else 0.0
-    y_sim = lfilter((num, den), u) + offset
-    rmse = float(np.sqrt(np.mean((y - y_sim) ** 2)))
+    y_sim = _with_initial_response(lfilter((num, den), u) + offset, denq, y)
+    with np.errstate(over="ignore"):  # a diverging fit's error is inf, and ranks last
+        rmse = float(np.sqrt(np.mean((y - y_sim) ** 2)))
     suffix = f"+{k} integrator{'s' if k > 1 else ''}" if k else ""
     return _model((num, den), Ts, f"OE({nb},{nf},{nk}){suffix}", nk, u, y, rmse, y_sim=y_sim, notes=notes)
+
+
+def _with_initial_response(y_sim: np.ndarray, denq: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The simulated output plus the free response (of 1/F) that best explains what it misses.
+
+    A record that starts mid-response has the plant's initial state in it; simulated from rest,
+    the model's error would carry that transient and rank models by it (the delay estimate, the
+    reported fit) instead of by the noise.
+    """
+    # an unstable fit's free responses grow without bound: its reflection spans the same slow directions
+    if not np.all(np.isfinite(y_sim)) or np.max(np.abs(y_sim)) > 1e100:
+        return y_sim  # a diverging simulation: nothing to correct
+    basis = _free_responses(reflect_into_unit_circle(np.asarray(denq, float)), y.size, 0)
+    return y_sim + basis @ (basis.T @ (y - y_sim))
 
 
 def _simulate_q(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.ndarray:
@@ -253,20 +274,51 @@ def _check_orders(n: int, **orders: int) -> tuple[int, int, int]:
 
 
 def _arx_fit(
-    u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, intercept: bool = False
+    u: np.ndarray,
+    y: np.ndarray,
+    na: int,
+    nb: int,
+    nk: int,
+    intercept: bool = False,
+    free_response: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Least-squares (a, b, residual, constant) of A(q)y = B(q)u(t − nk) [+ constant].
 
     The orders come checked (:func:`_identifiable_orders`); this is the inner loop of the
     Steiglitz–McBride iteration, so it solves by :func:`_fast_lstsq` and raises
     NotIdentifiableError only when the filtered data degenerate.
+
+    ``free_response``: the filter F̂ that u and y were passed through from rest. A record that
+    starts mid-response (a log that is experiment from its first sample) makes that filtering
+    add, to the regression, a transient in the free responses of 1/F̂ — with poles near z = 1 it
+    lasts the whole record and biases the slow modes (a zero placed at z = 1.0001). Those nf free
+    responses are fitted as regressors of their own, so the fit no longer assumes the plant at rest.
     """
     Phi, target = _regression(u, y, na, nb, nk)
+    if free_response is not None:
+        Phi = np.column_stack([Phi, _free_responses(free_response, u.size, u.size - len(target))])
     if intercept:
         Phi = np.column_stack([Phi, np.ones(len(target))])
     theta = _fast_lstsq(Phi, target)
-    const = float(theta[na + nb]) if intercept else 0.0
+    const = float(theta[-1]) if intercept else 0.0
     return theta[:na], theta[na : na + nb], target - Phi @ theta, const
+
+
+def _free_responses(F: np.ndarray, n: int, start: int) -> np.ndarray:
+    """The len(F) − 1 free responses of 1/F̂ over samples start…n − 1: impulse responses from just before ``start``."""
+    order = len(F) - 1
+    cols = []
+    for j in range(order):
+        impulse = np.zeros(n - start + order)
+        impulse[order - 1 - j] = 1.0
+        cols.append(signal.lfilter([1.0], F, impulse)[order:])
+    stacked = np.column_stack(cols) if cols else np.zeros((n - start, 0))
+    if not cols or not np.all(np.isfinite(stacked)):
+        return np.zeros((n - start, 0))
+    # Poles near z = 1 make these responses nearly parallel: an orthonormal basis of the directions
+    # they really span keeps the regression well posed (only their sum matters, not each weight).
+    basis, sv, _ = np.linalg.svd(stacked, full_matrices=False)
+    return basis[:, sv > 1e-6 * sv[0]]
 
 
 def _fast_lstsq(Phi: np.ndarray, target: np.ndarray) -> np.ndarray:
