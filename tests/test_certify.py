@@ -12,43 +12,102 @@ PLANT = px4.thesis_pitch_plant()
 FAMILY = controllers.px4_rate(TS)
 STABLE = [(0.0849, 0.2138, 0.0014), (0.09143, 0.2067, 0.0016), (0.06, 0.1, 0.001), (0.12, 0.2, 0.0025)]
 UNSTABLE = [(0.15, 0.3, 0.003), (0.2, 0.3, 0.004), (0.13, 0.25, 0.0028), (0.3, 0.5, 0.002)]
+# Destabilising only through the slow mode the integrator closes onto the plant's zero at z ≈ 0.9976
+# (ki < 0): a real closed-loop pole at |z| = 1.00007–1.00076, 0.02–0.2 rad/s, below every excited bin.
+SLOW_UNSTABLE = [(0.06, -0.02, 0.001), (0.08, -0.005, 0.0014), (0.09, -0.05, 0.0015)]
+FLOWN = controllers.px4_rate(TS, d_filter=30.0)  # PX4's D term on the IMU_DGYRO_CUTOFF-filtered derivative
+FLOWN_STABLE = [(0.06, 0.08, 0.0015), (0.0699, 0.17, 0.00147), (0.05, 0.2, 0.001)]
+FLOWN_UNSTABLE = [(0.15, 0.2, 0.003), (0.2, 0.3, 0.004)]
 SEEDS = range(10)
+
+
+def _record(seed: int, hold: int = 5, noise: float = 0.03, skip: int = 0):
+    """Open-loop PRBS data of plant (6.5); ``skip`` samples dropped from the start (it begins mid-response)."""
+    rng = np.random.default_rng(seed)
+    u = prbs(15000 + skip, hold, 0.05, seed)
+    y = simulate(PLANT, u) + noise * rng.standard_normal(u.size)
+    return u[skip:], y[skip:]
 
 
 @pytest.fixture(scope="module")
 def verdicts():
-    """Every controller against every seed of open-loop data with 0.03 rad/s rate noise (SNR ≈ 50)."""
+    """Every controller against every seed of open-loop data with 0.03 rad/s rate noise (SNR ≈ 50),
+    and the flown (D-filtered) family on records that start mid-response, PRBS holds 1–5, noise 0.005–0.02."""
     out = {"stable": [], "unstable": []}
     for seed in SEEDS:
-        rng = np.random.default_rng(seed)
-        u = prbs(15000, 5, 0.05, seed)
-        y = simulate(PLANT, u) + 0.03 * rng.standard_normal(u.size)
+        u, y = _record(seed)
         model = certify.plant_model(u, y, TS)
-        for key, group in (("stable", STABLE), ("unstable", UNSTABLE)):
+        for key, group in (("stable", STABLE), ("unstable", UNSTABLE + SLOW_UNSTABLE)):
             for theta in group:
                 out[key].append(certify.check(u, y, FAMILY, theta, TS, model=model))
+        u, y = _record(100 + seed, hold=1 + seed % 5, noise=(0.005, 0.01, 0.02)[seed % 3], skip=125)
+        model = certify.plant_model(u, y, TS)
+        for key, group in (("stable", FLOWN_STABLE), ("unstable", FLOWN_UNSTABLE)):
+            for theta in group:
+                out[key].append(certify.check(u, y, FLOWN, theta, TS, model=model))
     return out
 
 
 def test_the_controllers_are_what_they_are_said_to_be():
     for theta in STABLE:
         assert validate.is_stable(validate.closed_loop(PLANT, FAMILY, theta))
-    for theta in UNSTABLE:
+    for theta in UNSTABLE + SLOW_UNSTABLE:
         assert not validate.is_stable(validate.closed_loop(PLANT, FAMILY, theta))
+    for theta in SLOW_UNSTABLE:  # unstable through one slow real mode only
+        poles = validate.closed_loop(PLANT, FAMILY, theta).poles()
+        assert np.sum(np.abs(poles) >= 1.0) == 1 and np.max(np.abs(np.log(poles[np.abs(poles) >= 1]))) / TS < 0.25
+    for theta in FLOWN_STABLE:
+        assert validate.is_stable(validate.closed_loop(PLANT, FLOWN, theta))
+    for theta in FLOWN_UNSTABLE:
+        assert not validate.is_stable(validate.closed_loop(PLANT, FLOWN, theta))
 
 
 def test_no_false_accepts(verdicts):
-    """40 checks of destabilising controllers: none passes."""
+    """90 checks of destabilising controllers (20 of them only through a slow mode): none passes."""
+    assert len(verdicts["unstable"]) == 90
     assert [c.status for c in verdicts["unstable"]].count("pass") == 0
 
 
 def test_false_rejects_are_few(verdicts):
-    """40 checks of stabilising controllers; observed: 0 rejected (the gate is conservative by design)."""
+    """70 checks of stabilising controllers; observed: every one passes (power ≥ 0.95 required)."""
     statuses = [c.status for c in verdicts["stable"]]
-    assert statuses.count("pass") >= 36
+    assert len(statuses) == 70 and statuses.count("pass") >= 0.95 * 70
     passed = [c for c in verdicts["stable"] if c.passed]
     assert all(c.delta < c.threshold and c.margin > 0 for c in passed)
-    assert all(c.band[0] < 20.0 and c.band[1] > 200.0 for c in passed)  # PRBS held 5: tens to hundreds of rad/s
+    # PRBS held 1–5 samples of 60 s: the low-frequency estimate reaches 0.42 rad/s, the band hundreds of rad/s
+    assert all(c.band[0] < 0.5 and c.band[1] > 200.0 for c in passed)
+
+
+def test_a_slow_mode_the_data_do_not_resolve_is_not_decided_by_the_model():
+    """The issue's seed-100 model: plant (6.5) with its slow zero 0.9976 misplaced at 1.0001 (an OE fit
+    of a record that starts mid-response). The integrator closes onto it: the model loop has a pole at
+    |z| ≈ 1.0001, 0.03 rad/s — below the 0.42 rad/s the record resolves. That is not a "fail"."""
+    u, y = _record(0, hold=3, noise=0.01)
+    num, den = (np.asarray(c[0][0], float) for c in (PLANT.num, PLANT.den))
+    zeros = np.roots(num)
+    moved = np.real(np.poly(np.where(np.abs(zeros - 0.99753) < 1e-4, 1.0001, zeros)))
+    misplaced = control.tf(num[0] * moved, den, TS)  # the same high-frequency gain
+    theta = FLOWN_STABLE[1]
+    c = certify.check(u, y, FLOWN, theta, TS, model=misplaced)
+    assert c.status == "uncertified"
+    assert "model's guess" in c.reason and "rad/s" in c.reason and "record at least" in c.reason
+    # the model the data support (the zero where the data put it) decides it: pass
+    assert certify.check(u, y, FLOWN, theta, TS).status == "pass"
+    # a mode that is unstable inside the resolved band is still a "fail"
+    c = certify.check(u, y, FLOWN, FLOWN_UNSTABLE[0], TS)
+    assert c.status == "fail" and "inside the" in c.reason
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_record_that_starts_mid_response_gives_the_plants_slow_zero(seed):
+    """OE with the initial state fitted: the slow zero 0.99753 and pole pair 0.99521 to 1e-4 (they were
+    0.9929/1.0001 and 0.9957 when the fit assumed the plant at rest)."""
+    u, y = _record(seed, hold=3, noise=0.01, skip=125)
+    model = certify.plant_model(u, y, TS)
+    zeros, poles = model.zeros(), model.poles()
+    assert np.min(np.abs(zeros - 0.99753)) < 1e-4
+    assert np.sum(np.abs(np.abs(poles) - 0.99521) < 1e-4) == 2
+    assert np.max(np.abs(poles)) < 1.0
 
 
 def test_rules():

@@ -192,35 +192,43 @@ def check(
             assumptions,
             (lo, hi),
         )
+    # Below the band, long Welch segments still resolve what the excitation carries there: the
+    # slow closed-loop modes (an integrator closing onto a slow plant zero) are decided there.
+    nper_long = _long_segment(u.size, nper)
+    w_long, band_long = excited_band(x, Ts, power_floor, nper_long)
+    below = band_long & (w_long < lo)
+    resolved = float(w_long[below].min()) if below.any() else lo
     # M_c = KĜ/(1 + KĜ) and K(1 − M_c) = K/(1 + KĜ), from the interconnection's eigenvalues
     poles, closed_loop, sensitivity = feedback_filters(K, G)
-    if poles.size and np.max(np.abs(poles)) >= 1.0:
-        return Certificate(
-            "fail",
-            float("inf"),
-            -float("inf"),
-            threshold,
-            (lo, hi),
-            float("nan"),
-            f"the controller destabilises the plant model identified from the data (closed-loop pole "
-            f"at |z| = {np.max(np.abs(poles)):.4g})",
-            tuple(assumptions),
+    rates = np.abs(np.log(poles[np.abs(poles) > 0])) / Ts  # |s| of each mode [rad/s]
+    moduli = np.abs(poles[np.abs(poles) > 0])
+    if np.any(moduli >= 1.0):
+        return _unstable_model_loop(moduli, rates, resolved, lo, hi, u.size * Ts, threshold, assumptions)
+    slow = rates < resolved
+    if np.any(slow):
+        assumptions.append(
+            f"the closed-loop modes slower than {resolved:.3g} rad/s (the slowest at {rates[slow].min():.3g} rad/s) "
+            "are below what the data resolve: their stability is the model's"
         )
     # ε = M_c·u − K·(1 − M_c)·y
     eps = closed_loop(u) - sensitivity(y)
-    delta_w = spectral_gain(x, eps, u, Ts, nper)[band]
+    freqs = np.concatenate([wb, w_long[below]])
+    low = spectral_gain(x, eps, u, Ts, nper_long)[below] if below.any() else np.zeros(0)
+    delta_w = np.concatenate([spectral_gain(x, eps, u, Ts, nper)[band], low])
     k = int(np.argmax(delta_w))
     delta = float(delta_w[k])
     if delta < threshold:
-        reason = f"estimated ‖Δ‖∞ = {delta:.3f} < {threshold:.2f} (at {wb[k]:.3g} rad/s)"
+        reason = f"estimated ‖Δ‖∞ = {delta:.3f} < {threshold:.2f} (at {freqs[k]:.3g} rad/s)"
         status = "pass"
     else:
         reason = (
-            f"estimated ‖Δ‖∞ = {delta:.3f} ≥ {threshold:.2f} at {wb[k]:.3g} rad/s: the data do not confirm "
+            f"estimated ‖Δ‖∞ = {delta:.3f} ≥ {threshold:.2f} at {freqs[k]:.3g} rad/s: the data do not confirm "
             "stability; relax the reference model or collect richer data"
         )
         status = "fail"
-    return Certificate(status, delta, threshold - delta, threshold, (lo, hi), float(wb[k]), reason, tuple(assumptions))
+    return Certificate(
+        status, delta, threshold - delta, threshold, (resolved, hi), float(freqs[k]), reason, tuple(assumptions)
+    )
 
 
 def plant_model(
@@ -270,6 +278,47 @@ def plant_model(
 def uncertified(reason: str, threshold: float = 0.95) -> Certificate:
     """A certificate that says the data at hand cannot decide (never read as stable)."""
     return _undecided(reason, threshold, ())
+
+
+def _long_segment(n: int, nperseg: int) -> int:
+    """Welch segments for the low-frequency estimate: a quarter of the record (seven averages at half overlap)."""
+    return max(nperseg, n // 4)
+
+
+def _unstable_model_loop(moduli, rates, resolved: float, lo: float, hi: float, seconds: float, threshold, assumptions):
+    """The verdict when K destabilises the model: "fail" only for a mode the data resolve."""
+    unstable = moduli >= 1.0
+    seen = unstable & (rates >= resolved)
+    worst = int(np.argmax(np.where(unstable, moduli, -np.inf)))
+    if np.any(seen):
+        k = int(np.argmax(np.where(seen, moduli, -np.inf)))
+        return Certificate(
+            "fail",
+            float("inf"),
+            -float("inf"),
+            threshold,
+            (resolved, hi),
+            float(rates[k]),
+            f"the controller destabilises the plant model identified from the data (closed-loop pole at "
+            f"|z| = {moduli[k]:.4g}, a mode at {rates[k]:.3g} rad/s, inside the {resolved:.3g}–{hi:.3g} rad/s "
+            "the data resolve)",
+            tuple(assumptions),
+        )
+    # Every unstable mode is slower than the record resolves: which side of the circle it falls is
+    # decided by the model's guess at frequencies the data do not measure (a slow plant zero placed
+    # at z = 1.0001 instead of 0.9976), so it is not evidence of instability — nor of stability.
+    rate = float(rates[worst])
+    needed = 8.0 * np.pi / max(rate, 1e-6)  # four segments of the mode's period
+    return _undecided(
+        f"the controller closes a loop on the identified model with a mode just outside the unit circle "
+        f"(|z| = {moduli[worst]:.5g}, {rate:.3g} rad/s), slower than the lowest frequency these {seconds:.0f} s "
+        f"of data resolve ({resolved:.3g} rad/s): its side of the circle is the model's guess. To decide it, "
+        f"record at least {needed:.0f} s with excitation down to {rate:.2g} rad/s (a longer experiment, a longer "
+        "PRBS hold), or check the slow dynamics (a plant zero near z = 1) against another experiment",
+        threshold,
+        assumptions,
+        (resolved, hi),
+    )
 
 
 def _crossover(K, G, Ts: float) -> float:
