@@ -23,7 +23,7 @@ def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
             f.scenario,
             str(f.folder(root)),
             f.seed,
-            {"sys_uuid": f.sys_uuid, "start_utc": f"{f.day}T12:00:00+00:00"},
+            {"sys_uuid": f.sys_uuid, "start_utc": f"{f.day}T12:00:00+00:00", **dict(f.options)},
         )
         for f in DEMO_FLEET
     ]

@@ -18,6 +18,7 @@ class DemoFlight:
     scenario: str
     seed: int
     payload: str = "none"
+    options: tuple[tuple[str, float], ...] = ()  # simulate_flight's options (gyro noise, lead)
 
     def folder(self, root: Path) -> Path:
         return root / "flights" / self.aircraft / self.day
@@ -27,7 +28,16 @@ class DemoFlight:
 # two days and carries a camera on the second (a new configuration), and one that ran PX4's
 # autotuner and a mocap-tracked position experiment.
 DEMO_FLEET: tuple[DemoFlight, ...] = (
-    DemoFlight("alpha", "00000000000000000a1fa001", "2026-06-01", "testbed-open-loop", 11),
+    # the rig's log is experiment from its first sample (no rest before the PRBS), gyro noise 0.01 rad/s:
+    # as hard as the held-out test-bed logs of the thesis's plant
+    DemoFlight(
+        "alpha",
+        "00000000000000000a1fa001",
+        "2026-06-01",
+        "testbed-open-loop",
+        11,
+        options=(("lead", 0.0), ("gyro_noise", 0.01)),
+    ),
     DemoFlight("bravo", "00000000000000000b7a0002", "2026-06-01", "inflight-torque", 12),
     DemoFlight("bravo", "00000000000000000b7a0002", "2026-06-02", "inflight-torque", 13, payload="camera"),
     DemoFlight("charlie", "000000000000000000c4a003", "2026-06-01", "inflight-rate-setpoint", 14),

@@ -476,21 +476,59 @@ def _tune_cascade(data: Dataset, plan: _Plan):
             # the search proposes ω_n through M; the models (a zero that scales with ω_n, the outer
             # loop's ω_n) are rebuilt from it
             wn = _natural_frequency(M, Ts)
-            return run(_model(ref_i, wn, Ts, plan.delay), _model(ref_o, _outer_wn(ref_o, wn), Ts, plan.delay))
+            result = run(_model(ref_i, wn, Ts, plan.delay), _model(ref_o, _outer_wn(ref_o, wn), Ts, plan.delay))
+            _within_ranges_above(result, plan)
+            return result
 
         search = reference.search_bandwidth(attempt, ref_i.zeta, Ts, bounds=(lo, hi), delay=plan.delay, rtol=0.05)
         trace = search.trace
         if search.wn is None:
-            raise ValueError(
-                f"no ω_n in {lo:g}–{hi:g} rad/s gives a cascade that passes both certificates "
-                f"({search.trace[0].reason if search.trace else 'no attempt'}): give the reference models in a spec"
-            )
+            raise ValueError(_nothing_certified(search.trace, lo, hi))
         wn_i = AUTO_FRACTION * search.wn
     else:
         wn_i = float(ref_i.wn)
     wn_o = _outer_wn(ref_o, wn_i)
     Mi, Mo = models(ref_i, ref_o, wn_i, wn_o)
     return run(Mi, Mo), {"inner": (ref_i, wn_i), "outer": (ref_o, wn_o)}, trace
+
+
+def _nothing_certified(trace, lo: float, hi: float) -> str:
+    """Why the search found no ω_n: the verdict at the slowest ω_n tried, and what would change it."""
+    slowest = min(trace, key=lambda s: s.wn) if trace else None
+    if slowest is None:
+        return f"no ω_n in {lo:g}–{hi:g} rad/s was tried: give the reference models in a spec"
+    why = slowest.reason or slowest.status
+    if "resolve" in why or "below" in why:
+        advice = "a longer experiment, or more low-frequency excitation (a longer PRBS hold)"
+    elif "crossover" in why or "fewer than three" in why:
+        advice = "excitation up to the loop's crossover (a shorter PRBS hold) and a longer experiment"
+    elif "PX4's documented range" in why:
+        advice = "a reference model that needs gains inside PX4's ranges (a spec with its ω_n)"
+    else:
+        advice = "a longer experiment with more low-frequency excitation, or reference models in a spec"
+    return (
+        f"no ω_n in {lo:g}–{hi:g} rad/s gives a cascade that passes both certificates; at the slowest tried, "
+        f"ω_n = {slowest.wn:.3g} rad/s: {why}. What would change it: {advice}; or give the reference models in "
+        "a spec ([experiment.tuning] inner.reference = { wn = …, zeta = … })"
+    )
+
+
+def _within_ranges_above(result, plan: _Plan) -> None:
+    """Raise ValueError when a gain exceeds PX4's documented maximum (the search then counts ω_n as too fast).
+
+    Only the upper bounds: gains grow with ω_n, so an attempt above a maximum is too fast, while one
+    below a minimum is left to the run's status (the bisection needs "fails above, passes below").
+    """
+    from tuning import px4_ranges
+
+    if not result.inner.family.px4_flyable:
+        return
+    gains, _ = _px4_gains(result, plan)
+    above = [
+        v for v in px4_ranges.violations(gains, plan.version) if v.range.high is not None and v.value > v.range.high
+    ]
+    if above:
+        raise ValueError("; ".join(v.describe() for v in above))
 
 
 def _auto_reference(kind: str, which: str) -> Reference:
@@ -540,10 +578,8 @@ def _default_outer_weight(kind: str, Ts: float):
 
 
 def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seconds: float) -> TunedRun:
-    from tuning import px4
+    from tuning import px4_ranges
 
-    inner_loop = f"{plan.axis}-{'velocity' if plan.position else 'rate'}"
-    outer_loop = f"{plan.axis}-{'position' if plan.position else 'attitude'}"
     params = plan.params
     certs = {"inner": result.inner.certificate, "outer": result.outer.certificate}
     statuses = {c.status for c in certs.values()}
@@ -559,30 +595,15 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
     else:
         status = "uncertified"
         reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
-    gains: dict[str, float] = {}
-    gain_loops: dict[str, str] = {}
-    if flyable:
-        inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
-        if plan.position:
-            units = "pitch" if plan.axis == "x" else "acceleration"
-            if plan.axis == "y":
-                units = "pitch"  # roll for y: tilt_from_acceleration's a_y = +g·φ
-            gains.update(
-                px4.parameters(
-                    inner_loop,
-                    inner_gains,
-                    version=plan.version,
-                    units=units,
-                    hover_thrust=float(params.get("MPC_THR_HOVER", 0.5)),
-                )
-            )
-        else:
-            rate_k = float(params.get(f"MC_{plan.axis.upper()}RATE_K", 1.0))
-            gains.update(px4.parameters(inner_loop, inner_gains, version=plan.version, rate_k=rate_k))
-        gain_loops = dict.fromkeys(gains, inner_loop)
-        outer_gains = px4.parameters(outer_loop, {"kp": result.outer.gains["kp"]}, version=plan.version)
-        gains.update(outer_gains)
-        gain_loops.update(dict.fromkeys(outer_gains, outer_loop))
+    gains, gain_loops = _px4_gains(result, plan) if flyable else ({}, {})
+    out_of_range = px4_ranges.violations(gains, plan.version)
+    if status == "recommended" and out_of_range:
+        status = "out of range"
+        reason = (
+            "; ".join(v.describe() for v in out_of_range)
+            + ": both loops certified, but PX4 does not accept the value as documented (export refuses it "
+            "unless --force); give a slower or faster reference model in a spec"
+        )
     previous = {name: (float(params[name]) if name in params else None) for name in gains}
     passed = [c for c in certs.values() if c.status == "pass"]
     margins = [float(c.margin) for c in certs.values() if np.isfinite(c.margin)]
@@ -652,6 +673,38 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         gain_loops=gain_loops,
         **base,
     )
+
+
+def _px4_gains(result, plan: _Plan) -> tuple[dict[str, float], dict[str, str]]:
+    """The tuned cascade as PX4 parameters {name: value}, and the loop each belongs to."""
+    from tuning import px4
+
+    inner_loop = f"{plan.axis}-{'velocity' if plan.position else 'rate'}"
+    outer_loop = f"{plan.axis}-{'position' if plan.position else 'attitude'}"
+    params = plan.params
+    gains: dict[str, float] = {}
+    inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
+    if plan.position:
+        units = "pitch" if plan.axis == "x" else "acceleration"
+        if plan.axis == "y":
+            units = "pitch"  # roll for y: tilt_from_acceleration's a_y = +g·φ
+        gains.update(
+            px4.parameters(
+                inner_loop,
+                inner_gains,
+                version=plan.version,
+                units=units,
+                hover_thrust=float(params.get("MPC_THR_HOVER", 0.5)),
+            )
+        )
+    else:
+        rate_k = float(params.get(f"MC_{plan.axis.upper()}RATE_K", 1.0))
+        gains.update(px4.parameters(inner_loop, inner_gains, version=plan.version, rate_k=rate_k))
+    gain_loops = dict.fromkeys(gains, inner_loop)
+    outer_gains = px4.parameters(outer_loop, {"kp": result.outer.gains["kp"]}, version=plan.version)
+    gains.update(outer_gains)
+    gain_loops.update(dict.fromkeys(outer_gains, outer_loop))
+    return gains, gain_loops
 
 
 def _model_document(model) -> dict | None:

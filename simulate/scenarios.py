@@ -59,7 +59,7 @@ SCENARIOS: dict[str, Scenario] = {
             "torque",
             "prbs",
             0.05,
-            0.02,
+            0.012,  # 3 samples at 250 Hz
             60.0,
             controllers=False,
         ),
@@ -82,7 +82,7 @@ SCENARIOS: dict[str, Scenario] = {
             "rate_setpoint",
             "steps",
             0.5,
-            0.4,
+            0.2,
             40.0,
         ),
         Scenario(

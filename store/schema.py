@@ -7,7 +7,15 @@ import sqlalchemy as sa
 
 __all__ = ["RUN_STATUSES", "metadata", "tables"]
 
-RUN_STATUSES = ("recommended", "rejected", "uncertified", "failed", "comparison only")
+RUN_STATUSES = (
+    "recommended",
+    "rejected",
+    "uncertified",
+    "failed",
+    "comparison only",
+    "out of range",  # certified, but a gain lies outside PX4's documented range
+    "keep current",  # certified, but not better than the gains the log flew
+)
 
 metadata = sa.MetaData()
 

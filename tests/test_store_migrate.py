@@ -11,7 +11,7 @@ def test_upgrade_from_empty_creates_every_table(store_url):
     engine = sa.create_engine(store_url)
     assert migrate.current(engine) is None
     migrate.upgrade(engine)
-    assert migrate.current(engine) == migrate.head() == "0002"
+    assert migrate.current(engine) == migrate.head() == "0003"
     names = set(sa.inspect(engine).get_table_names())
     assert {t.name for t in metadata.sorted_tables} <= names
     engine.dispose()
@@ -24,7 +24,7 @@ def test_first_migration_round_trip(store_url):
     assert migrate.current(engine) is None
     assert not {t.name for t in metadata.sorted_tables} & set(sa.inspect(engine).get_table_names())
     migrate.upgrade(engine)
-    assert migrate.current(engine) == "0002"
+    assert migrate.current(engine) == "0003"
     engine.dispose()
 
 
@@ -60,7 +60,7 @@ def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_u
             {"s": "ab" * 32},
         )
     engine.dispose()
-    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0002: run `ddtune store upgrade`"):
+    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0003: run `ddtune store upgrade`"):
         open_engine(store_url)
     engine = open_engine(store_url, for_upgrade=True)
     migrate.upgrade(engine)
@@ -76,3 +76,38 @@ def test_the_known_revisions_are_alembics_scripts():
     scripts = ScriptDirectory(str(migrate._SCRIPTS))
     assert list(migrate.REVISIONS) == [s.revision for s in reversed(list(scripts.walk_revisions()))]
     assert migrate.head() == scripts.get_current_head()
+
+
+def test_0003_admits_the_new_statuses_and_its_downgrade_folds_them_into_uncertified(store_url):
+    """"out of range" and "keep current" are refused at 0002 and stored from 0003; a downgrade keeps the rows."""
+    engine = sa.create_engine(store_url)
+    migrate.upgrade(engine)
+    insert = sa.text(
+        "INSERT INTO tuning_run (dataset_id, spec, spec_hash, code_version, method, status, reason, started_at, "
+        "finished_at) VALUES (:d, '{}', 'h', 'v', 'vrft', :s, '', CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
+    )
+    with engine.begin() as conn:
+        conn.execute(sa.text("INSERT INTO aircraft (id, created_at) VALUES ('AC', CURRENT_TIMESTAMP)"))
+        conn.execute(
+            sa.text(
+                "INSERT INTO log (sha256, log_id, aircraft_id, quality, ingested_at) "
+                "VALUES (:s, :i, 'AC', '{}', CURRENT_TIMESTAMP)"
+            ),
+            {"s": "cd" * 32, "i": "cd" * 8},
+        )
+        log_id = conn.execute(sa.text("SELECT id FROM log")).scalar_one()
+        conn.execute(
+            sa.text(
+                "INSERT INTO dataset (log_id, loop, kind, window_start, window_end, sample_time) "
+                "VALUES (:l, 'pitch-attitude', 'open-loop', 0, 1, 0.004)"
+            ),
+            {"l": log_id},
+        )
+        dataset_id = conn.execute(sa.text("SELECT id FROM dataset")).scalar_one()
+        conn.execute(insert, {"d": dataset_id, "s": "out of range"})
+    migrate.downgrade(engine, "0002")
+    with engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT status FROM tuning_run")).scalar_one() == "uncertified"
+    with pytest.raises(sa.exc.IntegrityError), engine.begin() as conn:
+        conn.execute(insert, {"d": dataset_id, "s": "keep current"})
+    engine.dispose()

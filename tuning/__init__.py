@@ -5,7 +5,7 @@ VRFT (``vrft``, ``cascade``), correlation-based tuning (``cbt``), controller unf
 (``unfalsify``), instruments (``instruments``), identification (``identify``: ARX, OE, PBSID), the
 stability gate (``certify``), reference models (``reference``), controller families
 (``controllers``), closed-loop simulation (``simulation``), model-based checks (``validate``) and
-PX4's control laws and parameters (``px4``).
+PX4's control laws and parameters (``px4``) and their documented ranges (``px4_ranges``).
 """
 
 from . import (
@@ -17,6 +17,7 @@ from . import (
     identify,
     instruments,
     px4,
+    px4_ranges,
     reference,
     result,
     simulation,
@@ -39,6 +40,7 @@ __all__ = [
     "identify",
     "instruments",
     "px4",
+    "px4_ranges",
     "reference",
     "result",
     "simulation",

@@ -205,11 +205,12 @@ def search_bandwidth(
         except (TuningInputError, ValueError) as exc:
             trace.append(BandwidthStep(wn, False, {}, float("nan"), "failed", str(exc)))
             return False, None
-        certs = _certificates(result)
+        labelled = _certificates(result)
+        certs = [c for _, c in labelled]
         passed = bool(certs) and all(c.passed for c in certs)
         margin = min(float(c.margin) for c in certs) if certs else float("nan")
         status = "pass" if passed else next((c.status for c in certs if not c.passed), "uncertified")
-        reason = "; ".join(c.reason for c in certs if not c.passed)
+        reason = "; ".join(f"{label}{c.status}: {c.reason}" for label, c in labelled if not c.passed)
         trace.append(BandwidthStep(wn, passed, _gains(result), margin, status, reason))
         return passed, result
 
@@ -233,9 +234,11 @@ def search_bandwidth(
 
 
 def _certificates(result) -> list:
+    """[(label, certificate)]: "" for one loop, "inner "/"outer " for a cascade's two."""
     if hasattr(result, "certificate"):
-        return [result.certificate] if result.certificate is not None else []
-    return [r.certificate for r in (result.inner, result.outer) if r.certificate is not None]
+        return [("", result.certificate)] if result.certificate is not None else []
+    pairs = (("inner ", result.inner), ("outer ", result.outer))
+    return [(label, r.certificate) for label, r in pairs if r.certificate is not None]
 
 
 def _gains(result) -> dict:

@@ -1,0 +1,104 @@
+"""The thesis's test bed (section 6.1.1) through files and the installed command: every held-out log is certified.
+
+Plant (6.5) on a test bed, controllers off, a PRBS pitching moment for 60 s at 250 Hz, PX4's
+IMU_DGYRO_CUTOFF 30 Hz; the logs are experiment from their first sample (no rest before the
+PRBS, so the record starts mid-response), with gyro noise 0.005–0.02 rad/s and PRBS holds of 1–5
+samples. Each goes simulate → ULog → ``ddtune tune`` → store, and the gains are judged on the true plant.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from simulate.flight import SCENARIOS, simulate_flight
+from simulate.logs import write_flight_ulog
+from tuning import controllers, px4, validate
+
+DDTUNE = Path(sys.executable).with_name("ddtune")
+TS = 0.004
+PLANT = px4.thesis_pitch_plant(TS)
+FLOWN = controllers.px4_rate(TS, d_filter=30.0)
+THESIS_SPEC = """
+[[experiment]]
+loop = "pitch-attitude"
+kind = "open-loop"
+[experiment.tuning]
+inner.reference = { wn = 56.0, zeta = 0.33, delay = 0.02 }
+outer.reference = { wn = 45.0, zeta = 0.52, delay = 0.02, pole = 45.0 }
+"""
+# (seed, PRBS hold in samples, gyro noise in rad/s): ten logs over the settings a user's rig may have
+LOGS = [(100 + k, 1 + k % 5, (0.005, 0.01, 0.02)[k % 3]) for k in range(10)]
+
+
+def _write_logs(folder: Path, logs) -> None:
+    folder.mkdir(parents=True)
+    for seed, hold, noise in logs:
+        scenario = replace(SCENARIOS["testbed-open-loop"], hold=hold * TS)
+        flight = simulate_flight(scenario, seed=seed, gyro_noise=noise, lead=0.0)
+        write_flight_ulog(flight, folder / f"testbed-{seed}.ulg", sys_uuid=f"{0xBED0000 + seed:024x}")
+
+
+def _tune(tmp_path: Path, folder: Path, *args: str) -> dict:
+    env = {**os.environ, "DDTUNE_HOME": str(tmp_path / "home")}
+    env.pop("DDTUNE_STORE_URL", None)
+    out = subprocess.run([str(DDTUNE), "tune", str(folder), "--json", *args], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def _stable_on_the_true_plant(gains: dict) -> bool:
+    theta = [gains["MC_PITCHRATE_P"], gains["MC_PITCHRATE_I"], gains["MC_PITCHRATE_D"]]
+    Ti, To = validate.cascade_closed_loop(
+        PLANT, px4.integrator(TS), FLOWN, theta, controllers.proportional(), [gains["MC_PITCH_P"]]
+    )
+    return validate.is_stable(Ti) and validate.is_stable(To)
+
+
+@pytest.fixture(scope="module")
+def thesis_runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("testbed")
+    _write_logs(root / "logs", LOGS)
+    (root / "thesis.toml").write_text(THESIS_SPEC, encoding="utf-8")
+    return _tune(root, root / "logs", "--spec", str(root / "thesis.toml"))
+
+
+def test_the_thesis_models_are_certified_on_every_log_and_only_px4s_range_stops_them(thesis_runs):
+    """The thesis's models ask MC_PITCH_P ≈ 14.2 of this plant, above PX4's @max 12: "out of range",
+    with both certificates passed and that the only reason. (Before: 12 of 12 "rejected" — a
+    closed-loop pole at |z| = 1 of a model whose slow zero sat at 1.0001.)"""
+    runs = thesis_runs["runs"]
+    assert thesis_runs["failed"] == [] and len(runs) == len(LOGS)
+    for run in runs:
+        assert run["certificate"]["passed"], run["reason"]
+        assert run["status"] == "out of range", run["reason"]
+        assert run["reason"].startswith("MC_PITCH_P = 14.") and "[0, 12]" in run["reason"]
+        assert _stable_on_the_true_plant(run["gains"])
+        assert 13.5 < run["gains"]["MC_PITCH_P"] < 15.0 and 0.068 < run["gains"]["MC_PITCHRATE_P"] < 0.072
+
+
+def test_the_defaults_recommend_every_log_inside_px4s_ranges(tmp_path):
+    """The automatic certified-bandwidth search (three of the logs: it tunes ~10 times per log)."""
+    _write_logs(tmp_path / "logs", LOGS[:3])
+    result = _tune(tmp_path, tmp_path / "logs")
+    assert result["failed"] == [] and len(result["runs"]) == 3
+    for run in result["runs"]:
+        assert run["status"] == "recommended", run["reason"]
+        assert _stable_on_the_true_plant(run["gains"])
+        assert run["gains"]["MC_PITCH_P"] <= 12.0 and run["gains"]["MC_PITCHRATE_P"] >= 0.01
+
+
+def test_a_reference_too_fast_for_the_plant_is_never_recommended(tmp_path):
+    """ω_n = 300 rad/s asks what plant (6.5) cannot give: the run is not recommended, and says why."""
+    _write_logs(tmp_path / "logs", LOGS[:2])
+    spec = tmp_path / "fast.toml"
+    spec.write_text(THESIS_SPEC.replace("wn = 56.0", "wn = 300.0"), encoding="utf-8")
+    result = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec))
+    for entry in result["runs"] + result["failed"]:
+        assert entry.get("status") != "recommended" and entry["reason"]
