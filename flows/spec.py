@@ -84,6 +84,7 @@ class TuningSpec:
     certify: bool = True
     inner: LoopTuning = field(default_factory=LoopTuning)
     outer: LoopTuning = field(default_factory=LoopTuning)
+    refine: bool = True  # VRFT's gains moved to the least J_MR on the data's plant model (tuning.refine)
 
 
 @dataclass(frozen=True)
@@ -255,7 +256,8 @@ def _experiment(v: _Validator, raw: dict, i: int) -> ExperimentSpec | None:
 
 
 def _tuning(v: _Validator, raw: dict, at: str) -> TuningSpec:
-    v.keys(raw, at, {"method", "structure", "feedforward", "instrument", "oe", "arx", "certify", "inner", "outer"})
+    known = {"method", "structure", "feedforward", "instrument", "oe", "arx", "certify", "refine", "inner", "outer"}
+    v.keys(raw, at, known)
     method = v.choice(raw, "method", at, METHODS, default="vrft")
     structure = v.choice(raw, "structure", at, ("px4", "pid"), default="px4")
     feedforward = v.boolean(raw, "feedforward", at, default=False)
@@ -263,13 +265,22 @@ def _tuning(v: _Validator, raw: dict, at: str) -> TuningSpec:
     oe = _orders(v, raw, "oe", at, ("nb", "nf"))
     arx = _orders(v, raw, "arx", at, ("na", "nb"))
     certify = v.boolean(raw, "certify", at, default=True)
+    refine = v.boolean(raw, "refine", at, default=True)
     loops = {}
     for name in ("inner", "outer"):
         table = v.table(raw, name, at)
         v.keys(table, f"{at}.{name}", {"reference", "weight"})
         loops[name] = LoopTuning(_reference(v, table, f"{at}.{name}"), _weight(v, table, f"{at}.{name}"))
     return TuningSpec(
-        method or "vrft", structure or "px4", bool(feedforward), instrument, oe, arx, bool(certify), **loops
+        method or "vrft",
+        structure or "px4",
+        bool(feedforward),
+        instrument,
+        oe,
+        arx,
+        bool(certify),
+        **loops,
+        refine=bool(refine),
     )
 
 

@@ -462,6 +462,8 @@ def _tune_cascade(data: Dataset, plan: _Plan):
         )
         if t.method == "vrft":
             kwargs["instrument"] = plan.instrument
+            # PX4's filtered D term keeps VRFT's criterion off J_MR: close the gap on the data's model
+            kwargs["refine"] = t.refine and plan.inner.px4_flyable and not plan.position
         if plan.position:
             kwargs.update(inner_plant_integrates=True, inner_output_rate=s.get("y_inner_dot"))
         return cascade.tune(s["u"], s["y_inner"], s["y_outer"], Mi, Mo, **kwargs)

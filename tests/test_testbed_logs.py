@@ -45,11 +45,11 @@ def _write_logs(folder: Path, logs) -> None:
         write_flight_ulog(flight, folder / f"testbed-{seed}.ulg", sys_uuid=f"{0xBED0000 + seed:024x}")
 
 
-def _tune(tmp_path: Path, folder: Path, *args: str) -> dict:
+def _tune(tmp_path: Path, folder: Path, *args: str, exit_code: int = 0) -> dict:
     env = {**os.environ, "DDTUNE_HOME": str(tmp_path / "home")}
     env.pop("DDTUNE_STORE_URL", None)
     out = subprocess.run([str(DDTUNE), "tune", str(folder), "--json", *args], capture_output=True, text=True, env=env)
-    assert out.returncode == 0, out.stderr
+    assert out.returncode == exit_code, out.stderr + out.stdout
     return json.loads(out.stdout)
 
 
@@ -70,7 +70,7 @@ def thesis_runs(tmp_path_factory):
 
 
 def test_the_thesis_models_are_certified_on_every_log_and_only_px4s_range_stops_them(thesis_runs):
-    """The thesis's models ask MC_PITCH_P ≈ 14.2 of this plant, above PX4's @max 12: "out of range",
+    """The thesis's models ask MC_PITCH_P ≈ 13.9 of this plant, above PX4's @max 12: "out of range",
     with both certificates passed and that the only reason. (Before: 12 of 12 "rejected" — a
     closed-loop pole at |z| = 1 of a model whose slow zero sat at 1.0001.)"""
     runs = thesis_runs["runs"]
@@ -78,9 +78,10 @@ def test_the_thesis_models_are_certified_on_every_log_and_only_px4s_range_stops_
     for run in runs:
         assert run["certificate"]["passed"], run["reason"]
         assert run["status"] == "out of range", run["reason"]
-        assert run["reason"].startswith("MC_PITCH_P = 14.") and "[0, 12]" in run["reason"]
+        assert run["reason"].startswith("MC_PITCH_P = 1") and "[0, 12]" in run["reason"]
+        assert "MC_PITCHRATE" not in run["reason"].split(":")[0]
         assert _stable_on_the_true_plant(run["gains"])
-        assert 13.5 < run["gains"]["MC_PITCH_P"] < 15.0 and 0.068 < run["gains"]["MC_PITCHRATE_P"] < 0.072
+        assert 13.5 < run["gains"]["MC_PITCH_P"] < 14.5 and 0.063 < run["gains"]["MC_PITCHRATE_P"] < 0.066
 
 
 def test_the_defaults_recommend_every_log_inside_px4s_ranges(tmp_path):
@@ -99,6 +100,7 @@ def test_a_reference_too_fast_for_the_plant_is_never_recommended(tmp_path):
     _write_logs(tmp_path / "logs", LOGS[:2])
     spec = tmp_path / "fast.toml"
     spec.write_text(THESIS_SPEC.replace("wn = 56.0", "wn = 300.0"), encoding="utf-8")
-    result = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec))
+    result = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec), exit_code=1)  # a tuning that fails is exit 1
+    assert len(result["runs"] + result["failed"]) == 2
     for entry in result["runs"] + result["failed"]:
         assert entry.get("status") != "recommended" and entry["reason"]

@@ -5,7 +5,8 @@ VRFT (``vrft``, ``cascade``), correlation-based tuning (``cbt``), controller unf
 (``unfalsify``), instruments (``instruments``), identification (``identify``: ARX, OE, PBSID), the
 stability gate (``certify``), reference models (``reference``), controller families
 (``controllers``), closed-loop simulation (``simulation``), model-based checks (``validate``) and
-PX4's control laws and parameters (``px4``) and their documented ranges (``px4_ranges``).
+model-matching refinement on an identified model (``refine``), and PX4's control laws and
+parameters (``px4``) with their documented ranges (``px4_ranges``).
 """
 
 from . import (
@@ -19,6 +20,7 @@ from . import (
     px4,
     px4_ranges,
     reference,
+    refine,
     result,
     simulation,
     unfalsify,
@@ -42,6 +44,7 @@ __all__ = [
     "px4",
     "px4_ranges",
     "reference",
+    "refine",
     "result",
     "simulation",
     "unfalsify",

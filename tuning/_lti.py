@@ -304,13 +304,7 @@ def feedback_filters(K: Poly, G: StateSpace) -> tuple[np.ndarray, Filter, Filter
     from those poles, the transmission zeros and the relative degree as a delay. ``K`` and ``G``
     are proper (a feedthrough in both closes an algebraic loop, solved exactly).
     """
-    Ak, Bk, Ck, Dk = as_state_space(K, "K")
-    Ag, Bg, Cg, Dg = G
-    # r enters K as e = r − y, K's output u drives G; with feedthrough in both the loop is algebraic:
-    # u·(1 + D_k·D_g) = C_k·x_k − D_k·C_g·x_g + D_k·r
-    d = 1.0 + float(Dk.item() * Dg.item()) if Dk.size and Dg.size else 1.0
-    A = np.block([[Ak - Bk @ Dg @ Ck / d, -Bk @ Cg / d], [Bg @ Ck / d, Ag - Bg @ Dk @ Cg / d]])
-    B = np.vstack([Bk / d, Bg @ Dk / d])
+    (A, B, Ck, Dk, d), (Ag, _, Cg, Dg) = _feedback_interconnection(K, G)
     poles = np.linalg.eigvals(A)
     # the zeros, factor by factor: KG/(1 + KG) keeps K's and G's; K/(1 + KG) K's and G's poles
     zeros_k = np.roots(np.trim_zeros(np.asarray(K[0], float), "f"))
@@ -320,6 +314,24 @@ def feedback_filters(K: Poly, G: StateSpace) -> tuple[np.ndarray, Filter, Filter
     loop = _sections(to_y, poles, np.concatenate([zeros_k, zeros_g]))
     sensitivity = _sections(to_u, poles, np.concatenate([zeros_k, np.linalg.eigvals(Ag)]))
     return poles, loop, sensitivity
+
+
+def feedback_poles(K: Poly, G: StateSpace) -> np.ndarray:
+    """The closed-loop poles of unity feedback around K·G: the interconnection's eigenvalues."""
+    (A, *_), _ = _feedback_interconnection(K, G)
+    return np.linalg.eigvals(A)
+
+
+def _feedback_interconnection(K: Poly, G: StateSpace):
+    """((A, B, C_k, D_k, d), G) of the loop r → e = r − y → K → u → G → y, states (x_k, x_g)."""
+    Ak, Bk, Ck, Dk = as_state_space(K, "K")
+    Ag, Bg, Cg, Dg = G
+    # r enters K as e = r − y, K's output u drives G; with feedthrough in both the loop is algebraic:
+    # u·(1 + D_k·D_g) = C_k·x_k − D_k·C_g·x_g + D_k·r
+    d = 1.0 + float(Dk.item() * Dg.item()) if Dk.size and Dg.size else 1.0
+    A = np.block([[Ak - Bk @ Dg @ Ck / d, -Bk @ Cg / d], [Bg @ Ck / d, Ag - Bg @ Dk @ Cg / d]])
+    B = np.vstack([Bk / d, Bg @ Dk / d])
+    return (A, B, Ck, Dk, d), (Ag, Bg, Cg, Dg)
 
 
 def transmission_zeros(sys: StateSpace) -> np.ndarray:

@@ -10,7 +10,9 @@ import numpy as np
 
 from . import _virtual_reference as _vr
 from . import cbt, certify, px4, vrft
+from . import refine as _refine
 from ._lti import as_state_space, check_signals, family_closed_loop, integrate, integrates, lfilter
+from .certify import plant_model as _plant_model
 from .controllers import ControllerFamily
 from .exceptions import NonMinimumPhaseError, NotIdentifiableError, TuningInputError
 from .instruments import OE, ClosedLoop
@@ -60,6 +62,7 @@ def tune(
     outer_integrator: control.TransferFunction | str | None = "auto",
     inner_plant_integrates: bool = False,
     inner_output_rate: np.ndarray | None = None,
+    refine: bool = False,
 ) -> CascadeResult:
     """Tune two nested loops from one open-loop record {u, y_i, y_o} (thesis Algorithm 2).
 
@@ -116,6 +119,13 @@ def tune(
         integrates: once the data confirm y_i = Ts/(z − 1)·ẏ_i, the inner loop is certified on
         the stable plant u → ẏ_i with the integrator moved into the controller, and the outer
         loop against that model's closed loop, as for an attitude cascade.
+    refine : bool
+        VRFT only, inner plant not integrating: after each loop's VRFT, move its gains to the least
+        model-matching cost on the plant model the certificates use (:func:`tuning.refine.model_matching`,
+        gains kept ≥ 0 and stabilising on the model); the outer loop is then tuned on r̄_i of the
+        refined inner gains and refined on the model's inner closed loop followed by the integrator.
+        VRFT's criterion equals J_MR only near the ideal controller: where the family cannot reach
+        M (PX4's filtered D term) the refinement closes the gap to the class optimum.
 
     Returns
     -------
@@ -172,11 +182,28 @@ def tune(
         inner_res = _vr.solve(
             u, y_inner, Mi, inner, W=Wi, zeta_source=zeta_i, Ts=Ts_i, notes=notes_i, method=method_i, **common
         )
+        exogenous = instrument.excitation if isinstance(instrument, ClosedLoop) else u
+        if refine and not inner_plant_integrates:
+            if inner_model is None:
+                try:
+                    # `certify` is this function's flag here: the module's plant_model by its own name
+                    inner_model = _plant_model(
+                        u, y_inner, Ts_i, excitation=exogenous if isinstance(instrument, ClosedLoop) else None
+                    )
+                except NotIdentifiableError:
+                    inner_model = None
+            if inner_model is not None:
+                inner_res = _refined(inner_res, inner_model, Mi, Wi)
         rbar = inner_reference(u, y_inner, inner, inner_res.theta)
         outer_res = _vr.solve(
             rbar, y_outer, Mo, outer, W=Wo, zeta_source=zeta_o, Ts=Ts_o, notes=notes_o, method=method_o, **common
         )
-        exogenous = instrument.excitation if isinstance(instrument, ClosedLoop) else u
+        if refine and not inner_plant_integrates and inner_model is not None:
+            integrator, _ = _outer_integrator(outer_integrator, y_inner, y_outer, Ts_i)
+            if integrator is not None:
+                inner_loop = family_closed_loop(as_state_space(inner_model), inner.paths(inner_res.theta))
+                outer_model = control.ss(integrator) * control.ss(*inner_loop, Ts_i)
+                outer_res = _refined(outer_res, outer_model, Mo, Wo)
     else:
         raise TuningInputError(f"method must be 'vrft' or 'cbt', got {method!r}")
     closed_loop_data = isinstance(instrument, ClosedLoop)
@@ -303,6 +330,28 @@ def _certify_pair(
         outer_res, rbar, y_inner, Ts, excitation=exogenous, model=remainder, integrator=integrator
     )
     return inner_res, outer_res, model
+
+
+def _refined(res: vrft.VRFTResult, model, M, W) -> vrft.VRFTResult:
+    """``res`` with its gains moved to the least model-matching cost on ``model`` (PID gains kept ≥ 0)."""
+    family = res.family
+    lower = [1e-9 if n == "kp" else 0.0 if n in ("ki", "kd", "kff") else None for n in family.names]
+    fixed = tuple(n for n in ("ki",) if n in family.names)  # J_MR cannot see it (tuning.refine)
+    found = _refine.model_matching(model, family, res.theta, M, W=W, lower=lower, fixed=fixed)
+    if not found.improved:
+        return res
+    note = (
+        f"gains refined on the plant model to the least model-matching cost: J_MR {found.cost_start:.4g} → "
+        f"{found.cost:.4g}, {', '.join(fixed) or 'no gain'} kept (VRFT's {family.gains(res.theta)})"
+    )
+    return replace(
+        res,
+        theta=found.theta,
+        gains=family.gains(found.theta),
+        controller=family.controller(found.theta, float(M.dt)),
+        warnings=[*res.warnings, note],
+        method=f"{res.method} + model-matching refinement",
+    )
 
 
 def _outer_integrator(option, y_inner: np.ndarray, y_outer: np.ndarray, Ts: float):
