@@ -328,8 +328,8 @@ def _print_runs(result: dict, as_json: bool) -> None:
         print(json.dumps(result, default=str))
         return
     head = (
-        f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<12} {'margin':>6} {'cost J_i':>9}"
-        "  gains (tuned ← in log)"
+        f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<15} {'margin':>6} {'cost J_i':>9}"
+        f" {'ω_n i/o':>11}  gains (tuned ← in log)"
     )
     if result["runs"]:
         print(head)
@@ -341,10 +341,12 @@ def _print_runs(result: dict, as_json: bool) -> None:
             for k, v in r["gains"].items()
             if not k.endswith("RATE_K")
         )
+        wn = r.get("wn") or {}
+        bandwidths = "/".join(format(wn[k], ".3g") if wn.get(k) is not None else "–" for k in ("inner", "outer"))
         print(
             f"{r['run_id']:>4}  {(r['aircraft_name'] or r['aircraft']):<14.14} {r['loop']:<15} {r['kind']:<22} "
-            f"{r['status']:<12} {margin if margin is None else format(margin, '.2f'):>6} "
-            f"{_number(r.get('cost', {}).get('inner')):>9}  {shown}"
+            f"{r['status']:<15} {margin if margin is None else format(margin, '.2f'):>6} "
+            f"{_number(r.get('cost', {}).get('inner')):>9} {bandwidths:>11}  {shown}"
         )
         if r["status"] != "recommended":
             print(f"      {r['reason']}")

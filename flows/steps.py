@@ -598,6 +598,9 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         status = "uncertified"
         reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
     gains, gain_loops = _px4_gains(result, plan) if flyable else ({}, {})
+    figures = _against_flown(result, plan) if status == "recommended" else None
+    if figures is not None and figures["slower"]:
+        status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"])
     out_of_range = px4_ranges.violations(gains, plan.version)
     if status == "recommended" and out_of_range:
         status = "out of range"
@@ -627,6 +630,8 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
             metrics[f"certificate_margin_{k}"] = float(c.margin)
     for k, (_, wn) in models.items():
         metrics[f"wn_{k}"] = float(wn)
+    if figures is not None:
+        metrics.update({k: v for k, v in figures.items() if k != "slower" and np.isfinite(v)})
     warnings = tuple(f"inner: {w}" for w in result.inner.warnings) + tuple(f"outer: {w}" for w in result.outer.warnings)
     artefacts = {
         "warnings": list(warnings),
@@ -674,6 +679,53 @@ def _outcome(base: dict, data: Dataset, plan: _Plan, result, models, trace, seco
         artefacts=artefacts,
         gain_loops=gain_loops,
         **base,
+    )
+
+
+# A recommendation must not make the aircraft slower than what it flies: the tuned rate loop may
+# not cross over below this fraction of the flown one's, while the flown loop is this well damped.
+KEEP_CURRENT_CROSSOVER = 0.5
+KEEP_CURRENT_PHASE_MARGIN = 30.0  # degrees
+
+
+def _against_flown(result, plan: _Plan) -> dict | None:
+    """The tuned and the flown rate loop on the certificates' model: crossovers, phase margins, "slower"."""
+    from tuning import px4, validate
+
+    model = result.plant_model
+    if model is None or plan.position or not hasattr(model, "dt"):
+        return None
+    flown = px4.gains_from_parameters(f"{plan.axis}-rate", plan.params, version=plan.version)
+    family = result.inner.family
+    if not {"kp", "ki", "kd"} <= set(flown):
+        return None
+    theta_flown = family.theta({"kff": 0.0, **flown})
+    new = validate.loop_figures(model, family, result.inner.theta)
+    old = validate.loop_figures(model, family, theta_flown)
+    slower = (
+        old.stable
+        and old.phase_margin >= KEEP_CURRENT_PHASE_MARGIN
+        and new.crossover < KEEP_CURRENT_CROSSOVER * old.crossover
+    )
+    return {
+        "crossover_inner": new.crossover,
+        "phase_margin_inner": new.phase_margin,
+        "crossover_inner_flown": old.crossover,
+        "phase_margin_inner_flown": old.phase_margin,
+        "slower": bool(slower),
+    }
+
+
+def _keep_current_reason(figures: dict, models: dict, inner_certificate) -> str:
+    wn_i = models["inner"][1]
+    reach = inner_certificate.band[1]
+    return (
+        f"the tuned rate loop crosses over at {figures['crossover_inner']:.3g} rad/s (phase margin "
+        f"{figures['phase_margin_inner']:.0f}°), the gains in force at {figures['crossover_inner_flown']:.3g} rad/s "
+        f"({figures['phase_margin_inner_flown']:.0f}°) on the data's model: the new gains would make the aircraft "
+        f"slower, so keep the current ones. These data certified ω_n = {wn_i:.3g} rad/s and excite up to "
+        f"{reach:.3g} rad/s; an experiment exciting up to {2 * figures['crossover_inner_flown']:.3g} rad/s (shorter "
+        "steps or PRBS hold, more amplitude, a longer record) would allow gains at least as fast"
     )
 
 

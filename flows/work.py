@@ -124,6 +124,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
         "previous": run.previous,
         "certificate": run.certificate,
         "cost": {"inner": run.metrics.get("cost_inner"), "outer": run.metrics.get("cost_outer")},
+        "wn": {"inner": run.metrics.get("wn_inner"), "outer": run.metrics.get("wn_outer")},
         "warnings": list(run.warnings),
     }
 

@@ -129,5 +129,6 @@ RUN_KEYS = frozenset(
         "previous",
         "certificate",
         "warnings",
+        "wn",
     }
 )

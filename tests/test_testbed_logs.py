@@ -104,3 +104,26 @@ def test_a_reference_too_fast_for_the_plant_is_never_recommended(tmp_path):
     assert len(result["runs"] + result["failed"]) == 2
     for entry in result["runs"] + result["failed"]:
         assert entry.get("status") != "recommended" and entry["reason"]
+
+
+def test_gains_slower_than_those_flown_are_kept_current_with_the_figures(tmp_path):
+    """PX4's autotuner-style steps held 0.4 s excite the loop only up to ~28 rad/s: the certified design
+    (ω_n ≈ 13 rad/s) crosses over at a quarter of the flown loop's 42 rad/s — "keep current", with the
+    crossovers, what the data reach and what experiment would allow more; export refuses it."""
+    scenario = replace(SCENARIOS["inflight-rate-setpoint"], hold=0.4)
+    (tmp_path / "logs").mkdir()
+    write_flight_ulog(simulate_flight(scenario, seed=14), tmp_path / "logs" / "autotune.ulg")
+    (run,) = _tune(tmp_path, tmp_path / "logs")["runs"]
+    assert run["status"] == "keep current" and run["certificate"]["passed"]
+    assert "crosses over at" in run["reason"] and "the gains in force at 42 rad/s" in run["reason"]
+    assert "excite up to" in run["reason"] and "an experiment exciting up to" in run["reason"]
+    assert run["wn"]["inner"] < 20.0
+    env = {**os.environ, "DDTUNE_HOME": str(tmp_path / "home")}
+    env.pop("DDTUNE_STORE_URL", None)
+    refused = subprocess.run(
+        [str(DDTUNE), "export", str(run["run_id"]), "--out", str(tmp_path / "x.params")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert refused.returncode != 0 and "keep current" in refused.stderr

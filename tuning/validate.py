@@ -8,15 +8,17 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from ._lti import Poly, as_poly, dt_of, freqresp, to_tf
+from ._lti import Poly, as_poly, as_state_space, dt_of, feedback_poles, freqresp, state_space_freqresp, to_tf
 from .controllers import ControllerFamily
 from .exceptions import TuningInputError
 
 __all__ = [
+    "LoopFigures",
     "StepMetrics",
     "cascade_closed_loop",
     "closed_loop",
     "is_stable",
+    "loop_figures",
     "model_matching_cost",
     "step_metrics",
 ]
@@ -189,3 +191,50 @@ def is_stable(T: control.TransferFunction) -> bool:
     if T.dt is None or T.dt == 0:
         return bool(np.all(np.real(poles) < 0))
     return bool(np.all(np.abs(poles) < 1.0))
+
+
+@dataclass(frozen=True)
+class LoopFigures:
+    """How fast and how well damped the feedback loop C_y·G is (:func:`loop_figures`).
+
+    Attributes
+    ----------
+    crossover : float
+        The highest frequency [rad/s] where |C_y·G| falls through 1 (0 when it never reaches 1).
+    phase_margin : float
+        180° + ∠C_y·G there [degrees] (nan without a crossover).
+    stable : bool
+        Whether the loop's closed-loop poles are inside the unit circle.
+    """
+
+    crossover: float
+    phase_margin: float
+    stable: bool
+
+
+def loop_figures(model, family: ControllerFamily, theta: Sequence[float], n_grid: int = 8192) -> LoopFigures:
+    """Crossover, phase margin and stability of the loop ``family(θ)``'s feedback path closes on ``model``.
+
+    Only the feedback path C_y enters (the reference path does not change the loop), so these
+    compare two gain sets on one plant model: what a log flew and what was tuned from it.
+
+    Examples
+    --------
+    >>> import control
+    >>> from tuning import controllers, validate
+    >>> f = validate.loop_figures(control.tf([0.5], [1, -0.9], 0.01), controllers.proportional(), [1.0])
+    >>> round(f.crossover, 1), round(f.phase_margin, 1), f.stable
+    (52.2, 86.2, True)
+    """
+    G = as_state_space(model, "model")
+    Ts = float(model.dt)
+    (_, Dc), (Ny, _) = family.paths(theta)
+    w = (np.arange(n_grid) + 0.5) * np.pi / (n_grid * Ts)
+    L = freqresp((Ny, Dc), w, Ts) * state_space_freqresp(G, w, Ts)
+    above = np.flatnonzero(np.abs(L) >= 1.0)
+    poles = feedback_poles((Ny, Dc), G)
+    stable = bool(not poles.size or np.max(np.abs(poles)) < 1.0)
+    if not above.size:
+        return LoopFigures(0.0, float("nan"), stable)
+    k = int(above[-1])
+    return LoopFigures(float(w[k]), float(180.0 + np.degrees(np.angle(L[k]))), stable)
