@@ -15,6 +15,31 @@ damped mode gives ‖Δ‖∞ > 3 for every controller, stable or not).
 
 Why this test and not the unfalsification estimate ‖QΔ_Q‖∞: it needs no input-sensitivity
 model Q, so it applies to every tuning (VRFT, CbT, unfalsification, cascades, closed loop).
+
+Which frequencies decide. The supremum is taken where the excitation has power: Welch bins of the
+usual segments (512 samples: 3.07 rad/s and up at 250 Hz) and, below them, bins of segments a
+quarter of the record long (0.42 rad/s and up on 60 s), where a PI loop's slow mode lives — the
+integrator closing onto a slow plant zero (plant (6.5): zero at z = 0.9976, closed-loop pole near
+0.9986, 0.36 rad/s). The data say nothing about slower modes.
+
+Closed-loop modes the data cannot resolve. M_c must be stable for the test to apply, and K
+closing an unstable loop on Ĝ is no proof that it destabilises G when the unstable mode is slower
+than the lowest frequency the record resolves: its side of the unit circle is then decided by Ĝ
+where no data constrain it (an OE fit that put the slow zero at z = 1.0001 instead of 0.9976
+made the integrator's pole |z| = 1.0001 — the loop "unstable" on the model, stable on the
+plant). So the verdict on an unstable model loop is:
+
+* a mode at or above the resolved band's lower edge (|ln p|/Ts ≥ ω_min): "fail", since the
+  model is confirmed by the data there;
+* every unstable mode below ω_min: "uncertified", naming the mode and the record (length,
+  excitation down to the mode's frequency) that would decide it. Never "pass": a controller that
+  destabilises the plant through exactly such a slow mode (an integral gain of the wrong sign)
+  would look the same.
+
+A stable model loop is certified as before; its modes below ω_min (if any) are listed among the
+assumptions ("their stability is the model's"). The model itself is fitted without assuming the
+plant at rest at the record's first sample (:func:`tuning.identify.oe` fits the initial state),
+which is what put the slow zero right on logs that are experiment from their first sample.
 """
 
 from __future__ import annotations

@@ -157,7 +157,10 @@ def oe(
     integrators (an angle from a rate, a position from a velocity) are taken out through
     the input (summing it) with a fitted constant for y's offset, so that the iteration never
     filters through a pole at z = 1 and the output noise stays white; they are put back in the
-    returned model.
+    returned model. The record may start mid-response (a log that is experiment from its first
+    sample): each filtered fit carries the free responses of 1/F̂ as regressors, and the reported
+    simulation error has the best-fitting free response added, so the plant's initial state
+    neither biases the slow modes nor ranks candidate models (the delay estimate).
 
     Parameters
     ----------
