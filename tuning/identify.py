@@ -298,30 +298,39 @@ def _arx_fit(
     responses are fitted as regressors of their own, so the fit no longer assumes the plant at rest.
     """
     Phi, target = _regression(u, y, na, nb, nk)
-    if free_response is not None:
-        Phi = np.column_stack([Phi, _free_responses(free_response, u.size, u.size - len(target))])
     if intercept:
         Phi = np.column_stack([Phi, np.ones(len(target))])
+    if free_response is not None:
+        # Fitting the free responses alongside θ is projecting them out of both sides first
+        # (Frisch–Waugh–Lovell): the same θ, and the normal equations stay as well conditioned
+        # as without them (their columns next to y's lags made the Cholesky test fall back to an SVD).
+        basis = _free_responses(free_response, u.size, u.size - len(target))
+        Phi = Phi - basis @ (basis.T @ Phi)
+        target = target - basis @ (basis.T @ target)
     theta = _fast_lstsq(Phi, target)
     const = float(theta[-1]) if intercept else 0.0
     return theta[:na], theta[na : na + nb], target - Phi @ theta, const
 
 
 def _free_responses(F: np.ndarray, n: int, start: int) -> np.ndarray:
-    """The len(F) − 1 free responses of 1/F̂ over samples start…n − 1: impulse responses from just before ``start``."""
+    """An orthonormal basis of the free responses of 1/F̂ over samples start…n − 1 (impulses just before ``start``)."""
     order = len(F) - 1
-    cols = []
-    for j in range(order):
-        impulse = np.zeros(n - start + order)
-        impulse[order - 1 - j] = 1.0
-        cols.append(signal.lfilter([1.0], F, impulse)[order:])
-    stacked = np.column_stack(cols) if cols else np.zeros((n - start, 0))
-    if not cols or not np.all(np.isfinite(stacked)):
+    if order == 0:
+        return np.zeros((n - start, 0))
+    impulses = np.zeros((n - start + order, order))
+    impulses[order - 1 - np.arange(order), np.arange(order)] = 1.0
+    responses = signal.lfilter([1.0], F, impulses, axis=0)[order:]
+    if not np.all(np.isfinite(responses)):
         return np.zeros((n - start, 0))
     # Poles near z = 1 make these responses nearly parallel: an orthonormal basis of the directions
     # they really span keeps the regression well posed (only their sum matters, not each weight).
-    basis, sv, _ = np.linalg.svd(stacked, full_matrices=False)
-    return basis[:, sv > 1e-6 * sv[0]]
+    # From the small Gram matrix's eigenvectors: an SVD of the tall matrix cost more than the fit.
+    scale = np.linalg.norm(responses, axis=0)
+    scale[scale == 0] = 1.0
+    unit = responses / scale
+    values, vectors = np.linalg.eigh(unit.T @ unit)
+    keep = values > 1e-10 * values.max()
+    return unit @ (vectors[:, keep] / np.sqrt(values[keep]))
 
 
 def _fast_lstsq(Phi: np.ndarray, target: np.ndarray) -> np.ndarray:
