@@ -85,10 +85,10 @@ def test_the_thesis_models_are_certified_on_every_log_and_only_px4s_range_stops_
 
 
 def test_the_defaults_recommend_every_log_inside_px4s_ranges(tmp_path):
-    """The automatic certified-bandwidth search (three of the logs: it tunes ~10 times per log)."""
-    _write_logs(tmp_path / "logs", LOGS[:3])
+    """The automatic certified-bandwidth search on the ten logs (it tunes ~10 times per log)."""
+    _write_logs(tmp_path / "logs", LOGS)
     result = _tune(tmp_path, tmp_path / "logs")
-    assert result["failed"] == [] and len(result["runs"]) == 3
+    assert result["failed"] == [] and len(result["runs"]) == len(LOGS)
     for run in result["runs"]:
         assert run["status"] == "recommended", run["reason"]
         assert _stable_on_the_true_plant(run["gains"])

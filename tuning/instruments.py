@@ -7,6 +7,7 @@ it filters y to build ζ. ``u`` is the recorded plant input.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -80,7 +81,23 @@ class OE:
     integrators: int = 0
 
     def fit(self, u: np.ndarray, y: np.ndarray, Ts: float) -> identify.IdentifiedModel:
-        """The OE model of (u, y) that the instrument simulates (nk estimated when None)."""
+        """The OE model of (u, y) that the instrument simulates (nk estimated when None).
+
+        The same record fitted again returns the model already fitted: a bandwidth search tunes
+        one dataset for ten reference models, and the plant model does not depend on them.
+        """
+        record = hashlib.blake2b(np.ascontiguousarray(u, float).tobytes())
+        record.update(np.ascontiguousarray(y, float).tobytes())
+        key = (self, float(Ts), record.digest())
+        if key in _FITTED:
+            return _FITTED[key]
+        model = self._fit(u, y, Ts)
+        _FITTED[key] = model
+        while len(_FITTED) > _FITTED_MAX:
+            _FITTED.pop(next(iter(_FITTED)))
+        return model
+
+    def _fit(self, u: np.ndarray, y: np.ndarray, Ts: float) -> identify.IdentifiedModel:
         nk = self.nk
         if nk is None:
             yd = y
@@ -105,6 +122,11 @@ class OE:
     def describe(self) -> str:
         tail = f", {self.integrators} integrator(s)" if self.integrators else ""
         return f"OE({self.nb},{self.nf},{'auto' if self.nk is None else self.nk}{tail})"
+
+
+# the last few OE fits, by instrument, sample time and the record's bytes (oldest dropped first)
+_FITTED: dict[tuple, identify.IdentifiedModel] = {}
+_FITTED_MAX = 8
 
 
 @contextmanager
