@@ -63,13 +63,13 @@ def test_the_controllers_are_what_they_are_said_to_be():
 
 
 def test_no_false_accepts(verdicts):
-    """90 checks of destabilising controllers (20 of them only through a slow mode): none passes."""
+    """90 checks of destabilising controllers (30 of them only through a slow mode): none passes."""
     assert len(verdicts["unstable"]) == 90
     assert [c.status for c in verdicts["unstable"]].count("pass") == 0
 
 
 def test_false_rejects_are_few(verdicts):
-    """70 checks of stabilising controllers; observed: every one passes (power ≥ 0.95 required)."""
+    """70 checks of stabilising controllers; observed: 69 pass, 1 fails (power ≥ 0.95 required)."""
     statuses = [c.status for c in verdicts["stable"]]
     assert len(statuses) == 70 and statuses.count("pass") >= 0.95 * 70
     passed = [c for c in verdicts["stable"] if c.passed]

@@ -226,7 +226,9 @@ def oe(
         # Judge convergence on the model's output, not its parameters: over-parametrised orders
         # leave a near pole-zero cancellation that wanders long after the response has settled.
         current = _simulate_q(a, b, nk, u_in)
-        settled = np.linalg.norm(current - previous) <= tol * np.linalg.norm(current)
+        with np.errstate(over="ignore", invalid="ignore"):  # an unstable iterate's output diverges: not settled
+            change, size = np.linalg.norm(current - previous), np.linalg.norm(current)
+        settled = bool(np.isfinite(size) and change <= tol * size)
         previous = current
         if settled:
             break
