@@ -24,12 +24,14 @@ from _thesis import TS, Loops, prbs, simulate
 from thesis_closed_loop import C_D, NOISE_LEVELS, _flight
 
 from tuning import cascade, vrft
+from tuning.instruments import forget_fits
 
 DURATION = 60.0
 
 
 def _stages(run) -> dict[str, float]:
     """Cumulative seconds of one run in each stage, from cProfile."""
+    forget_fits()
     profile = cProfile.Profile()
     profile.enable()
     run()
@@ -97,6 +99,7 @@ def main() -> None:
     for name, run in cases:
         times = []
         for _ in range(args.repeat):
+            forget_fits()  # each run fits its own instrument model (a bandwidth search reuses one)
             t0 = time.perf_counter()
             result = run()
             times.append(time.perf_counter() - t0)

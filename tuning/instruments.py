@@ -20,7 +20,15 @@ from ._lti import as_poly, check_signals, integrates, lfilter
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError, TuningInputError
 
-__all__ = ["ARX", "OE", "ClosedLoop", "Instrument", "Repeated", "SimulatedOutput"]
+__all__ = [
+    "ARX",
+    "OE",
+    "ClosedLoop",
+    "Instrument",
+    "Repeated",
+    "SimulatedOutput",
+    "forget_fits",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +135,11 @@ class OE:
 # the last few OE fits, by instrument, sample time and the record's bytes (oldest dropped first)
 _FITTED: dict[tuple, identify.IdentifiedModel] = {}
 _FITTED_MAX = 8
+
+
+def forget_fits() -> None:
+    """Drop the OE fits :meth:`OE.fit` keeps (a benchmark timing one fit per tune calls it)."""
+    _FITTED.clear()
 
 
 @contextmanager
