@@ -127,3 +127,21 @@ def test_gains_slower_than_those_flown_are_kept_current_with_the_figures(tmp_pat
         env=env,
     )
     assert refused.returncode != 0 and "keep current" in refused.stderr
+
+
+def test_when_the_search_finds_nothing_the_reason_names_the_slowest_verdict_and_what_to_change(tmp_path):
+    """The automatic search told to look only at 120–150 rad/s, past what plant (6.5) and these data
+    certify (≈ 57 rad/s): the failure says what the gate said at the slowest ω_n tried, and what to change."""
+    _write_logs(tmp_path / "logs", LOGS[:1])
+    spec = tmp_path / "fast.toml"
+    spec.write_text(
+        '[[experiment]]\nloop = "pitch-attitude"\n[experiment.tuning]\n'
+        'inner.reference = { wn = "auto", zeta = 0.5, bounds = [120.0, 150.0] }\n',
+        encoding="utf-8",
+    )
+    result = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec), exit_code=1)
+    (failure,) = result["failed"]
+    assert result["runs"] == [] and failure["loop"] == "pitch-attitude"
+    reason = failure["reason"]
+    assert "no ω_n in 120–150 rad/s" in reason and "at the slowest tried, ω_n = 120 rad/s" in reason
+    assert "What would change it:" in reason and "in a spec" in reason

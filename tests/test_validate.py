@@ -93,3 +93,17 @@ def test_is_stable():
 def test_cost_needs_matching_sample_times():
     with pytest.raises(TuningInputError, match="share one explicit sample time"):
         validate.model_matching_cost(control.tf([1], [1, 0], 0.1), control.tf([1], [1, 0], 0.2))
+
+
+def test_loop_figures_of_the_flown_and_a_slower_rate_loop_on_plant_65():
+    """The simulator's C_d (0.06, 0.08, 0.0015) crosses over at 42 rad/s with 34° margin on plant (6.5);
+    the autotuner-style log's certified design (0.0077, 0.085, 0.00042) at 10.7 rad/s — what "keep
+    current" compares. A destabilising loop is reported unstable."""
+    P = px4.thesis_pitch_plant(0.004)
+    fam = controllers.px4_rate(0.004, d_filter=30.0)
+    flown = validate.loop_figures(P, fam, [0.06, 0.08, 0.0015])
+    assert flown.crossover == pytest.approx(42.0, abs=0.5) and flown.phase_margin == pytest.approx(33.8, abs=0.5)
+    assert flown.stable
+    slow = validate.loop_figures(P, fam, [0.00765, 0.0855, 0.000416])
+    assert slow.crossover == pytest.approx(10.7, abs=0.3) and slow.phase_margin > 60 and slow.stable
+    assert not validate.loop_figures(P, fam, [0.2, 0.3, 0.004]).stable
