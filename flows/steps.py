@@ -20,7 +20,13 @@ Automatic reference models (no spec, or ``wn = "auto"``): a second-order model w
 input delay (estimated from the data), ζ = 0.5 (attitude) or 0.7 with a zero at 1.4·ω_n
 (velocity); ω_n is ``AUTO_FRACTION`` of the largest ω_n in the bounds whose cascade passes both
 certificates (:func:`tuning.reference.search_bandwidth`), and the outer model has ω_n,o =
-``AUTO_OUTER_RATIO``·ω_n,i with ζ = 0.7.
+``AUTO_OUTER_RATIO``·ω_n,i with ζ = 0.7. The search counts an ω_n whose gains exceed a PX4
+maximum (:mod:`tuning.px4_ranges`) as too fast.
+
+PX4 attitude cascades tuned by VRFT are refined on the data's plant model
+(``cascade.tune(refine=True)``; the spec's ``refine = false`` turns it off). A certified run is
+"recommended" unless its rate loop crosses over below ``KEEP_CURRENT_CROSSOVER`` of the flown
+one's ("keep current") or a gain lies outside PX4's documented range ("out of range").
 """
 
 from __future__ import annotations
