@@ -16,8 +16,10 @@ _DEFAULTS = {
     "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
     "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
 }
-# loggers Prefect's background services use outside the "prefect" tree
-_SERVICE_LOGGERS = ("EventsWorker", "APILogWorker")
+# loggers Prefect's background services use outside the "prefect" tree; the in-process API's
+# SQLAlchemy pool logs a cancelled rollback as an ERROR with a traceback when the API shuts down
+# while a connection is being returned (seen once in a demo run): Prefect's own database, not ddtune's
+_SERVICE_LOGGERS = ("EventsWorker", "APILogWorker", "sqlalchemy.pool")
 
 
 def configure(verbose: bool | None = None) -> None:
