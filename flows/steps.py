@@ -699,7 +699,7 @@ def _against_flown(result, plan: _Plan) -> dict | None:
     from tuning import px4, validate
 
     model = result.plant_model
-    if model is None or plan.position or not hasattr(model, "dt"):
+    if model is None or plan.position:
         return None
     flown = px4.gains_from_parameters(f"{plan.axis}-rate", plan.params, version=plan.version)
     family = result.inner.family
@@ -745,9 +745,8 @@ def _px4_gains(result, plan: _Plan) -> tuple[dict[str, float], dict[str, str]]:
     gains: dict[str, float] = {}
     inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
     if plan.position:
-        units = "pitch" if plan.axis == "x" else "acceleration"
-        if plan.axis == "y":
-            units = "pitch"  # roll for y: tilt_from_acceleration's a_y = +g·φ
+        # x and y: the thesis's tilt units (pitch for x, roll for y: tilt_from_acceleration's a_y = +g·φ)
+        units = "pitch" if plan.axis in ("x", "y") else "acceleration"
         gains.update(
             px4.parameters(
                 inner_loop,

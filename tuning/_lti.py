@@ -316,6 +316,15 @@ def feedback_filters(K: Poly, G: StateSpace) -> tuple[np.ndarray, Filter, Filter
     return poles, loop, sensitivity
 
 
+def crossover(K: Poly, G: StateSpace, omega: np.ndarray, Ts: float) -> tuple[float, complex]:
+    """(ω_c, K·G at ω_c): the highest grid frequency where |K·G| ≥ 1, or (0, nan) when it never reaches 1."""
+    loop = freqresp(K, omega, Ts) * state_space_freqresp(G, omega, Ts)
+    above = np.flatnonzero(np.abs(loop) >= 1.0)
+    if not above.size:
+        return 0.0, complex("nan")
+    return float(omega[above[-1]]), complex(loop[above[-1]])
+
+
 def feedback_poles(K: Poly, G: StateSpace) -> np.ndarray:
     """The closed-loop poles of unity feedback around K·G: the interconnection's eigenvalues."""
     (A, *_), _ = _feedback_interconnection(K, G)

@@ -57,11 +57,10 @@ from ._lti import (
     check_signals,
     excited_band,
     feedback_filters,
-    freqresp,
     spectral_gain,
-    state_space_freqresp,
     welch_segment,
 )
+from ._lti import crossover as loop_crossover
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError
 
@@ -225,8 +224,8 @@ def check(
     resolved = float(w_long[below].min()) if below.any() else lo
     # M_c = KĜ/(1 + KĜ) and K(1 − M_c) = K/(1 + KĜ), from the interconnection's eigenvalues
     poles, closed_loop, sensitivity = feedback_filters(K, G)
-    rates = np.abs(np.log(poles[np.abs(poles) > 0])) / Ts  # |s| of each mode [rad/s]
-    moduli = np.abs(poles[np.abs(poles) > 0])
+    modes = poles[np.abs(poles) > 0]
+    moduli, rates = np.abs(modes), np.abs(np.log(modes)) / Ts  # |z| and |s| [rad/s] of each mode
     if np.any(moduli >= 1.0):
         return _unstable_model_loop(moduli, rates, resolved, lo, hi, u.size * Ts, threshold, assumptions)
     slow = rates < resolved
@@ -348,10 +347,7 @@ def _unstable_model_loop(moduli, rates, resolved: float, lo: float, hi: float, s
 
 def _crossover(K, G, Ts: float) -> float:
     """The highest frequency [rad/s] where |K·G| crosses 1 (0 when it never reaches 1)."""
-    w = np.linspace(1e-3, np.pi / Ts, 4096)
-    loop = freqresp(K, w, Ts) * state_space_freqresp(G, w, Ts)
-    above = np.flatnonzero(np.abs(loop) >= 1.0)
-    return float(w[above[-1]]) if above.size else 0.0
+    return loop_crossover(K, G, np.linspace(1e-3, np.pi / Ts, 4096), Ts)[0]
 
 
 def _undecided(reason: str, threshold: float, assumptions, band=(float("nan"), float("nan"))) -> Certificate:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from ._lti import Poly, as_poly, as_state_space, dt_of, feedback_poles, freqresp, state_space_freqresp, to_tf
+from ._lti import Poly, as_poly, as_state_space, crossover, dt_of, feedback_poles, freqresp, to_tf
 from .controllers import ControllerFamily
 from .exceptions import TuningInputError
 
@@ -230,11 +230,9 @@ def loop_figures(model, family: ControllerFamily, theta: Sequence[float], n_grid
     Ts = float(model.dt)
     (_, Dc), (Ny, _) = family.paths(theta)
     w = (np.arange(n_grid) + 0.5) * np.pi / (n_grid * Ts)
-    L = freqresp((Ny, Dc), w, Ts) * state_space_freqresp(G, w, Ts)
-    above = np.flatnonzero(np.abs(L) >= 1.0)
+    w_c, at_crossover = crossover((Ny, Dc), G, w, Ts)
     poles = feedback_poles((Ny, Dc), G)
     stable = bool(not poles.size or np.max(np.abs(poles)) < 1.0)
-    if not above.size:
+    if not w_c:
         return LoopFigures(0.0, float("nan"), stable)
-    k = int(above[-1])
-    return LoopFigures(float(w[k]), float(180.0 + np.degrees(np.angle(L[k]))), stable)
+    return LoopFigures(w_c, float(180.0 + np.degrees(np.angle(at_crossover))), stable)
