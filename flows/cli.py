@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,6 +23,8 @@ AVAILABLE: dict[str, str] = {
     "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
+    "runs": "every tuning run with its status and reason (rejected, uncertified and failed included)",
+    "show": "one run in full: certificates (band, binding frequency), warnings, instrument, search trace",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
     "export": "write a QGroundControl .params file or PX4 shell lines for a recommended tuning run",
@@ -78,6 +81,11 @@ def _parser() -> argparse.ArgumentParser:
     gains.add_argument("--param", help="PX4 parameter name, e.g. MC_PITCHRATE_P")
     gains.add_argument("--since", help="only logs that started at or after this UTC date (YYYY-MM-DD or ISO 8601)")
     gains.add_argument("--status", default="recommended", help="run status to show, or 'all'")
+    runs = sub.add_parser("runs", help=AVAILABLE["runs"], parents=[common, output])
+    runs.add_argument("--aircraft", help="stable aircraft id or name")
+    runs.add_argument("--status", help="only runs with this status (e.g. rejected)")
+    show = sub.add_parser("show", help=AVAILABLE["show"], parents=[common])
+    show.add_argument("run_id", type=int, metavar="RUN")
     sql = sub.add_parser("sql", help=AVAILABLE["sql"], parents=[common, output])
     sql.add_argument("query", help='one SELECT, e.g. "SELECT parameter, avg(value) FROM gain GROUP BY 1"')
     ingest = sub.add_parser("ingest", help=AVAILABLE["ingest"], parents=[common])
@@ -136,9 +144,18 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+class UsageError(Exception):
+    """A mistake in what the user asked for: one line naming it, exit 2."""
+
+
+INTERRUPTED = "interrupted; nothing half-written, run it again to finish"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ddtune`` console script; returns the process exit code."""
     args, rest = _parser().parse_known_args(argv)
+    if argv is None:  # the console script, not a caller's main([...]) in its own process
+        _stop_on_interrupt(args)
     if args.command in (None, "commands"):
         return _commands(args.json)
     if args.command in PLANNED_COMMANDS:
@@ -155,12 +172,87 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the reader went away (`ddtune … | head`): stop quietly, as Unix tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
-    except (StoreSchemaError, StoreQueryError, ReadOnlyError, LookupError) as exc:
+    except (UsageError, StoreSchemaError, StoreQueryError, ReadOnlyError, LookupError) as exc:
         return _fail(args.json, f"ddtune {args.command}: {exc}")
     except Exception as exc:  # a query's or a library's error is a message; anything else is a bug, logged
         if type(exc).__module__.split(".")[0] in ("duckdb", "_duckdb"):
             return _fail(args.json, f"ddtune {args.command}: {str(exc).splitlines()[0]}")
         return _unexpected(args, exc)
+
+
+def _stop_on_interrupt(args: argparse.Namespace) -> None:
+    """Ctrl-C (or SIGTERM) ends the command at once with one line and exit 130.
+
+    Stopping at once is safe because every write is atomic: a lake file is written to a hidden
+    temporary name and renamed, ``meta.json`` last, and each store write is one transaction that
+    the database rolls back if the process dies in it; a re-run skips what was finished. Python's
+    KeyboardInterrupt would instead surface wherever the main thread is (inside an import, a
+    Prefect engine waiting on a worker thread) and Prefect's local API server, a child process,
+    would be left running or dead under a flow that keeps retrying it.
+    """
+    message = f"ddtune {args.command or ''}: {INTERRUPTED}".replace("  ", " ")
+
+    def stop(signum: int, _frame) -> None:
+        _stop_prefect_server()
+        try:
+            sys.stdout.flush()
+        except Exception:
+            pass
+        if args.json:
+            os.write(1, (json.dumps({"error": message}) + "\n").encode())
+        else:
+            os.write(2, f"\n{message}\n".encode())
+        os._exit(130 if signum == signal.SIGINT else 128 + signum)
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+
+
+def _stop_prefect_server() -> None:
+    """Kill the local Prefect API server a flow started (a child process that outlives an os._exit)."""
+    server = sys.modules.get("prefect.server.api.server")
+    for instance in list(getattr(getattr(server, "SubprocessASGIServer", None), "_instances", {}).values()):
+        process = getattr(instance, "server_process", None)
+        if process is not None:
+            try:
+                process.kill()
+            except OSError:
+                pass
+
+
+def _output_file(path: str, flag: str = "--out") -> Path:
+    """``path`` as a file this command may write: its folder exists, and it is not a folder itself."""
+    out = Path(path)
+    if out.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder; give a file name, e.g. {out / 'out.csv'}")
+    if not out.parent.is_dir():
+        raise UsageError(f"{flag} {path}: the folder {out.parent} does not exist; create it first")
+    if not os.access(out.parent, os.W_OK):
+        raise UsageError(f"{flag} {path}: the folder {out.parent} is not writable")
+    return out
+
+
+def _output_folder(path: Path, flag: str = "--out") -> Path:
+    """``path`` as a folder this command may create and write into."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {path}: exists and is not a folder; give a folder instead")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".ddtune-write-check"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"{flag} {path}: cannot write there ({exc.strerror or exc}); give another folder") from None
+    return path
+
+
+def _write_text(path: str, text: str, flag: str = "--out") -> Path:
+    out = _output_file(path, flag)
+    try:
+        out.write_text(text)
+    except OSError as exc:
+        raise UsageError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
+    return out
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -187,7 +279,7 @@ def _store(args: argparse.Namespace, settings) -> int:
 def _gains(args: argparse.Namespace, settings) -> int:
     from store import queries
 
-    frame = queries.gains_over_time(
+    rows = queries.gain_rows(
         settings.engine(),
         aircraft=args.aircraft,
         configuration=args.config,
@@ -195,7 +287,105 @@ def _gains(args: argparse.Namespace, settings) -> int:
         since=args.since,
         status=None if args.status == "all" else args.status,
     )
-    return _emit(frame, args)
+    return _emit(rows, queries.GAIN_COLUMNS, args)
+
+
+def _runs(args: argparse.Namespace, settings) -> int:
+    from store import queries
+
+    rows = queries.run_rows(settings.engine(), aircraft=args.aircraft, status=args.status)
+    if not rows and not args.json and args.format == "table":
+        filters = ", ".join(f"--{k} {getattr(args, k)}" for k in ("aircraft", "status") if getattr(args, k))
+        print(f"no runs{f' match ({filters})' if filters else ' in the store yet: ddtune tune LOG'}", file=sys.stderr)
+        return 0
+    if args.format != "table" or args.json:
+        return _emit(rows, queries.RUN_COLUMNS, args)
+    lines = [
+        f"{'run':>4}  {'time (UTC)':<16} {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<15}"
+        f" {'ω_n i/o':>11} {'margin i/o':>11} {'cost J_i':>9}"
+    ]
+    lines.append("-" * len(lines[0]))
+    for r in rows:
+        wn = "/".join(_number(r[k]) or "–" for k in ("wn_inner", "wn_outer"))
+        margins = "/".join("–" if _missing(r[k]) else f"{r[k]:.2f}" for k in ("margin_inner", "margin_outer"))
+        when = "" if _missing(r["time"]) else r["time"].strftime("%Y-%m-%d %H:%M")
+        lines.append(
+            f"{r['run']:>4}  {when:<16} {aircraft_label(r['aircraft'], r['name']):<14} {r['loop']:<15} "
+            f"{r['kind']:<22} {r['status']:<15} {wn:>11} {margins:>11} {_number(r['cost_inner']):>9}"
+        )
+        if r["status"] != "recommended" and r["reason"]:
+            lines.append(f"      {r['reason']}")
+    lines.append(f"\n{RUNS_LEGEND}\nddtune show RUN: one run in full")
+    text = "\n".join(lines) + "\n"
+    if args.out:
+        _write_text(args.out, text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _show(args: argparse.Namespace, settings) -> int:
+    from store import queries
+
+    run = queries.run_details(settings.engine(), args.run_id)
+    if args.json:
+        print(json.dumps(run, default=str))
+        return 0
+    sys.stdout.write(describe_run(run))
+    return 0
+
+
+def describe_run(run: dict) -> str:
+    """A run's document as a control engineer reads it: what was tuned, the verdicts and why."""
+    a = run["artefacts"]
+    lines = [
+        f"run {run['run']}: {run['status']} — {run['loop']} ({run['kind']}), log {run['log_id']}, aircraft "
+        f"{run['aircraft_name'] or run['aircraft']}, window {run['window'][0]:g}–{run['window'][1]:g} s, "
+        f"Ts {run['sample_time']:g} s",
+        f"  method: {run['method']}; ddtune {run['code_version']}; log started {run['start_utc'] or 'unknown'}",
+        f"  reason: {run['reason']}",
+    ]
+    if run["gains"]:
+        lines.append("  gains (tuned ← in log):")
+        for g in run["gains"]:
+            old = "" if g["log_value"] is None else f" ← {g['log_value']:.6g}"
+            lines.append(f"    {g['parameter']:<18} {g['value']:.6g}{old}")
+    for loop, c in (a.get("certificates") or {}).items():
+        band = [x for x in c.get("band") or [] if x is not None]
+        figures = [
+            f"sup|Δ| {_number(c['delta'])}, margin {_number(c['margin'])}" if c.get("delta") is not None else "",
+            f"band {_number(band[0])}–{_number(band[1])} rad/s" if len(band) == 2 else "",
+            f"binding at {_number(c['binding_frequency'])} rad/s" if c.get("binding_frequency") is not None else "",
+        ]
+        lines.append(f"  certificate {loop}: {'; '.join([c['status'], *filter(None, figures)])}")
+        lines.append(f"    {c['reason']}")
+        lines += [f"    assumes: {x}" for x in c.get("assumptions", [])]
+    for loop, m in (a.get("reference_models") or {}).items():
+        extra = "".join(f", {k} {_number(m[k])}" for k in ("zero", "pole") if m.get(k) is not None)
+        lines.append(
+            f"  reference {loop}: ω_n {_number(m.get('wn'))} rad/s, ζ {_number(m.get('zeta'))}, "
+            f"delay {_number(m.get('delay_s'))} s{extra}"
+        )
+    if a.get("instrument"):
+        lines.append(f"  instrument: {a['instrument']}")
+    search = a.get("bandwidth_search") or []
+    if search:
+        lines.append("  bandwidth search (ω_n rad/s: verdict):")
+        for step in search:
+            why = "" if step["passed"] else f" — {step['reason']}"
+            lines.append(f"    {_number(step['wn']):>6}: {step['status']}{why}")
+    warnings = list(a.get("warnings", [])) + list(a.get("dataset_warnings", []))
+    lines += [f"  warning: {w}" for w in warnings]
+    lines += [f"  window: {d}" for d in a.get("detection", [])]
+    shown = ("crossover", "phase_margin", "predicted_jmr_inner", "seconds")
+    figures = {k: v for k, v in run["metrics"].items() if any(k.startswith(p) for p in shown)}
+    if figures:
+        lines.append("  " + ", ".join(f"{k} {_number(v)}" for k, v in sorted(figures.items())))
+    return "\n".join(lines) + "\n"
+
+
+def _missing(x) -> bool:
+    return x is None or (isinstance(x, float) and x != x) or str(x) == "NaT"
 
 
 def _sql(args: argparse.Namespace, settings) -> int:
@@ -204,16 +394,18 @@ def _sql(args: argparse.Namespace, settings) -> int:
 
     views = channel_views(settings.lake)
     allowed = [settings.lake] if settings.lake.is_dir() else []
-    return _emit(sql.run_sql(settings.engine(), args.query, views, allowed), args)
+    return _emit(*_frame_rows(sql.run_sql(settings.engine(), args.query, views, allowed)), args)
 
 
 def _export(args: argparse.Namespace, settings) -> int:
     from store import export
 
+    if args.out:
+        _output_file(args.out)
     engine = settings.engine()
     text = export.export_run(engine, args.run_id, args.format, vehicle_id=args.vehicle_id, force=args.force)
     if args.out:
-        Path(args.out).write_text(text)
+        _write_text(args.out, text)
     if args.json:
         print(
             json.dumps(
@@ -225,7 +417,11 @@ def _export(args: argparse.Namespace, settings) -> int:
                 }
             )
         )
-    elif not args.out:
+    elif args.out:
+        changed = export.changed_gains(engine, args.run_id)
+        print(f"wrote {args.out}: run {args.run_id}, {len(changed)} parameters ({args.format}): "
+              + ", ".join(f"{p} {export.float32_text(v)}" for p, v in changed))
+    else:
         sys.stdout.write(text)
     return 0
 
@@ -306,7 +502,7 @@ def _tune(args: argparse.Namespace, settings) -> int:
 def _demo(args: argparse.Namespace, settings) -> int:
     from flows.demo_flow import demo_flow
 
-    out = Path(args.out) if args.out else settings.home / "demo"
+    out = _output_folder(Path(args.out).absolute() if args.out else settings.home / "demo")
     run = lambda: demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)  # noqa: E731
     if not args.json and sys.stderr.isatty():
         from rich.console import Console  # Prefect's dependency; a status line on a terminal, never in JSON
@@ -321,6 +517,13 @@ def _demo(args: argparse.Namespace, settings) -> int:
         for run_id, path in result["exports"].items():
             print(f"  run {run_id}: {path}")
     return 1 if result["failed"] else 0
+
+
+RUNS_LEGEND = (
+    "margin: the smaller of the two loops' certificate margins, (1 − α) − sup|Δ(e^jω)| over the excited band"
+    " (> 0 certified; – not computed). cost J_i: the rate loop's virtual-reference cost. ω_n i/o: the inner"
+    " and outer reference models' natural frequencies, rad/s."
+)
 
 
 def _print_runs(result: dict, as_json: bool) -> None:
@@ -339,20 +542,34 @@ def _print_runs(result: dict, as_json: bool) -> None:
         shown = ", ".join(
             f"{k} {v:.4g} ← {r['previous'][k]:.4g}" if r["previous"].get(k) is not None else f"{k} {v:.4g}"
             for k, v in r["gains"].items()
-            if not k.endswith("RATE_K")
+            if r["previous"].get(k) != v  # a gain the tuning leaves as flown (PX4's K = 1) is not news
         )
         wn = r.get("wn") or {}
         bandwidths = "/".join(format(wn[k], ".3g") if wn.get(k) is not None else "–" for k in ("inner", "outer"))
         print(
-            f"{r['run_id']:>4}  {(r['aircraft_name'] or r['aircraft']):<14.14} {r['loop']:<15} {r['kind']:<22} "
-            f"{r['status']:<15} {margin if margin is None else format(margin, '.2f'):>6} "
+            f"{r['run_id']:>4}  {aircraft_label(r['aircraft'], r['aircraft_name']):<14} {r['loop']:<15} "
+            f"{r['kind']:<22} {r['status']:<15} {'–' if margin is None else format(margin, '.2f'):>6} "
             f"{_number(r.get('cost', {}).get('inner')):>9} {bandwidths:>11}  {shown}"
         )
         if r["status"] != "recommended":
             print(f"      {r['reason']}")
+    if result["runs"]:
+        print(f"\n{RUNS_LEGEND}")
     for f in result["failed"]:
         what = f"{f['loop']} not tuned" if f.get("loop") else "not tuned"
         print(f"{f.get('path') or f.get('log_id')}: {what}: {f['reason']}", file=sys.stderr)
+
+
+def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:
+    """The aircraft's name, else its id, fitted to ``width``: a long id keeps its distinguishing end.
+
+    >>> aircraft_label("uuid-0000000000000a1", None)
+    '…0000000000a1'
+    >>> aircraft_label("x", "bravo")
+    'bravo'
+    """
+    text = name or aircraft_id
+    return text if len(text) <= width else "…" + text[-(width - 1):]
 
 
 def _simulate(args: argparse.Namespace, settings) -> int:
@@ -364,9 +581,13 @@ def _simulate(args: argparse.Namespace, settings) -> int:
         return _fail(args.json, f"ddtune simulate: --lead {args.lead:g}: must be >= 0 seconds")
     if args.seed < 0:
         return _fail(args.json, f"ddtune simulate: --seed {args.seed}: must be a whole number >= 0")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        return _fail(args.json, f"ddtune simulate: --out {out}: exists and is not a folder; give a folder instead")
+    if args.duration is not None and args.duration > MAX_SIMULATED_SECONDS:
+        return _fail(
+            args.json,
+            f"ddtune simulate: --duration {args.duration:g}: at most {MAX_SIMULATED_SECONDS:g} s (an hour of 250 Hz"
+            " logging); a longer flight is a series of logs",
+        )
+    _output_folder(Path(args.out))
     logs = write_scenario(
         args.scenario,
         args.out,
@@ -387,26 +608,77 @@ def _simulate(args: argparse.Namespace, settings) -> int:
     return 0
 
 
-def _emit(frame, args: argparse.Namespace) -> int:
-    if frame.empty and not args.json and args.format == "table" and args.command == "gains":
+# a simulated hour at 250 Hz is ~1 GB of ULog; 1e9 s would ask for hundreds of GiB
+MAX_SIMULATED_SECONDS = 3600.0
+
+
+def _emit(rows: list[dict], columns: list[str], args: argparse.Namespace) -> int:
+    """Rows as a table, CSV, Parquet or JSON (``--format``, ``--json``), to ``--out`` or standard output."""
+    if not rows and not args.json and args.format == "table" and args.command == "gains":
         filters = {k: getattr(args, k) for k in ("aircraft", "config", "param", "since", "status") if getattr(args, k)}
         shown = ", ".join(f"--{k} {v}" for k, v in filters.items()) or "none"
-        print(f"no gains match (filters: {shown})", file=sys.stderr)
+        print(f"no gains match (filters: {shown}); `ddtune runs` lists every run and why it ended so", file=sys.stderr)
         return 0
     if args.json:
-        print(frame.to_json(orient="records", date_format="iso"))
+        print(json.dumps([{k: _json_value(r.get(k)) for k in columns} for r in rows]))
         return 0
     if args.format == "parquet":
         if not args.out:
             return _fail(False, f"ddtune {args.command}: --format parquet needs --out FILE")
-        frame.to_parquet(args.out, index=False)
+        import pandas as pd
+
+        pd.DataFrame(rows, columns=columns).to_parquet(_output_file(args.out), index=False)
         return 0
-    text = frame.to_csv(index=False) if args.format == "csv" else (frame.to_string(index=False) + "\n")
+    text = _csv_text(rows, columns) if args.format == "csv" else _table_text(rows, columns)
     if args.out:
-        Path(args.out).write_text(text)
+        _write_text(args.out, text)
     else:
         sys.stdout.write(text)
     return 0
+
+
+def _cell(x) -> str:
+    if _missing(x):
+        return ""
+    if isinstance(x, float):
+        return format(x, ".6g")
+    return str(x)
+
+
+def _table_text(rows: list[dict], columns: list[str]) -> str:
+    """Right-aligned columns under their names; zero rows print the names and "0 rows"."""
+    cells = [[_cell(r.get(c)) for c in columns] for r in rows]
+    widths = [max([len(c), *(len(row[i]) for row in cells)]) for i, c in enumerate(columns)]
+    lines = [" ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
+    lines += [" ".join(x.rjust(w) for x, w in zip(row, widths, strict=True)) for row in cells]
+    if not rows:
+        lines.append("0 rows")
+    return "\n".join(lines) + "\n"
+
+
+def _csv_text(rows: list[dict], columns: list[str]) -> str:
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows([["" if _missing(r.get(c)) else r.get(c) for c in columns] for r in rows])
+    return buffer.getvalue()
+
+
+def _json_value(x):
+    if _missing(x):
+        return None
+    if hasattr(x, "isoformat"):
+        return x.isoformat()
+    if hasattr(x, "item"):  # numpy scalars from a DuckDB frame
+        return x.item()
+    return x
+
+
+def _frame_rows(frame) -> tuple[list[dict], list[str]]:
+    return frame.to_dict("records"), [str(c) for c in frame.columns]
 
 
 def _commands(as_json: bool) -> int:
@@ -455,6 +727,8 @@ def _unexpected(args: argparse.Namespace, exc: BaseException) -> int:
 _COMMANDS = {
     "store": _store,
     "gains": _gains,
+    "runs": _runs,
+    "show": _show,
     "sql": _sql,
     "export": _export,
     "ingest": _ingest,

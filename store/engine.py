@@ -10,7 +10,7 @@ from typing import TypeVar
 
 import sqlalchemy as sa
 from sqlalchemy import event
-from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError, OperationalError
+from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, NoSuchModuleError, OperationalError
 
 from . import migrate
 from .migrate import StoreSchemaError
@@ -49,9 +49,20 @@ def open_engine(url: str, *, create: bool = True, create_parent: bool = True, fo
             f"{url!r} is not a store URL ddtune can open ({str(exc).splitlines()[0]}): give e.g. "
             "sqlite:///path/to/store.db or postgresql+psycopg://user@host:5432/database"
         ) from None
-    except OperationalError as exc:
+    except ImportError as exc:  # a dialect SQLAlchemy knows whose driver is not installed (mysql://…)
+        raise StoreSchemaError(
+            f"{url!r}: its database driver ({exc.name or exc}) is not installed, and ddtune's store runs on SQLite "
+            "and PostgreSQL only: give sqlite:///path/to/store.db or postgresql+psycopg://user@host:5432/database"
+        ) from None
+    except DatabaseError as exc:
         detail = str(getattr(exc, "orig", exc)).strip().splitlines()
-        raise StoreSchemaError(f"cannot open the store at {url}: {detail[-1] if detail else exc}") from None
+        last = detail[-1] if detail else str(exc)
+        if "does not exist" in last and "database" in last:
+            name = sa.engine.make_url(url).database
+            last += f" (create it first: createdb {name}, or psql -c 'CREATE DATABASE {name}')"
+        elif "not a database" in last:
+            last += ": the file is not a SQLite store; give another --store or move the file away"
+        raise StoreSchemaError(f"cannot open the store at {url}: {last}") from None
     if rev is None and create:
         retrying(lambda: migrate.upgrade(engine))
     elif not for_upgrade:

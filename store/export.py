@@ -23,7 +23,7 @@ def changed_gains(engine: sa.Engine, run_id: int) -> list[tuple[str, float]]:
     with engine.connect() as conn:
         run = conn.execute(sa.select(tuning_run.c.id, tuning_run.c.status).where(tuning_run.c.id == run_id)).first()
         if run is None:
-            raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune gains --json`")
+            raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune runs`")
         rows = conn.execute(
             sa.select(gain.c.parameter, gain.c.value, gain.c.log_value)
             .where(gain.c.run_id == run_id)
@@ -50,7 +50,7 @@ def export_run(
     with engine.connect() as conn:
         row = conn.execute(sa.select(tuning_run.c.status).where(tuning_run.c.id == run_id)).first()
     if row is None:
-        raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune gains --json`")
+        raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune runs`")
     if row[0] != "recommended" and not force:
         raise StoreQueryError(
             f"run {run_id} is {row[0]!r}, not 'recommended': its gains are not offered for flight "
@@ -61,15 +61,21 @@ def export_run(
     params = changed_gains(engine, run_id)
     if not params:
         raise StoreQueryError(f"run {run_id} changes no gain from the values in its log: there is nothing to export")
+    # a forced export carries its status into the file, so it cannot pass for a recommendation later
+    status = row[0]
+    forced = []
+    if status != "recommended":
+        forced = [f"# NOT RECOMMENDED: run {run_id} is {status!r}, exported with --force"]
     if fmt == "qgc":
         lines = [
             f"# Onboard parameters for Vehicle {vehicle_id}, tuned by ddtune run {run_id}",
+            *forced,
             "#",
             "# Vehicle-Id Component-Id Name Value Type",
         ]
         lines += [f"{vehicle_id}\t{component_id}\t{p}\t{float32_text(v)}\t{_REAL32}" for p, v in params]
     elif fmt == "px4-shell":
-        lines = [f"# ddtune run {run_id}"] + [f"param set {p} {float32_text(v)}" for p, v in params]
+        lines = [f"# ddtune run {run_id}", *forced] + [f"param set {p} {float32_text(v)}" for p, v in params]
     else:
         raise StoreQueryError(f"export format must be 'qgc' or 'px4-shell', got {fmt!r}")
     return "\n".join(lines) + "\n"

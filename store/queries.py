@@ -4,18 +4,34 @@ from __future__ import annotations
 
 import difflib
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import sqlalchemy as sa
 
 from .errors import StoreQueryError
-from .schema import RUN_STATUSES, dataset, gain, log, tuning_run
+
+if TYPE_CHECKING:  # pandas costs ≈ 0.5 s to import: only the functions that build frames load it
+    import pandas as pd
+from .schema import RUN_STATUSES, dataset, gain, log, metric, run_artefact, tuning_run
 from .schema import aircraft as aircraft_table
 from .schema import configuration as configuration_table
 
-__all__ = ["StoreQueryError", "drift", "fleet_summary", "gains_over_time", "latest_recommended", "parse_since"]
+__all__ = [
+    "GAIN_COLUMNS",
+    "RUN_COLUMNS",
+    "StoreQueryError",
+    "drift",
+    "fleet_summary",
+    "gain_rows",
+    "gains_over_time",
+    "latest_recommended",
+    "parse_since",
+    "run_details",
+    "run_rows",
+    "runs",
+]
 
-_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
+GAIN_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
 
 
 
@@ -52,28 +68,29 @@ def _base():
 
 
 def _resolve(conn: sa.Connection, column, name: str, what: str, label_column=None) -> list:
-    """Ids whose ``column`` (or ``label_column``) equals ``name``; else an error with close matches."""
+    """Ids whose ``column`` (or ``label_column``) equals ``name``; else an error with close matches.
+
+    An exact match wins; then a match regardless of case (``Alpha`` finds the aircraft named
+    ``alpha``), on the id and on the label.
+    """
     ids = [r[0] for r in conn.execute(sa.select(column).where(column == name).distinct())]
     if not ids and label_column is not None:
         ids = [r[0] for r in conn.execute(sa.select(column).where(label_column == name).distinct())]
+    for candidate in (column, label_column):
+        if not ids and candidate is not None:
+            match = sa.func.lower(candidate) == name.lower()
+            ids = [r[0] for r in conn.execute(sa.select(column).where(match).distinct())]
     if ids:
         return ids
-    known = [str(r[0]) for r in conn.execute(sa.select(column).distinct())]
+    known_ids = [str(r[0]) for r in conn.execute(sa.select(column).distinct())]
+    known = list(known_ids)
     if label_column is not None:
         known += [str(r[0]) for r in conn.execute(sa.select(label_column).distinct()) if r[0]]
     close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
-    count = len(set(known))
+    count = len(set(known_ids))  # an aircraft's id and its name are one aircraft
     plural = what if what == "aircraft" or count == 1 else f"{what}s"  # "6 aircraft", "1 parameter"
     hint = f"; close matches: {', '.join(close)}" if close else f"; the store has {count} {plural}"
     raise StoreQueryError(f"no {what} {name!r} in the store{hint}")
-
-
-def _frame(conn: sa.Connection, stmt) -> pd.DataFrame:
-    rows = conn.execute(stmt).mappings().all()
-    frame = pd.DataFrame(rows, columns=_COLUMNS)
-    if not frame.empty:
-        frame["time"] = pd.to_datetime(frame["time"], utc=True)
-    return frame
 
 
 def gains_over_time(
@@ -88,6 +105,27 @@ def gains_over_time(
 
     ``aircraft`` is the stable id or the name; ``configuration`` the fingerprint; ``status`` None
     for every run. Columns: time, aircraft, configuration, loop, parameter, value, run, status.
+    """
+    import pandas as pd
+
+    rows = gain_rows(engine, aircraft, configuration, parameter, since, status)
+    frame = pd.DataFrame(rows, columns=GAIN_COLUMNS)
+    if not frame.empty:
+        frame["time"] = pd.to_datetime(frame["time"], utc=True)
+    return frame
+
+
+def gain_rows(
+    engine: sa.Engine,
+    aircraft: str | None = None,
+    configuration: str | None = None,
+    parameter: str | None = None,
+    since: str | datetime | None = None,
+    status: str | None = "recommended",
+) -> list[dict]:
+    """The rows of :func:`gains_over_time` as dicts (``time`` a UTC datetime), without pandas.
+
+    The command line prints these: importing pandas costs a ``ddtune gains`` half a second.
     """
     since_dt = parse_since(since)
     stmt = _base()
@@ -104,10 +142,14 @@ def gains_over_time(
         if since_dt is not None:
             stmt = stmt.where(log.c.start_utc >= since_dt)
         if status is not None:
-            if status not in RUN_STATUSES:
-                raise StoreQueryError(f"unknown status {status!r}: use one of {', '.join(RUN_STATUSES)}, or 'all'")
+            _check_status(status)
             stmt = stmt.where(tuning_run.c.status == status)
-        return _frame(conn, stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter))
+        order = stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter)
+        rows = [dict(r) for r in conn.execute(order).mappings()]
+    for r in rows:  # SQLite hands back naive datetimes; every stored time is UTC
+        if r["time"] is not None and r["time"].tzinfo is None:
+            r["time"] = r["time"].replace(tzinfo=UTC)
+    return rows
 
 
 def latest_recommended(
@@ -135,6 +177,8 @@ def drift(engine: sa.Engine, aircraft: str, parameter: str, window: str | None =
     previous retune's configuration). ``window`` limits to the last span (a pandas offset such as
     ``"90D"``) before the latest retune.
     """
+    import pandas as pd
+
     frame = gains_over_time(engine, aircraft=aircraft, parameter=parameter)
     if frame.empty:
         return frame.assign(change=[], config_changed=[], changed_attributes=[])
@@ -170,6 +214,8 @@ def fleet_summary(engine: sa.Engine, parameter: str) -> pd.DataFrame:
     Spread is the interquartile range; outliers are values beyond 1.5 IQR of the quartiles
     (Tukey's fences), listed with their runs.
     """
+    import pandas as pd
+
     frame = gains_over_time(engine, parameter=parameter)
     columns = ["configuration", "count", "median", "iqr", "min", "max", "outliers", "outlier_runs"]
     if frame.empty:
@@ -187,3 +233,137 @@ def fleet_summary(engine: sa.Engine, parameter: str) -> pd.DataFrame:
     summary["outliers"] = outliers.size().reindex(summary.index, fill_value=0)
     summary["outlier_runs"] = outliers.agg(lambda r: ",".join(str(x) for x in r)).reindex(summary.index, fill_value="")
     return summary.reset_index()[columns]
+
+
+RUN_COLUMNS = [
+    "run", "time", "aircraft", "name", "log_id", "loop", "kind", "status", "reason",
+    "wn_inner", "wn_outer", "margin_inner", "margin_outer", "cost_inner", "cost_outer",
+]  # fmt: skip
+_RUN_METRICS = ("wn_inner", "wn_outer", "certificate_margin_inner", "certificate_margin_outer", "cost_inner",
+                "cost_outer")  # fmt: skip
+
+
+def _check_status(status: str) -> None:
+    if status not in RUN_STATUSES:
+        raise StoreQueryError(f"unknown status {status!r}: use one of {', '.join(RUN_STATUSES)}, or 'all'")
+
+
+def runs(engine: sa.Engine, aircraft: str | None = None, status: str | None = None) -> pd.DataFrame:
+    """Every tuning run, whatever its status, newest log first: what was tried and why it ended so.
+
+    Columns (:data:`RUN_COLUMNS`): run, time (the log's UTC start), aircraft, name, log_id, loop,
+    kind, status, reason, the reference models' ω_n, each loop's certificate margin and cost.
+    """
+    import pandas as pd
+
+    frame = pd.DataFrame(run_rows(engine, aircraft, status), columns=RUN_COLUMNS)
+    if not frame.empty:
+        frame["time"] = pd.to_datetime(frame["time"], utc=True)
+    return frame
+
+
+def run_rows(engine: sa.Engine, aircraft: str | None = None, status: str | None = None) -> list[dict]:
+    """The rows of :func:`runs` as dicts, without pandas (what ``ddtune runs`` prints)."""
+    stmt = (
+        sa.select(
+            tuning_run.c.id.label("run"),
+            log.c.start_utc.label("time"),
+            log.c.aircraft_id.label("aircraft"),
+            aircraft_table.c.name,
+            log.c.log_id,
+            dataset.c.loop,
+            dataset.c.kind,
+            tuning_run.c.status,
+            tuning_run.c.reason,
+        )
+        .select_from(
+            tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id)
+            .join(log, dataset.c.log_id == log.c.id)
+            .join(aircraft_table, log.c.aircraft_id == aircraft_table.c.id)
+        )
+        .order_by(log.c.start_utc.desc(), tuning_run.c.id.desc())
+    )
+    with engine.connect() as conn:
+        if aircraft is not None:
+            ids = _resolve(conn, aircraft_table.c.id, aircraft, "aircraft", aircraft_table.c.name)
+            stmt = stmt.where(log.c.aircraft_id.in_(ids))
+        if status is not None:
+            _check_status(status)
+            stmt = stmt.where(tuning_run.c.status == status)
+        rows = [dict(r) for r in conn.execute(stmt).mappings()]
+        ids = [r["run"] for r in rows]
+        values: dict[tuple[int, str], float | None] = {}
+        for chunk in range(0, len(ids), 500):  # bounded IN lists
+            part = ids[chunk : chunk + 500]
+            for run_id, name, value in conn.execute(
+                sa.select(metric.c.run_id, metric.c.name, metric.c.value).where(
+                    metric.c.run_id.in_(part), metric.c.name.in_(_RUN_METRICS)
+                )
+            ):
+                values[(run_id, name)] = value
+    for r in rows:
+        for name in _RUN_METRICS:
+            r[name.removeprefix("certificate_")] = values.get((r["run"], name))
+        if r["time"] is not None and r["time"].tzinfo is None:
+            r["time"] = r["time"].replace(tzinfo=UTC)
+    return rows
+
+
+def run_details(engine: sa.Engine, run_id: int) -> dict:
+    """One run as a document: its dataset, status and reason, gains, metrics and artefacts (parsed JSON)."""
+    with engine.connect() as conn:
+        row = conn.execute(
+            sa.select(
+                tuning_run.c.id.label("run"),
+                tuning_run.c.method,
+                tuning_run.c.status,
+                tuning_run.c.reason,
+                tuning_run.c.spec,
+                tuning_run.c.code_version,
+                tuning_run.c.started_at,
+                tuning_run.c.finished_at,
+                log.c.log_id,
+                log.c.start_utc,
+                log.c.aircraft_id.label("aircraft"),
+                aircraft_table.c.name.label("aircraft_name"),
+                dataset.c.loop,
+                dataset.c.kind,
+                dataset.c.window_start,
+                dataset.c.window_end,
+                dataset.c.sample_time,
+            )
+            .select_from(
+                tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id)
+                .join(log, dataset.c.log_id == log.c.id)
+                .join(aircraft_table, log.c.aircraft_id == aircraft_table.c.id)
+            )
+            .where(tuning_run.c.id == run_id)
+        ).mappings().first()
+        if row is None:
+            raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune runs`")
+        gains = conn.execute(
+            sa.select(gain.c.loop, gain.c.parameter, gain.c.value, gain.c.log_value)
+            .where(gain.c.run_id == run_id)
+            .order_by(gain.c.loop, gain.c.parameter)
+        ).mappings().all()
+        metrics = dict(
+            conn.execute(sa.select(metric.c.name, metric.c.value).where(metric.c.run_id == run_id)).all()
+        )
+        document = conn.execute(sa.select(run_artefact.c.document).where(run_artefact.c.run_id == run_id)).scalar()
+    out = dict(row)
+    for key in ("started_at", "finished_at", "start_utc"):
+        out[key] = out[key].isoformat() if out[key] is not None else None
+    out["window"] = [out.pop("window_start"), out.pop("window_end")]
+    out["gains"] = [dict(g) for g in gains]
+    out["metrics"] = metrics
+    out["artefacts"] = _as_object(document)
+    return out
+
+
+def _as_object(document) -> dict:
+    """A JSON column's value as an object (a driver may hand back the text)."""
+    import json
+
+    if isinstance(document, str | bytes):
+        document = json.loads(document)
+    return dict(document or {})

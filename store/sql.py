@@ -38,20 +38,30 @@ def run_sql(
     Each lake group ``<lake>/channels/<group>/**/*.parquet`` becomes a view named ``<group>``
     with its Hive partitions (``aircraft_id``, ``log_id``) as columns.
     """
-    statements = duckdb.extract_statements(query)
-    if len(statements) != 1:
-        raise ReadOnlyError(f"give exactly one SQL statement; got {len(statements)}")
-    if statements[0].type != duckdb.StatementType.SELECT:
-        raise ReadOnlyError(
-            f"only SELECT queries run here (got {statements[0].type.name}): the store and the lake are read-only"
-        )
-    # copy only the store tables the query names (DuckDB's parser lists them): a one-table query on a
-    # fleet-sized store does not pay for copying every table
-    named = {name.lower() for name in duckdb.get_table_names(query)}
-    con = duckdb.connect(":memory:")
+    # no extension is fetched or loaded behind a query's back (sqlite_scan, read_csv from a URL…):
+    # parse on this connection too, as the module-level parser's default connection would autoload
+    con = duckdb.connect(
+        ":memory:", config={"autoinstall_known_extensions": False, "autoload_known_extensions": False}
+    )
     try:
+        statements = con.extract_statements(query)
+        if len(statements) != 1:
+            raise ReadOnlyError(f"give exactly one SQL statement; got {len(statements)}")
+        if statements[0].type != duckdb.StatementType.SELECT:
+            # DuckDB files INSTALL under LOAD: name the statement as the user wrote it
+            words = statements[0].query.split()
+            given = words[0].upper() if words else statements[0].type.name
+            raise ReadOnlyError(f"only SELECT queries run here (got {given}): the store and the lake are read-only")
+        # copy only the store tables the query names (DuckDB's parser lists them): a one-table query on a
+        # fleet-sized store does not pay for copying every table
+        named = {name.lower() for name in con.get_table_names(query)}
         with engine.connect() as conn:
-            for table in (t for t in metadata.sorted_tables if t.name in named):
+            for table in metadata.sorted_tables:
+                if table.name not in named:
+                    # an empty stand-in with the table's columns, so the catalog (information_schema,
+                    # DESCRIBE) lists every store table a query can name, without copying it
+                    con.register(table.name, _empty(table))
+                    continue
                 rows = conn.execute(sa.select(table)).mappings().all()
                 frame = pd.DataFrame(rows, columns=[c.name for c in table.columns])
                 for column in table.columns:  # JSON columns reach DuckDB as text (json_extract works on it)
@@ -73,3 +83,18 @@ def run_sql(
         return con.execute(query).df()
     finally:
         con.close()
+
+
+def _arrow_type(column: sa.Column) -> pa.DataType:
+    kind = column.type
+    if isinstance(kind, sa.Integer):
+        return pa.int64()
+    if isinstance(kind, sa.Float):
+        return pa.float64()
+    if isinstance(kind, sa.DateTime):
+        return pa.timestamp("us", tz="UTC")
+    return pa.string()  # String, Text, and JSON (reaching DuckDB as text)
+
+
+def _empty(table: sa.Table) -> pa.Table:
+    return pa.schema([pa.field(c.name, _arrow_type(c)) for c in table.columns]).empty_table()
