@@ -32,7 +32,13 @@ __all__ = [
     "parse_spec",
 ]
 
-LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude", "x-position", "y-position", "z-position")
+LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude", "x-position", "y-position")
+# loop pairs PX4 flies that ddtune does not tune yet, with why (a spec naming one is refused here,
+# not after the log was read)
+NOT_YET = {
+    "z-position": "the vertical pair (thrust → vertical velocity → height) is not tuned yet: its plant is the hover "
+    "thrust model, not the tilt model of x-position and y-position",
+}
 KINDS = ("open-loop", "closed-loop-input", "closed-loop-reference")
 METHODS = ("vrft", "cbt")
 INSTRUMENTS = ("none", "arx", "oe", "closed-loop")
@@ -206,7 +212,7 @@ def parse_spec(document: dict, *, source: str = "spec", path: Path | None = None
     ... except SpecError as exc:
     ...     print(exc.problems)
     ["experiment[0].loop: 'pitch' is not one of roll-attitude, pitch-attitude, yaw-attitude, x-position, \
-y-position, z-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (rad/s) or "auto"', \
+y-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (rad/s) or "auto"', \
 'experiment[0].tuning.inner.reference.zeta: missing']
     """
     v = _Validator()
@@ -236,7 +242,11 @@ y-position, z-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (
 def _experiment(v: _Validator, raw: dict, i: int) -> ExperimentSpec | None:
     at = f"experiment[{i}]"
     v.keys(raw, at, {"loop", "kind", "window", "sample_time", "source", "tuning"})
-    loop = v.choice(raw, "loop", at, LOOPS, required=True)
+    if raw.get("loop") in NOT_YET:
+        v.problem(f"{at}.loop", f"{raw['loop']!r}: {NOT_YET[raw['loop']]}; tune one of {', '.join(LOOPS)}")
+        loop = None
+    else:
+        loop = v.choice(raw, "loop", at, LOOPS, required=True)
     kind = v.choice(raw, "kind", at, KINDS)
     window = None
     if "window" in raw:

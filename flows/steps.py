@@ -93,7 +93,7 @@ def log_record(meta: dict, aircraft_name: str | None = None) -> LogRecord:
         else None,
         lake_path=str(Path("logs") / meta["log_id"]),
         px4_version=meta.get("px4_version"),
-        vehicle=meta.get("format"),
+        format=meta.get("format"),
         quality=meta.get("quality", {}),
     )
 

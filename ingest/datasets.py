@@ -196,8 +196,17 @@ def extract(
         t = frame["t"].to_numpy()
         v = frame[column].to_numpy(dtype=float)
         inside = (t >= t0) & (t <= t1)
-        if inside.sum() < 2 or t[0] > t0 or t[-1] < t1:
-            message = f"{group}.{column} does not cover the window {t0:g}–{t1:g} s (logged {t[0]:.3f}–{t[-1]:.3f} s)"
+        back = np.flatnonzero((np.diff(t) < 0) & (inside[:-1] | inside[1:]))
+        if inside.sum() < 2 or t.min() > t0 or t.max() < t1 or back.size:
+            # a long log's times can go backwards (a clock reset, an appended segment): name it, never
+            # print a "logged 5488–5232 s" span
+            span = f"logged {t.min():.3f}–{t.max():.3f} s"
+            message = f"{group}.{column} does not cover the window {t0:g}–{t1:g} s ({span})"
+            if back.size:
+                message = (
+                    f"{group}.{column}'s times go backwards {back.size} times (first at {t[back[0]]:.3f} → "
+                    f"{t[back[0] + 1]:.3f} s): a clock reset or appended data; give a window inside one stretch"
+                )
             if role in roles:
                 raise DatasetError(message)
             warnings.append(message + f": {role} left out")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 
@@ -90,7 +90,7 @@ def ingest_ulog(
     # hash first: a log already in the lake is never parsed again
     sha, log_id, done = _identity(Path(path), lake_root)
     if done is not None:
-        return done
+        return _reconfigured(done, lake_root, attributes)
     log = read_ulog(path, sha256=sha or None, decoder=decoder)
     aid = aircraft_id_of(log.info, aircraft_id)
     fields = {(t.name, t.multi_id): t.fields for t in log.topics}
@@ -172,7 +172,8 @@ def ingest_mcap(
     """
     scale = _length_scale(units)
     p = Path(path)
-    sha, log_id, done = _identity(p, lake_root)
+    options = _reader_options(units=units, frame_pair=list(frame_pair) if frame_pair else None)
+    sha, log_id, done = _identity(p, lake_root, options)
     if done is not None:
         return done
     aid = aircraft_id_of({}, aircraft_id)
@@ -225,6 +226,7 @@ def ingest_mcap(
         "quality": quality,
         "warnings": poses.warnings,
         "sources": {s: len(f) for s, f in poses.sources.items()},
+        "reader_options": options,
         "groups": {"mocap_pose": "mcap"},
         "dropouts": [],
         "parameters": {},
@@ -251,7 +253,8 @@ def ingest_mocap_csv(
     here). Idempotent on the file's sha256.
     """
     p = Path(path)
-    sha, log_id, done = _identity(p, lake_root)
+    options = _reader_options(units=units, up=up)
+    sha, log_id, done = _identity(p, lake_root, options)
     if done is not None:
         return done
     aid = aircraft_id_of({}, aircraft_id)
@@ -291,6 +294,7 @@ def ingest_mocap_csv(
         "start_timestamp_us": 0,
         "quality": quality,
         **extra,
+        "reader_options": options,
         "groups": {"mocap_pose": "csv"},
         "dropouts": [],
         "parameters": {},
@@ -307,11 +311,52 @@ def _length_scale(units: str) -> float:
     return scales[units]
 
 
-def _identity(p: Path, lake_root) -> tuple[str, str, IngestResult | None]:
-    """(sha256, log id, the earlier result when the lake already has these bytes)."""
+def _reconfigured(done: IngestResult, lake_root, attributes: dict[str, object] | None) -> IngestResult:
+    """A log already in the lake takes the attributes given now (a spec's ``[aircraft] attributes``).
+
+    The configuration is what the user says the aircraft carried, and they may say it after the
+    first ingest: the log's parameters are read again from its meta.json and the new fingerprint
+    replaces the old one there (the store follows, through the log's registration). No
+    attributes given leaves the configuration as it is.
+    """
+    if not attributes:
+        return done
+    meta = lake.read_meta(lake_root, done.log_id)
+    assert meta is not None
+    config = configuration_attributes(meta.get("parameters", {}), meta.get("info", {}), attributes)
+    before = meta.get("configuration", {})
+    if config == before.get("attributes"):
+        return done
+    meta["configuration"] = {"fingerprint": fingerprint(config), "attributes": config}
+    lake.write_json_atomic(lake.meta_path(lake_root, done.log_id), meta)
+    old = before.get("fingerprint", "none")
+    return replace(
+        done,
+        warnings=(*done.warnings, f"configuration {old} → {meta['configuration']['fingerprint']}: the attributes "
+                  f"given now ({', '.join(f'{k}={v}' for k, v in attributes.items())}) apply"),
+    )
+
+
+def _reader_options(**options) -> dict[str, object]:
+    """The reader options a caller gave (None: not given), which are part of what was ingested."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def _identity(
+    p: Path, lake_root, options: dict[str, object] | None = None
+) -> tuple[str, str, IngestResult | None]:
+    """(sha256, log id, the earlier result when the lake already has these bytes read this way).
+
+    A mocap file read with other options than the lake's copy (``--units mm`` after ``m``
+    proved wrong) is read again: its bytes alone do not say what was ingested. Options not given
+    now accept whatever the lake's copy was read with.
+    """
     sha = file_sha256(p) if p.is_file() else ""
     log_id = lake.log_id_of(sha) if sha else ""
     existing = lake.read_meta(lake_root, log_id) if sha else None
+    stored = (existing or {}).get("reader_options", {})
+    if options and any(stored.get(k) != v for k, v in options.items()):
+        return sha, log_id, None
     if existing is not None and existing.get("sha256") == sha:
         earlier = IngestResult(
             p,

@@ -66,7 +66,7 @@ class LogRecord:
     configuration: ConfigurationRecord | None = None
     lake_path: str | None = None
     px4_version: str | None = None
-    vehicle: str | None = None
+    format: str | None = None  # the file format: ulog, mcap, motive-csv, vicon-csv
     quality: Mapping[str, object] = field(default_factory=dict)
 
 
@@ -153,7 +153,7 @@ def _log_row(rec: LogRecord, configuration_id: int | None, now: datetime) -> dic
         "aircraft_id": rec.aircraft_id,
         "configuration_id": configuration_id,
         "px4_version": rec.px4_version,
-        "vehicle": rec.vehicle,
+        "format": rec.format,
         "start_utc": rec.start_utc,
         "start_utc_source": rec.start_utc_source,
         "quality": dict(rec.quality),
@@ -194,13 +194,31 @@ def _upsert_log(conn: sa.Connection, rec: LogRecord) -> int:
         config_id = _id_of(conn, configuration, key)
         _earliest_valid_from(conn, [rec])
     _insert_ignore(conn, log, _log_row(rec, config_id, now), ["sha256"])
+    _follow_configuration(conn, [(rec.sha256, config_id)])
     return int(_id_of(conn, log, {"sha256": rec.sha256}))
+
+
+def _follow_configuration(conn: sa.Connection, pairs: Iterable[tuple[str, int | None]]) -> None:
+    """A log registered again with another configuration takes it (its attributes were given later).
+
+    Everything else about a log is fixed by its bytes; the configuration is what the user says
+    the aircraft carried, and the latest word wins.
+    """
+    for sha, config_id in pairs:
+        if config_id is None:
+            continue
+        conn.execute(
+            sa.update(log)
+            .where(log.c.sha256 == sha, sa.or_(log.c.configuration_id.is_(None), log.c.configuration_id != config_id))
+            .values(configuration_id=config_id)
+        )
 
 
 def record_log(engine: sa.Engine, rec: LogRecord) -> int:
     """Register a log with its aircraft and configuration in one transaction; returns the log's row id.
 
-    Writing the same sha256 again is a no-op (the first registration wins).
+    Writing the same sha256 again changes nothing but the configuration, when it differs (the
+    attributes were given after the first ingest).
     """
 
     def work() -> int:
@@ -313,6 +331,7 @@ def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) 
                     for r in chunk
                 ]
                 _insert_many(conn, log, rows, ["sha256"])
+                _follow_configuration(conn, [(row["sha256"], row["configuration_id"]) for row in rows])
 
         retrying(work)
 

@@ -11,7 +11,7 @@ def test_upgrade_from_empty_creates_every_table(store_url):
     engine = sa.create_engine(store_url)
     assert migrate.current(engine) is None
     migrate.upgrade(engine)
-    assert migrate.current(engine) == migrate.head() == "0003"
+    assert migrate.current(engine) == migrate.head() == "0004"
     names = set(sa.inspect(engine).get_table_names())
     assert {t.name for t in metadata.sorted_tables} <= names
     engine.dispose()
@@ -24,7 +24,7 @@ def test_first_migration_round_trip(store_url):
     assert migrate.current(engine) is None
     assert not {t.name for t in metadata.sorted_tables} & set(sa.inspect(engine).get_table_names())
     migrate.upgrade(engine)
-    assert migrate.current(engine) == "0003"
+    assert migrate.current(engine) == "0004"
     engine.dispose()
 
 
@@ -60,7 +60,7 @@ def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_u
             {"s": "ab" * 32},
         )
     engine.dispose()
-    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0003: run `ddtune store upgrade`"):
+    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0004: run `ddtune store upgrade`"):
         open_engine(store_url)
     engine = open_engine(store_url, for_upgrade=True)
     migrate.upgrade(engine)
@@ -110,4 +110,25 @@ def test_0003_admits_the_new_statuses_and_its_downgrade_folds_them_into_uncertif
         assert conn.execute(sa.text("SELECT status FROM tuning_run")).scalar_one() == "uncertified"
     with pytest.raises(sa.exc.IntegrityError), engine.begin() as conn:
         conn.execute(insert, {"d": dataset_id, "s": "keep current"})
+    engine.dispose()
+
+
+def test_0004_renames_log_vehicle_to_format_keeping_the_values(store_url):
+    engine = sa.create_engine(store_url)
+    migrate.upgrade(engine, "0003")
+    with engine.begin() as conn:
+        conn.execute(sa.text("INSERT INTO aircraft (id, created_at) VALUES ('AC', CURRENT_TIMESTAMP)"))
+        conn.execute(
+            sa.text(
+                "INSERT INTO log (sha256, log_id, aircraft_id, vehicle, quality, ingested_at) "
+                "VALUES (:s, :i, 'AC', 'motive-csv', '{}', CURRENT_TIMESTAMP)"
+            ),
+            {"s": "cd" * 32, "i": "cd" * 8},
+        )
+    migrate.upgrade(engine)
+    with engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT format FROM log")).scalar_one() == "motive-csv"
+    migrate.downgrade(engine, "0003")
+    with engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT vehicle FROM log")).scalar_one() == "motive-csv"
     engine.dispose()
