@@ -96,7 +96,8 @@ def datasets(scenario: str, kind: str, seeds, root: Path):
         path = write_flight_ulog(flight, root / f"{scenario}-{seed}.ulg")
         res = ingest_ulog(path, root / "lake")
         meta = lake_io.read_meta(root / "lake", res.log_id)
-        experiments, _, detected = steps.experiments_for(root / "lake", res.log_id, spec)
+        survey = steps.experiments_for(root / "lake", res.log_id, spec)
+        experiments, detected = survey.experiments, survey.detected
         e = experiments[0]
         yield steps.datasets_for(root / "lake", res.log_id, e, detected.get(e.loop)), meta, e
 

@@ -557,7 +557,12 @@ def _print_runs(result: dict, as_json: bool) -> None:
         print(f"\n{RUNS_LEGEND}")
     for f in result["failed"]:
         what = f"{f['loop']} not tuned" if f.get("loop") else "not tuned"
-        print(f"{f.get('path') or f.get('log_id')}: {what}: {f['reason']}", file=sys.stderr)
+        reason, _, advice = f["reason"].partition("; to tune this aircraft, ")
+        print(f"{f.get('path') or f.get('log_id')}: {what}: {reason}", file=sys.stderr)
+        for loop, why in (f.get("loops") or {}).items():
+            print(f"  {loop}: {why}", file=sys.stderr)
+        if advice:
+            print(f"  to tune this aircraft, {advice}", file=sys.stderr)
 
 
 def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:

@@ -32,7 +32,7 @@ one's ("keep current") or a gain lies outside PX4's documented range ("out of ra
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -58,6 +58,7 @@ from .spec import ExperimentSpec, Reference, Spec, TuningSpec, Weight
 __all__ = [
     "AUTO_FRACTION",
     "AUTO_OUTER_RATIO",
+    "Survey",
     "TunedRun",
     "code_version",
     "datasets_for",
@@ -65,6 +66,8 @@ __all__ = [
     "ingest_and_register",
     "log_record",
     "record_tuned_run",
+    "stored_run",
+    "survey",
     "tune_dataset",
 ]
 
@@ -170,9 +173,90 @@ def ingest_and_register(
 Detected = tuple[tuple[float, float], tuple[str, ...]]  # (window, the reasons it was chosen)
 
 
-def experiments_for(
-    lake: Path, log_id: str, spec: Spec | None
-) -> tuple[list[ExperimentSpec], list[str], dict[str, Detected]]:
+@dataclass(frozen=True)
+class Survey:
+    """What was looked for in one log: the experiments to tune, and for every loop pair why or why not.
+
+    ``notes`` are one sentence per loop pair ("pitch-attitude: …"); ``causes`` sorts the loop
+    pairs left untuned (:class:`ingest.datasets.DatasetError` causes: "logging", "no experiment",
+    "channels", "data"); ``refused`` is set when the log is not one ddtune tunes at all (not a
+    multirotor). Serialisable as JSON (:meth:`document`) for a flow's task result.
+    """
+
+    experiments: list[ExperimentSpec]
+    notes: list[str]
+    detected: dict[str, Detected] = field(default_factory=dict)
+    causes: dict[str, str] = field(default_factory=dict)
+    refused: str | None = None
+
+    def document(self) -> dict:
+        return {
+            "experiments": [asdict(e) for e in self.experiments],
+            "notes": self.notes,
+            "detected": self.detected,
+            "causes": self.causes,
+            "refused": self.refused,
+        }
+
+    @classmethod
+    def from_document(cls, d: dict) -> Survey:
+        from .spec import experiment_from_dict
+
+        detected = {k: (tuple(v[0]), tuple(v[1])) for k, v in d.get("detected", {}).items()}
+        return cls(
+            [experiment_from_dict(e) for e in d["experiments"]],
+            list(d["notes"]),
+            detected,
+            dict(d.get("causes", {})),
+            d.get("refused"),
+        )
+
+    def why_nothing(self) -> str:
+        """One line for a log with no experiment: refused, an ordinary flight, or what the log lacks."""
+        from tuning.px4_vehicle import EXPERIMENTS_TO_FLY
+
+        if self.refused:
+            return self.refused
+        causes = set(self.causes.values())
+        if causes and causes <= {"no experiment", "channels"} and "no experiment" in causes:
+            head = "ordinary flight: no experiment found (nothing in the log excites a loop pair)"
+        elif "logging" in causes:
+            head = "no experiment can be found: the log does not record what tuning needs at the loop rate"
+        else:
+            head = "no experiment found"
+        return f"{head}; {EXPERIMENTS_TO_FLY}"
+
+
+def survey(lake: Path, log_id: str, spec: Spec | None) -> Survey:
+    """:func:`experiments_for`, kept beside the log in the lake for the same meta.json, spec and code.
+
+    Finding the experiments reads every channel and replays PX4's rate law (seconds); a log tuned
+    again unchanged should cost a lookup. The key covers meta.json's bytes (a reconfigured or
+    re-read log is surveyed again), the spec's experiments and ddtune's version.
+    """
+    import hashlib
+    import json
+
+    meta_file = lake_io.meta_path(lake, log_id)
+    if not meta_file.is_file():
+        return experiments_for(lake, log_id, spec)
+    experiments = [asdict(e) for e in spec.experiments] if spec is not None else None
+    key = hashlib.blake2b(digest_size=12)
+    for part in (meta_file.read_bytes(), json.dumps(experiments, sort_keys=True).encode(), code_version().encode()):
+        key.update(part)
+        key.update(b"\0")
+    cached = lake_io.derived_path(lake, log_id, f"survey-{key.hexdigest()}.json")
+    if cached.is_file():
+        try:
+            return Survey.from_document(json.loads(cached.read_text(encoding="utf-8")))
+        except (ValueError, KeyError, TypeError):
+            pass  # a damaged cache is recomputed
+    found = experiments_for(lake, log_id, spec)
+    lake_io.write_json_atomic(cached, found.document())
+    return found
+
+
+def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
     """The experiments to tune in a log, why each loop pair was taken or left, and the windows found.
 
     With a spec that lists experiments, those (a missing kind is found from the log). Without:
@@ -180,30 +264,42 @@ def experiments_for(
     setpoint (absent, or NaN: loops off) → open-loop; the autotuner's rate_sp exciting →
     closed-loop-reference; else closed-loop-input when the reconstructed ū is rich. The windows
     found on the way (loop → (window, reasons)) go to :func:`datasets_for`, which need not
-    detect them again.
+    detect them again. A log whose ``MAV_TYPE`` (or airframe) is not a multirotor is refused.
     """
+    from tuning.px4_vehicle import vehicle_type
+
     log = LakeLog(lake, log_id)
+    meta = lake_io.read_meta(lake, log_id) or {}
+    vehicle = vehicle_type(meta.get("parameters", {}))
+    if vehicle.multirotor is False:
+        refused = (
+            f"not a multirotor: the log's {vehicle.evidence} is a {vehicle.name}; ddtune tunes PX4's multirotor "
+            "rate, attitude and position loops (MC_*, MPC_*) only"
+        )
+        return Survey([], [refused], refused=refused)
     notes: list[str] = []
+    causes: dict[str, str] = {}
     if spec is not None and spec.experiments:
         out = []
         for e in spec.experiments:
-            kind = e.kind or _kind_of(log, e.loop, notes)
+            kind = e.kind or _kind_of(log, e.loop, notes, causes)
             if kind is not None:
                 out.append(replace(e, kind=kind))
-        return out, notes, {}
+        return Survey(out, notes, {}, causes)
     out, detected = [], {}
     for loop in ATTITUDE_LOOPS + POSITION_LOOPS:
-        kind = _kind_of(log, loop, notes)
+        kind = _kind_of(log, loop, notes, causes)
         if kind is None:
             continue
         try:
             detected[loop] = _window(log, loop, kind, ExperimentSpec(loop, kind))
         except DatasetError as exc:
-            notes.append(f"{loop}: no {kind} experiment ({exc})")
+            notes.append(f"{loop}: no {kind} experiment ({str(exc).removeprefix(f'{loop}: ')})")
+            causes[loop] = exc.cause
             continue
         out.append(ExperimentSpec(loop, kind))
         notes.append(f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})")
-    return out, notes, detected
+    return Survey(out, notes, detected, causes)
 
 
 _KIND_REASONS = {
@@ -213,17 +309,23 @@ _KIND_REASONS = {
 }
 
 
-def _kind_of(log: LakeLog, loop: str, notes: list[str]) -> str | None:
+def _kind_of(log: LakeLog, loop: str, notes: list[str], causes: dict[str, str]) -> str | None:
     meta = lake_io.read_meta(log.lake, log.log_id) or {}
     groups = set(meta.get("groups", {}))
     channels = CHANNELS[loop]
     needed = {channels[r][0] for r in ("u", "y_inner", "y_outer")}
     if not needed <= groups:
+        notes.append(f"{loop}: the log has no {', '.join(sorted(needed - groups))}")
+        causes[loop] = "channels"
         return None
     r_group, r_column, _ = channels["r_inner"]
     if loop in POSITION_LOOPS:
         # position loops off: no velocity setpoint; the experiment is the attitude setpoint's
-        return "open-loop" if not _has_values(log, r_group, r_column) else None
+        if _has_values(log, r_group, r_column):
+            notes.append(f"{loop}: the velocity loop was on (a velocity setpoint is logged): no open-loop experiment")
+            causes[loop] = "no experiment"
+            return None
+        return "open-loop"
     if not _has_values(log, r_group, r_column):
         return "open-loop"
     if "excitation" in channels and _has_values(log, *channels["excitation"][:2], nonzero=True):
@@ -415,9 +517,18 @@ def _input_excitation(data: Dataset) -> np.ndarray:
     axis = data.loop.split("-")[0]
     missing = [r for r in ("r_inner", "y_inner_dot") if r not in s]
     if missing:
+        coarse = any(w.endswith(f"({r} left out)") for r in missing for w in data.warnings)
+        what = " and ".join({"r_inner": "rate setpoint", "y_inner_dot": "rate derivative"}[r] for r in missing)
+        remedy = (
+            "log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+            if coarse
+            else "the log has no topic with it (vehicle_angular_acceleration on PX4 v1.11–v1.13, "
+            "vehicle_angular_velocity.xyz_derivative from v1.14; older firmware logs none): on such firmware fly "
+            "PX4's autotuner or an open-loop test bed instead"
+        )
         raise DatasetError(
-            f"{data.loop}: reconstructing the excitation needs the logged {' and '.join(missing)} "
-            "(rate setpoint, rate derivative): log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+            f"{data.loop}: reconstructing the excitation ū = τ − C_d(r, ω, ω̇) needs the logged {what}: {remedy}",
+            cause="logging",
         )
     name = {"roll": "ROLL", "pitch": "PITCH", "yaw": "YAW"}[axis]
     gains = px4.RateGains(
@@ -811,6 +922,24 @@ def _spec_dict(e: ExperimentSpec) -> dict:
 
 
 # --------------------------------------------------------------------------- store
+def stored_run(engine, meta: dict, experiment: ExperimentSpec, detected: Detected | None) -> int | None:
+    """The id of the run this code already stored for this log, experiment and window (None: tune it).
+
+    The run's identity is the store's (dataset, spec hash, code version); the dataset's sample
+    time is left out, as it is only known once the dataset is extracted.
+    """
+    from store.queries import find_run
+    from store.writes import spec_hash
+
+    window = experiment.window if experiment.window is not None else (detected[0] if detected else None)
+    if window is None:
+        return None
+    return find_run(
+        engine, meta["sha256"], experiment.loop, experiment.kind, window, spec_hash(_spec_dict(experiment)),
+        code_version(),
+    )  # fmt: skip
+
+
 def record_tuned_run(engine, run: TunedRun) -> int:
     """Store a tuned run (dataset, gains with the log's values, metrics, artefacts); returns its id."""
     gains = tuple(

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict
 from functools import lru_cache
 from pathlib import Path
 
@@ -94,8 +93,7 @@ def ingest_task(
 def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     """The log's experiments (``steps.experiments_for``), as spec dicts the tune tasks take."""
     loaded = parse_spec(spec) if spec is not None else None
-    experiments, notes, detected = steps.experiments_for(Path(lake), log_id, loaded)
-    return {"experiments": [asdict(e) for e in experiments], "notes": notes, "detected": detected}
+    return steps.survey(Path(lake), log_id, loaded).document()
 
 
 @task(

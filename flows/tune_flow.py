@@ -43,7 +43,7 @@ def tune_flow(
     for log_id, future in found:
         result = future.result()
         if not result["experiments"]:
-            failed.append({"log_id": log_id, "reason": "no experiment found: " + "; ".join(result["notes"])})
+            failed.append(work.nothing_to_tune(log_id, result))
         sha = lake_io.read_meta(lake, log_id)["sha256"]
         jobs += [
             tune_task.submit(

@@ -19,8 +19,10 @@ from .spec import Spec, SpecError, find_spec, load_spec
 __all__ = [
     "flight_log_id",
     "ingest_paths",
+    "nothing_to_tune",
     "run_entry",
     "spec_path_for",
+    "stored_entry",
     "tune_experiment",
     "tune_log",
     "tune_paths",
@@ -134,14 +136,13 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     meta = lake_io.read_meta(lake, log_id)
     if meta is None:
         return [], [{"log_id": log_id, "reason": f"no log {log_id} in the lake at {lake}: ingest it first"}]
-    experiments, notes, detected = steps.experiments_for(lake, log_id, spec)
-    if not experiments:
-        why = "; ".join(notes) or "the log carries no loop pair ddtune tunes"
-        return [], [{"log_id": log_id, "reason": f"no experiment found: {why}"}]
+    survey = steps.survey(lake, log_id, spec)
+    if not survey.experiments:
+        return [], [nothing_to_tune(log_id, survey.document())]
     runs, failed = [], []
-    for experiment in experiments:
-        chosen = why_kind(notes, experiment.loop)
-        result = tune_experiment(lake, engine, meta, experiment, chosen, detected.get(experiment.loop))
+    for experiment in survey.experiments:
+        chosen = why_kind(survey.notes, experiment.loop)
+        result = tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(experiment.loop))
         runs += [result["run"]] if "run" in result else []
         failed += [result["failed"]] if "failed" in result else []
     return runs, failed
@@ -150,6 +151,9 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
 def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | None = None, detected=None) -> dict:
     """One dataset extracted, tuned, certified and stored: {"run": entry} or {"failed": {log_id, loop, reason}}."""
     log_id = meta["log_id"]
+    stored = steps.stored_run(engine, meta, experiment, detected)
+    if stored is not None:  # tuned before with this spec and code: the stored run is the answer
+        return stored_entry(engine, stored)
     try:
         data = steps.datasets_for(lake, log_id, experiment, detected)
     except DatasetError as exc:
@@ -159,6 +163,46 @@ def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | No
     if run.status == "failed":
         return {"failed": {"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
     return {"run": run_entry(run, run_id)}
+
+
+def nothing_to_tune(log_id: str, survey: dict) -> dict:
+    """The failure entry of a log with no experiment: the summary line, and each loop pair with why not.
+
+    ``survey`` is :meth:`flows.steps.Survey.document` (what a flow's task returns).
+    """
+    found = steps.Survey([], survey["notes"], causes=survey.get("causes", {}), refused=survey.get("refused"))
+    loops = {n.split(":", 1)[0]: n.split(":", 1)[1].strip() for n in survey["notes"] if ":" in n}
+    return {"log_id": log_id, "reason": found.why_nothing(), "loops": {} if found.refused else loops}
+
+
+def stored_entry(engine, run_id: int) -> dict:
+    """A stored run as :func:`tune_experiment` returns it: {"run": entry} or, for a failed run, {"failed": …}."""
+    from store.queries import run_details
+
+    d = run_details(engine, run_id)
+    a = d["artefacts"]
+    metrics = d["metrics"]
+    if d["status"] == "failed":
+        return {"failed": {"log_id": d["log_id"], "loop": d["loop"], "run_id": run_id, "reason": d["reason"]}}
+    entry = {
+        "run_id": run_id,
+        "aircraft": d["aircraft"],
+        "aircraft_name": d["aircraft_name"],
+        "log_id": d["log_id"],
+        "loop": d["loop"],
+        "kind": d["kind"],
+        "window": d["window"],
+        "method": a.get("method", d["method"]),
+        "status": d["status"],
+        "reason": d["reason"],
+        "gains": {g["parameter"]: g["value"] for g in d["gains"]},
+        "previous": {g["parameter"]: g["log_value"] for g in d["gains"]},
+        "certificate": a.get("certificate", {}),
+        "cost": {"inner": metrics.get("cost_inner"), "outer": metrics.get("cost_outer")},
+        "wn": {"inner": metrics.get("wn_inner"), "outer": metrics.get("wn_outer")},
+        "warnings": list(a.get("warnings", [])),
+    }
+    return {"run": entry}
 
 
 def why_kind(notes: list[str], loop: str) -> str | None:

@@ -23,7 +23,16 @@ __all__ = [
 
 
 class DatasetError(ValueError):
-    """A window that cannot make a dataset; the message says what the log lacks and what to do."""
+    """A window that cannot make a dataset; the message says what the log lacks and what to do.
+
+    ``cause`` sorts the refusals a per-log summary groups: ``"logging"`` (a channel logged too
+    coarsely, or not by this firmware), ``"no experiment"`` (nothing in the log excites the
+    loop: an ordinary flight), ``"channels"`` (a channel the loop needs is absent), ``"data"``.
+    """
+
+    def __init__(self, message: str, cause: str = "data") -> None:
+        super().__init__(message)
+        self.cause = cause
 
 
 @dataclass(frozen=True)
@@ -182,7 +191,9 @@ def extract(
             values = _column(log, group, column)
         if values is None:
             if role in roles:
-                raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
+                raise DatasetError(
+                    f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})", cause="channels"
+                )
             continue
         frames[role] = values
     if sample_time is None:
@@ -224,7 +235,7 @@ def extract(
                 f"grid: it cannot be upsampled; {remedy}"
             )
             if role in roles:
-                raise DatasetError(message)
+                raise DatasetError(message, cause="logging")
             warnings.append(message + f" ({role} left out)")
             continue
         for k in np.flatnonzero(dt > 3 * Ts):
@@ -415,7 +426,8 @@ def detect_windows(
         measured = f"loudest pieces RMS {loud:.3g}, quietest {quiet:.3g}" + (f", floor {floor:g}" if absolute else "")
         raise DatasetError(
             f"no {kind} experiment found in log {log.log_id}: no {min_duration:g} s stretch of {name} while "
-            f"airborne ({how}) is rich ({measured}){hint}; give the window explicitly"
+            f"airborne ({how}) is rich ({measured}){hint}",
+            cause="no experiment",
         )
     return windows
 

@@ -21,6 +21,7 @@ __all__ = [
     "TableWriter",
     "arrow_table",
     "channel_path",
+    "derived_path",
     "log_id_of",
     "meta_path",
     "parquet_options",
@@ -49,6 +50,11 @@ def channel_path(
 
 def meta_path(lake: str | os.PathLike, log_id: str) -> Path:
     return Path(lake) / "logs" / log_id / "meta.json"
+
+
+def derived_path(lake: str | os.PathLike, log_id: str, name: str) -> Path:
+    """A file derived from a log (a cache that can be rebuilt), kept beside its meta.json."""
+    return Path(lake) / "logs" / log_id / name
 
 
 def _atomic(path: Path, write) -> None:

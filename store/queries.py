@@ -21,6 +21,7 @@ __all__ = [
     "RUN_COLUMNS",
     "StoreQueryError",
     "drift",
+    "find_run",
     "fleet_summary",
     "gain_rows",
     "gains_over_time",
@@ -307,6 +308,36 @@ def run_rows(engine: sa.Engine, aircraft: str | None = None, status: str | None 
         if r["time"] is not None and r["time"].tzinfo is None:
             r["time"] = r["time"].replace(tzinfo=UTC)
     return rows
+
+
+def find_run(
+    engine: sa.Engine,
+    sha256: str,
+    loop: str,
+    kind: str,
+    window: tuple[float, float],
+    spec_hash: str,
+    code_version: str,
+) -> int | None:
+    """The id of the stored run of this log's (loop, kind, window), spec hash and code version, if any."""
+    stmt = (
+        sa.select(tuning_run.c.id)
+        .select_from(
+            tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id).join(log, dataset.c.log_id == log.c.id)
+        )
+        .where(
+            log.c.sha256 == sha256,
+            dataset.c.loop == loop,
+            dataset.c.kind == kind,
+            dataset.c.window_start == float(window[0]),
+            dataset.c.window_end == float(window[1]),
+            tuning_run.c.spec_hash == spec_hash,
+            tuning_run.c.code_version == code_version,
+        )
+        .order_by(tuning_run.c.id)
+    )
+    with engine.connect() as conn:
+        return conn.execute(stmt).scalars().first()
 
 
 def run_details(engine: sa.Engine, run_id: int) -> dict:

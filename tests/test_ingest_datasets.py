@@ -88,7 +88,7 @@ def test_bad_requests(tmp_path):
         extract(log, "pitch", "open-loop", window=(1, 2))
     with pytest.raises(DatasetError, match="unknown experiment kind"):
         extract(log, "pitch-attitude", "flight", window=(1, 2))
-    with pytest.raises(DatasetError, match=r"no open-loop experiment found in log L1.*give the window explicitly"):
+    with pytest.raises(DatasetError, match=r"no open-loop experiment found in log L1.*is rich"):
         extract(log, "pitch-attitude", "open-loop")
     with pytest.raises(DatasetError, match="does not cover the window"):
         extract(log, "pitch-attitude", "open-loop", window=(5.0, 20.0), sample_time=0.004)

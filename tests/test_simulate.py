@@ -196,7 +196,7 @@ def test_a_hover_without_excitation_has_no_window(tmp_path):
     quiet = replace(SCENARIOS["inflight-torque"], amplitude=0.0)
     path = write_flight_ulog(simulate_flight(quiet, duration=10.0), tmp_path / "hover.ulg")
     res = ingest_ulog(path, tmp_path / "lake")
-    with pytest.raises(DatasetError, match=r"no closed-loop-input experiment found .* give the window explicitly"):
+    with pytest.raises(DatasetError, match=r"no closed-loop-input experiment found .* is rich"):
         extract(LakeLog(tmp_path / "lake", res.log_id), "pitch-attitude", "closed-loop-input")
 
 

@@ -6,28 +6,33 @@ VRFT (``vrft``, ``cascade``), correlation-based tuning (``cbt``), controller unf
 stability gate (``certify``), reference models (``reference``), controller families
 (``controllers``), closed-loop simulation (``simulation``), model-based checks (``validate``) and
 model-matching refinement on an identified model (``refine``), and PX4's control laws and
-parameters (``px4``) with their documented ranges (``px4_ranges``).
+parameters (``px4``) with their documented ranges (``px4_ranges``) and vehicle types
+(``px4_vehicle``).
 """
 
-from . import (
-    cascade,
-    cbt,
-    certify,
-    controllers,
-    exceptions,
-    identify,
-    instruments,
-    px4,
-    px4_ranges,
-    reference,
-    refine,
-    result,
-    simulation,
-    unfalsify,
-    validate,
-    vrft,
-)
+from importlib import import_module
+
 from .exceptions import FalsifiedError, NonMinimumPhaseError, NotIdentifiableError, TuningInputError
+
+# Submodules load on first use (PEP 562): python-control and scipy cost a command that only needs
+# px4_vehicle or px4_ranges about two seconds; ``from tuning import cascade`` works as before.
+_SUBMODULES = frozenset(
+    {
+        "cascade", "cbt", "certify", "controllers", "exceptions", "identify", "instruments", "px4",
+        "px4_ranges", "px4_vehicle", "reference", "refine", "result", "simulation", "unfalsify", "validate", "vrft",
+    }
+)  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | _SUBMODULES)
+
 
 __all__ = [
     "FalsifiedError",
@@ -43,6 +48,7 @@ __all__ = [
     "instruments",
     "px4",
     "px4_ranges",
+    "px4_vehicle",
     "reference",
     "refine",
     "result",
