@@ -239,3 +239,25 @@ def test_reconstruct_excitation_with_an_unknown_initial_integral():
     assert np.max(np.abs(got - excitation)) < 1e-6
     with pytest.raises(TuningInputError, match="integral0 is a number or 'zero-mean'"):
         px4.reconstruct_excitation(shifted, np.zeros(n), log["rate"], log["rate_dot"], gains, TS, integral0="auto")
+
+
+@pytest.mark.parametrize("int_lim", [0.3, 0.004])  # the clamp never reached, then reached often
+def test_reconstruct_excitation_equals_the_rate_law_stepped_sample_by_sample(int_lim):
+    """The running-sum path (no clamp reached) and the sample loop give PX4's law to rounding."""
+    rng = np.random.default_rng(4)
+    n = 4000
+    r, w = 0.3 * rng.standard_normal(n), 0.3 * rng.standard_normal(n)
+    wd, tau = rng.standard_normal(n), 0.1 * rng.standard_normal(n)
+    sat_p, sat_n = rng.random(n) < 0.1, rng.random(n) < 0.1
+    g = px4.RateGains(p=0.15, i=0.2, d=0.003, ff=0.01, k=0.9, int_lim=int_lim)
+    got = px4.reconstruct_excitation(
+        tau, r, w, wd, g, 0.004, saturated_positive=sat_p, saturated_negative=sat_n, integral0=0.002
+    )
+    state, controller, reached = px4.RateState(0.002), np.empty(n), 0.0
+    for k in range(n):
+        controller[k], state = px4.rate_step(
+            state, r[k], w[k], wd[k], g, 0.004, saturated_positive=bool(sat_p[k]), saturated_negative=bool(sat_n[k])
+        )
+        reached = max(reached, abs(state.integral))
+    assert np.max(np.abs(got - (tau - controller))) < 1e-12
+    assert (reached == int_lim) == (int_lim < 0.01)  # the second case does exercise the clamp

@@ -17,6 +17,7 @@ from ._lti import (
     truncated_lstsq,
     unidentifiable,
 )
+from ._memo import Memo, record_key
 from .exceptions import NotIdentifiableError, TuningInputError
 
 __all__ = ["ARXFit", "IdentifiedModel", "SubspaceModel", "arx", "choose_order", "estimate_delay", "oe", "pbsid"]
@@ -575,7 +576,18 @@ def pbsid(
     >>> m = identify.pbsid(u, y, 1, past=20)
     >>> round(float(np.linalg.eigvals(m.A)[0]), 2)
     0.9
+
+    The same record identified again with the same settings returns the model already made
+    (a bandwidth search identifies one dataset for each reference model it tries).
     """
+    key = record_key(u, y, order=order, past=past, future=future, delay=delay, Ts=Ts, feedthrough=feedthrough)
+    return _PBSID_MODELS.get_or_make(key, lambda: _pbsid(u, y, order, past, future, delay, Ts, feedthrough))
+
+
+_PBSID_MODELS = Memo(8)
+
+
+def _pbsid(u, y, order, past, future, delay, Ts, feedthrough) -> SubspaceModel:
     u2 = _as_columns(np.asarray(u, float), "u")
     y2 = _as_columns(np.asarray(y, float), "y")
     _check_same_rows(u2, y2)

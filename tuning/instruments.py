@@ -7,7 +7,6 @@ it filters y to build ζ. ``u`` is the recorded plant input.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ import numpy as np
 
 from . import identify, px4, simulation
 from ._lti import as_poly, check_signals, integrates, lfilter
+from ._memo import Memo, forget_all, record_key
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError, TuningInputError
 
@@ -94,16 +94,8 @@ class OE:
         The same record fitted again returns the model already fitted: a bandwidth search tunes
         one dataset for ten reference models, and the plant model does not depend on them.
         """
-        record = hashlib.blake2b(np.ascontiguousarray(u, float).tobytes())
-        record.update(np.ascontiguousarray(y, float).tobytes())
-        key = (self, float(Ts), record.digest())
-        if key in _FITTED:
-            return _FITTED[key]
-        model = self._fit(u, y, Ts)
-        _FITTED[key] = model
-        while len(_FITTED) > _FITTED_MAX:
-            _FITTED.pop(next(iter(_FITTED)))
-        return model
+        key = (self, record_key(u, y, Ts=float(Ts)))
+        return _FITTED.get_or_make(key, lambda: self._fit(u, y, Ts))
 
     def _fit(self, u: np.ndarray, y: np.ndarray, Ts: float) -> identify.IdentifiedModel:
         nk = self.nk
@@ -133,13 +125,13 @@ class OE:
 
 
 # the last few OE fits, by instrument, sample time and the record's bytes (oldest dropped first)
-_FITTED: dict[tuple, identify.IdentifiedModel] = {}
-_FITTED_MAX = 8
+_FITTED = Memo(8)
 
 
 def forget_fits() -> None:
-    """Drop the OE fits :meth:`OE.fit` keeps (a benchmark timing one fit per tune calls it)."""
-    _FITTED.clear()
+    """Drop the identified models :meth:`OE.fit` and :func:`identify.pbsid` keep (a benchmark timing
+    one identification per tune calls it)."""
+    forget_all()
 
 
 @contextmanager

@@ -183,18 +183,46 @@ def reconstruct_excitation(
     start = 0.0 if isinstance(integral0, str) else float(integral0)
     if isinstance(integral0, str) and integral0 != "zero-mean":
         raise TuningInputError(f"integral0 is a number or 'zero-mean', got {integral0!r}")
-    controller = np.empty(n)
-    state = RateState(start)
-    for k in range(n):
-        controller[k], state = rate_step(
-            state, r[k], w[k], wd[k], gains, dt, saturated_positive=bool(sat_p[k]), saturated_negative=bool(sat_n[k])
-        )
+    controller = _rate_law_unclamped(r, w, wd, gains, dt, start, sat_p, sat_n)
+    if controller is None:  # the integral reaches its clamp: step the law sample by sample
+        controller = np.empty(n)
+        state = RateState(start)
+        for k in range(n):
+            controller[k], state = rate_step(
+                state, r[k], w[k], wd[k], gains, dt,
+                saturated_positive=bool(sat_p[k]), saturated_negative=bool(sat_n[k]),
+            )  # fmt: skip
     excitation = tau - controller
     if integral0 == "zero-mean":
         # The integral's initial value adds a constant to every sample of the controller's output
         # (while the clamp is not reached), so it is the mean that ū must not have.
         excitation -= np.mean(excitation)
     return excitation
+
+
+def _rate_law_unclamped(
+    r: np.ndarray,
+    w: np.ndarray,
+    wd: np.ndarray,
+    gains: RateGains,
+    dt: float,
+    start: float,
+    sat_p: np.ndarray,
+    sat_n: np.ndarray,
+) -> np.ndarray | None:
+    """:func:`rate_step` over a record at once, or None when the integral would reach ±INT_LIM.
+
+    While the clamp is not reached the integral is a running sum, so the sample loop (seconds on
+    a minute of 250 Hz data) is only needed when it is.
+    """
+    e = r - w
+    kp, ki, kd = gains.k * gains.p, gains.k * gains.i, gains.k * gains.d
+    factor = np.maximum(0.0, 1.0 - (e / _ITERM_SCALE) ** 2)
+    grow = ~((sat_p & (e > 0)) | (sat_n & (e < 0)))
+    integral = start + np.concatenate([[0.0], np.cumsum(np.where(grow, factor * ki * e * dt, 0.0))])
+    if np.max(np.abs(integral), initial=0.0) > gains.int_lim:
+        return None
+    return kp * e + integral[:-1] - kd * wd + gains.ff * r
 
 
 # --------------------------------------------------------------------------- attitude loop
