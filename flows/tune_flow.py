@@ -33,11 +33,12 @@ def tune_flow(
         failed += ingested["failed"]
         flights = [d for d in ingested["ingested"] if d["format"] == "ulog"]
         targets += [(d["log_id"], work.spec_path_for(d["path"], spec)) for d in flights]
-    for log_id in ids:
-        if lake_io.read_meta(lake, log_id) is None:
-            failed.append({"path": log_id, "reason": "no such file, and no log with that id in the lake"})
-        else:
+    for ref in ids:
+        log_id = work.log_id_or_failure(Path(lake), ref, failed)
+        if log_id is not None:
             targets.append((log_id, spec))
+        elif not any(f.get("path") == ref for f in failed):
+            failed.append({"path": ref, "reason": "no such file, and no log with that id in the lake"})
     found = [(log_id, experiments_task.submit(log_id, lake, spec_document(path))) for log_id, path in targets]
     jobs = []
     for log_id, future in found:

@@ -19,6 +19,7 @@ from .spec import Spec, SpecError, find_spec, load_spec
 __all__ = [
     "flight_log_id",
     "ingest_paths",
+    "log_id_or_failure",
     "nothing_to_tune",
     "run_entry",
     "spec_path_for",
@@ -35,11 +36,15 @@ def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) 
     """The lake log id of a flight log given as a .ulg path (ingested if needed) or as a log id."""
     if Path(ref).suffix.lower() == ".ulg":
         return steps.ingest_and_register(ref, lake, engine, aircraft_id=aircraft_id)["log_id"]
-    if lake_io.read_meta(lake, ref) is None:
+    try:
+        found = lake_io.resolve_log_id(lake, ref)
+    except ValueError as exc:
+        raise IngestError(str(exc)) from None
+    if found is None:
         raise IngestError(
             f"no log {ref!r} in the lake at {lake}: give a .ulg path or the log id 'ddtune ingest' printed"
         )
-    return ref
+    return found
 
 
 def ingest_paths(
@@ -229,19 +234,28 @@ def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | N
                 r, f = tune_log(d["log_id"], settings.lake, engine, log_spec)
                 runs += r
                 failed += [{"path": d["path"], **x} for x in f]
-        elif lake_io.read_meta(settings.lake, str(ref)) is not None:
+        elif (log_id := log_id_or_failure(settings.lake, str(ref), failed)) is not None:
             try:
                 loaded = load_spec(spec) if spec else None
             except SpecError as exc:
-                failed.append({"log_id": str(ref), "reason": str(exc)})
+                failed.append({"log_id": log_id, "reason": str(exc)})
                 continue
-            r, f = tune_log(str(ref), settings.lake, engine, loaded)
+            r, f = tune_log(log_id, settings.lake, engine, loaded)
             runs += r
             failed += f
-        else:
+        elif not any(f.get("path") == str(ref) for f in failed):
             failed.append({"path": str(ref), "reason": "no such file, and no log with that id in the lake"})
     _name_runs(engine, runs)
     return {"runs": runs, "failed": failed}
+
+
+def log_id_or_failure(lake: Path, ref: str, failed: list[dict]) -> str | None:
+    """The lake log id ``ref`` names (a prefix of one will do); an ambiguous prefix is a failure entry."""
+    try:
+        return lake_io.resolve_log_id(lake, ref)
+    except ValueError as exc:
+        failed.append({"path": ref, "reason": str(exc)})
+        return None
 
 
 def spec_path_for(log: str | Path, explicit: str | None) -> str | None:

@@ -27,6 +27,7 @@ __all__ = [
     "parquet_options",
     "read_channel",
     "read_meta",
+    "resolve_log_id",
     "write_json_atomic",
     "write_table",
 ]
@@ -158,6 +159,25 @@ def write_json_atomic(path: Path, document: dict) -> None:
             json.dump(document, f, indent=2, sort_keys=True, default=str)
 
     _atomic(path, write)
+
+
+def resolve_log_id(lake: str | os.PathLike, ref: str) -> str | None:
+    """The log id ``ref`` names: a whole id, or a prefix of exactly one (as git takes commit ids).
+
+    None when no log matches; ValueError naming the candidates when several do.
+    """
+    if not ref or not all(c in "0123456789abcdef" for c in ref.lower()):
+        return None
+    if meta_path(lake, ref).is_file():
+        return ref
+    folder = Path(lake) / "logs"
+    if len(ref) < 4 or not folder.is_dir():
+        return None
+    matches = sorted(p.name for p in folder.glob(f"{ref.lower()}*") if (p / "meta.json").is_file())
+    if len(matches) > 1:
+        shown = ", ".join(matches[:5]) + (" …" if len(matches) > 5 else "")
+        raise ValueError(f"log id prefix {ref!r} is ambiguous: {len(matches)} logs match ({shown}); give more digits")
+    return matches[0] if matches else None
 
 
 def read_meta(lake: str | os.PathLike, log_id: str) -> dict | None:
