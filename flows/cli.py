@@ -10,6 +10,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from . import progress
+
 __all__ = ["PLANNED_COMMANDS", "main"]
 
 # Commands the architecture promises and later issues add, in data-flow order.
@@ -437,17 +439,18 @@ def _ingest(args: argparse.Namespace, settings) -> int:
             pair_with = work.flight_log_id(args.pair_with, settings.lake, engine, args.aircraft)
         except (ValueError, OSError) as exc:
             return _fail(args.json, f"ddtune ingest: --pair-with {args.pair_with}: {exc}")
-    done, failed = work.ingest_paths(
-        args.paths,
-        settings.lake,
-        engine,
-        aircraft_id=args.aircraft,
-        units=args.units,
-        up=args.up,
-        pair_with=pair_with,
-        body=args.body,
-        decoder=args.decoder,
-    )
+    with progress.on_terminal(not args.json):
+        done, failed = work.ingest_paths(
+            args.paths,
+            settings.lake,
+            engine,
+            aircraft_id=args.aircraft,
+            units=args.units,
+            up=args.up,
+            pair_with=pair_with,
+            body=args.body,
+            decoder=args.decoder,
+        )
     if not done and not failed:
         return _fail(args.json, f"ddtune ingest: no logs (.ulg, .mcap, .csv) in {' '.join(args.paths)}", code=1)
     if args.json:
@@ -486,15 +489,16 @@ def _tune(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every input was processed (a rejected tuning is a result), 1 when some input failed."""
     from flows import work
 
-    if args.flow:
-        from flows.tune_flow import tune_flow
+    with progress.on_terminal(not args.json):
+        if args.flow:
+            from flows.tune_flow import tune_flow
 
-        result = tune_flow(
-            [str(x) for x in args.logs], str(settings.home), str(settings.lake), settings.store_url, args.spec,
-            args.aircraft,
-        )
-    else:
-        result = work.tune_paths(args.logs, settings, spec=args.spec, aircraft_id=args.aircraft)
+            result = tune_flow(
+                [str(x) for x in args.logs], str(settings.home), str(settings.lake), settings.store_url, args.spec,
+                args.aircraft,
+            )
+        else:
+            result = work.tune_paths(args.logs, settings, spec=args.spec, aircraft_id=args.aircraft)
     _print_runs(result, args.json)
     return 1 if result["failed"] else 0
 
@@ -503,14 +507,9 @@ def _demo(args: argparse.Namespace, settings) -> int:
     from flows.demo_flow import demo_flow
 
     out = _output_folder(Path(args.out).absolute() if args.out else settings.home / "demo")
-    run = lambda: demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)  # noqa: E731
-    if not args.json and sys.stderr.isatty():
-        from rich.console import Console  # Prefect's dependency; a status line on a terminal, never in JSON
-
-        with Console(stderr=True).status("ddtune demo: simulating 5 flights, ingesting, tuning, certifying…"):
-            result = run()
-    else:
-        result = run()
+    with progress.on_terminal(not args.json):
+        progress.report("starting Prefect", 0, 1, "a local API, no server")
+        result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)
     _print_runs(result, args.json)
     if not args.json and result.get("exports"):
         print("\n.params files (ddtune export RUN --out FILE):")

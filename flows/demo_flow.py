@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from . import progress
 from ._prefect import flow
 from .fleet import DEMO_FLEET, write_specs
 from .tasks import export_task, simulate_task
@@ -27,8 +28,10 @@ def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
         )
         for f in DEMO_FLEET
     ]
-    for future in flights:
+    for number, future in enumerate(flights):
+        progress.report("simulating", number, len(flights), "a small fleet's flights")
         future.result()
+    progress.report("simulating", len(flights), len(flights))
     result = tune_flow([str(root / "flights")], home, lake, store_url)
     exports = {
         r["run_id"]: export_task.submit(
@@ -37,4 +40,9 @@ def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
         for r in result["runs"]
         if r["status"] == "recommended"
     }
-    return {**result, "exports": {run_id: future.result() for run_id, future in exports.items()}}
+    written = {}
+    for number, (run_id, future) in enumerate(exports.items()):
+        progress.report("exporting .params", number, len(exports), f"run {run_id}")
+        written[run_id] = future.result()
+    progress.report("exporting .params", len(exports), len(exports))
+    return {**result, "exports": written}

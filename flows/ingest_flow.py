@@ -5,6 +5,7 @@ from __future__ import annotations
 from ingest import discover
 from ingest.discover import FLIGHT_SUFFIXES
 
+from . import progress
 from ._prefect import flow
 from .tasks import ingest_task
 
@@ -19,10 +20,14 @@ def ingest_flow(paths: list[str], home: str, lake: str, store_url: str, options:
     done: list[dict] = []
     flights = [p for p in found if p.suffix.lower() in FLIGHT_SUFFIXES]
     mocap = [p for p in found if p.suffix.lower() not in FLIGHT_SUFFIXES]
+    count = 0
     for batch in (flights, mocap):
-        futures = [ingest_task.submit(str(p), home, lake, store_url, options or {}) for p in batch]
-        for future in futures:
+        futures = [(p, ingest_task.submit(str(p), home, lake, store_url, options or {})) for p in batch]
+        for path, future in futures:
+            progress.report("ingesting", count, len(found), path.name)
             result = future.result()
             done += result["ingested"]
             failed += result["failed"]
+            count += 1
+    progress.report("ingesting", count, len(found))
     return {"ingested": done, "failed": failed}

@@ -599,7 +599,17 @@ def _tune_cascade(data: Dataset, plan: _Plan):
             _within_ranges_above(result, plan)
             return result
 
-        search = reference.search_bandwidth(attempt, ref_i.zeta, Ts, bounds=(lo, hi), delay=plan.delay, rtol=0.05)
+        from . import progress
+
+        made = iter(range(1, 100))
+        expected = 2 + int(np.ceil(np.log2(np.log(hi / lo) / np.log(1.05))))  # the bisection's steps
+
+        def shown(step) -> None:
+            progress.report("bandwidth search", next(made), expected, f"ω_n {step.wn:.3g} rad/s: {step.status}")
+
+        search = reference.search_bandwidth(
+            attempt, ref_i.zeta, Ts, bounds=(lo, hi), delay=plan.delay, rtol=0.05, on_step=shown
+        )
         trace = search.trace
         if search.wn is None:
             raise ValueError(_nothing_certified(search.trace, lo, hi))

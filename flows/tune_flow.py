@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ingest import lake as lake_io
 
-from . import work
+from . import progress, work
 from ._prefect import flow
 from .ingest_flow import ingest_flow
 from .tasks import experiments_task, spec_document, tune_task
@@ -60,10 +60,12 @@ def tune_flow(
             for e in result["experiments"]
         ]
     runs = []
-    for job in jobs:
+    for number, job in enumerate(jobs):
+        progress.report("tuning", number, len(jobs), "datasets: tune, certify, store")
         result = job.result()
         if "run" in result:
             runs.append(result["run"])
         else:
             failed.append(result["failed"])
+    progress.report("tuning", len(jobs), len(jobs))
     return work.with_names(store_url, home, runs, failed)

@@ -13,7 +13,7 @@ from ingest import lake as lake_io
 from ingest.datasets import DatasetError
 from ingest.discover import MOCAP_SUFFIXES, same_stem_flight_log
 
-from . import steps
+from . import progress, steps
 from .spec import Spec, SpecError, find_spec, load_spec
 
 __all__ = [
@@ -72,7 +72,8 @@ def ingest_paths(
     done: list[dict] = []
     failed = [{"path": str(p), "reason": why} for p, why in refused]
     by_path: dict[Path, str] = {}
-    for path in found:
+    for number, path in enumerate(found):
+        progress.report("ingesting", number, len(found), path.name)
         partner = pair_with
         if path.suffix.lower() in MOCAP_SUFFIXES and partner is None:
             flight = same_stem_flight_log(path, found)
@@ -111,6 +112,7 @@ def ingest_paths(
             continue
         by_path[path] = report["log_id"]
         done.append(report)
+    progress.report("ingesting", len(found), len(found))
     return done, failed
 
 
@@ -145,7 +147,8 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     if not survey.experiments:
         return [], [nothing_to_tune(log_id, survey.document())]
     runs, failed = [], []
-    for experiment in survey.experiments:
+    for number, experiment in enumerate(survey.experiments):
+        progress.report("tuning", number, len(survey.experiments), f"log {log_id} {experiment.loop}")
         chosen = why_kind(survey.notes, experiment.loop)
         result = tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(experiment.loop))
         runs += [result["run"]] if "run" in result else []

@@ -169,6 +169,7 @@ def search_bandwidth(
     zero: float | None = None,
     rtol: float = 0.02,
     max_steps: int = 30,
+    on_step: Callable[[BandwidthStep], None] | None = None,
 ) -> BandwidthSearch:
     """The largest ω_n in ``bounds`` whose tuned controller passes the stability gate, by bisection.
 
@@ -178,7 +179,8 @@ def search_bandwidth(
     (a non-minimum-phase inner controller, an unfalsification that fails at δ = 0) counts as a
     failure with its message as the reason. Bisection is geometric (ω_n spans decades) and stops
     when the bracket is narrower than ``rtol``; it assumes the gate passes below some ω_n and fails
-    above, which the trace lets a reader check.
+    above, which the trace lets a reader check. ``on_step`` is called with each step as it is
+    made (a progress display).
 
     Examples
     --------
@@ -204,6 +206,8 @@ def search_bandwidth(
             result = tune(M)
         except (TuningInputError, ValueError) as exc:
             trace.append(BandwidthStep(wn, False, {}, float("nan"), "failed", str(exc)))
+            if on_step is not None:
+                on_step(trace[-1])
             return False, None
         labelled = _certificates(result)
         certs = [c for _, c in labelled]
@@ -212,6 +216,8 @@ def search_bandwidth(
         status = "pass" if passed else next((c.status for c in certs if not c.passed), "uncertified")
         reason = "; ".join(f"{label}{c.status}: {c.reason}" for label, c in labelled if not c.passed)
         trace.append(BandwidthStep(wn, passed, _gains(result), margin, status, reason))
+        if on_step is not None:
+            on_step(trace[-1])
         return passed, result
 
     ok, best = attempt(lo)
