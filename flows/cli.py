@@ -212,13 +212,16 @@ def _stop_on_interrupt(args: argparse.Namespace) -> None:
 
 def _stop_prefect_server() -> None:
     """Kill the local Prefect API server a flow started (a child process that outlives an os._exit)."""
+    import subprocess
+
     server = sys.modules.get("prefect.server.api.server")
     for instance in list(getattr(getattr(server, "SubprocessASGIServer", None), "_instances", {}).values()):
         process = getattr(instance, "server_process", None)
         if process is not None:
             try:
                 process.kill()
-            except OSError:
+                process.wait(timeout=1.0)  # reaped here, not left a zombie for init
+            except (OSError, subprocess.TimeoutExpired):
                 pass
 
 

@@ -132,3 +132,17 @@ RUN_KEYS = frozenset(
         "wn",
     }
 )
+
+
+# --------------------------------------------------------------------------- the installed command
+DDTUNE = __import__("pathlib").Path(__import__("sys").executable).with_name("ddtune")  # the console script
+
+
+def ddtune(*args: str, home, timeout: float | None = 900):
+    """Run the installed ``ddtune`` as a user does, with ``home`` as its home and the default store."""
+    import os
+    import subprocess
+
+    env = {**os.environ, "DDTUNE_HOME": str(home)}
+    env.pop("DDTUNE_STORE_URL", None)
+    return subprocess.run([str(DDTUNE), *map(str, args)], capture_output=True, text=True, env=env, timeout=timeout)

@@ -2,11 +2,9 @@
 
 import json
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-from conftest import RUN_KEYS, shared_data
+from conftest import DDTUNE, RUN_KEYS, ddtune, shared_data
 
 from flows import cli
 
@@ -36,7 +34,6 @@ def test_planned_command_exits_2_with_a_message(capsys):
     assert "not available yet" in capsys.readouterr().err
 
 
-DDTUNE = Path(sys.executable).with_name("ddtune")  # the installed console script, as users run it
 
 
 def test_console_script_is_installed():
@@ -45,11 +42,7 @@ def test_console_script_is_installed():
 
 
 def _ddtune(*args, env_home):
-    import os
-
-    env = {**os.environ, "DDTUNE_HOME": str(env_home)}
-    env.pop("DDTUNE_STORE_URL", None)
-    return subprocess.run([str(DDTUNE), *args], capture_output=True, text=True, env=env)
+    return ddtune(*args, home=env_home)
 
 
 def test_store_commands_end_to_end(tmp_path):
@@ -261,7 +254,9 @@ def test_a_missing_postgres_database_is_a_message(tmp_path):
 def test_an_empty_gains_query_says_so(tmp_path):
     out = _ddtune("gains", env_home=tmp_path)
     assert out.returncode == 0 and out.stdout == "" and "Empty DataFrame" not in out.stdout
-    assert out.stderr.strip() == "no gains match (filters: --status recommended)"
+    assert out.stderr.strip() == (
+        "no gains match (filters: --status recommended); `ddtune runs` lists every run and why it ended so"
+    )
     unknown = _ddtune("gains", "--aircraft", "Alpha", env_home=tmp_path)
     assert unknown.returncode == 2 and "the store has 0 aircraft" in unknown.stderr  # not "aircrafts"
 

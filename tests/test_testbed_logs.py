@@ -9,19 +9,16 @@ samples. Each goes simulate → ULog → ``ddtune tune`` → store, and the gain
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from conftest import ddtune
 
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog
 from tuning import controllers, px4, validate
 
-DDTUNE = Path(sys.executable).with_name("ddtune")
 TS = 0.004
 PLANT = px4.thesis_pitch_plant(TS)
 FLOWN = controllers.px4_rate(TS, d_filter=30.0)
@@ -46,9 +43,7 @@ def _write_logs(folder: Path, logs) -> None:
 
 
 def _tune(tmp_path: Path, folder: Path, *args: str, exit_code: int = 0) -> dict:
-    env = {**os.environ, "DDTUNE_HOME": str(tmp_path / "home")}
-    env.pop("DDTUNE_STORE_URL", None)
-    out = subprocess.run([str(DDTUNE), "tune", str(folder), "--json", *args], capture_output=True, text=True, env=env)
+    out = ddtune("tune", folder, "--json", *args, home=tmp_path / "home")
     assert out.returncode == exit_code, out.stderr + out.stdout
     return json.loads(out.stdout)
 
@@ -118,14 +113,7 @@ def test_gains_slower_than_those_flown_are_kept_current_with_the_figures(tmp_pat
     assert "crosses over at" in run["reason"] and "the gains in force at 42 rad/s" in run["reason"]
     assert "excite up to" in run["reason"] and "an experiment exciting up to" in run["reason"]
     assert run["wn"]["inner"] < 20.0
-    env = {**os.environ, "DDTUNE_HOME": str(tmp_path / "home")}
-    env.pop("DDTUNE_STORE_URL", None)
-    refused = subprocess.run(
-        [str(DDTUNE), "export", str(run["run_id"]), "--out", str(tmp_path / "x.params")],
-        capture_output=True,
-        text=True,
-        env=env,
-    )
+    refused = ddtune("export", run["run_id"], "--out", tmp_path / "x.params", home=tmp_path / "home")
     assert refused.returncode != 0 and "keep current" in refused.stderr
 
 
