@@ -4,7 +4,9 @@ Measures, in one run, the median wall time of ``python -c pass`` (the baseline),
 --version``, ``ddtune --help`` and ``ddtune gains`` on an empty store, and the CLI's overhead on
 an ingest: ``ddtune ingest LOG`` in a fresh process (its store created beforehand, untimed: the
 first use of a store runs its migrations once) against ``ingest.ingest_ulog`` in-process on the
-same log (the largest of ../shared/data/ulog, or a simulated one), each into a fresh lake.
+same log (the largest of ../shared/data/ulog, or a simulated one), each into a fresh lake. Then
+a simulated 60 s input-excited flight: ``ddtune tune`` the first time (the baseline of the next
+line), again unchanged (the stored runs returned), and ``ddtune gains`` on that store.
 
 Reproduce:  python benchmarks/cli_startup.py [--repeat N]
 """
@@ -78,6 +80,18 @@ def main() -> None:
     print(f"{'ddtune ingest LOG (new process)':<36} {c:8.3f}")
     print(f"{'ingest_ulog(LOG) in-process':<36} {p:8.3f}")
     print(f"\nCLI overhead on the ingest: {c - p:.3f} s (the process start, imports and the store's registration)")
+    from simulate.logs import write_scenario
+
+    flight = write_scenario("inflight-torque", home / "tuned", seed=0).ulog
+    env = {"DDTUNE_HOME": str(home / "tuned-home"), "PATH": ""}
+    t0 = time.perf_counter()
+    subprocess.run([str(DDTUNE), "tune", str(flight)], check=True, capture_output=True, env=env)
+    first = time.perf_counter() - t0
+    again = _wall([str(DDTUNE), "tune", str(flight)], args.repeat, home / "tuned-home")
+    gains = _wall([str(DDTUNE), "gains", "--status", "all"], args.repeat, home / "tuned-home")
+    print(f"\n{'ddtune tune LOG (first time)':<36} {first:8.3f}")
+    print(f"{'ddtune tune LOG (unchanged)':<36} {again:8.3f}   {again / first:.3f} × the first")
+    print(f"{'ddtune gains (the run stored)':<36} {gains:8.3f}")
 
 
 if __name__ == "__main__":

@@ -570,8 +570,8 @@ def _print_runs(result: dict, as_json: bool) -> None:
 def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:
     """The aircraft's name, else its id, fitted to ``width``: a long id keeps its distinguishing end.
 
-    >>> aircraft_label("uuid-0000000000000a1", None)
-    '…0000000000a1'
+    >>> aircraft_label("uuid-0000000000000000dd7e0000", None)
+    '…00000dd7e0000'
     >>> aircraft_label("x", "bravo")
     'bravo'
     """
