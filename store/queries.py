@@ -107,10 +107,13 @@ def gains_over_time(
     ``aircraft`` is the stable id or the name; ``configuration`` the fingerprint; ``status`` None
     for every run. Columns: time, aircraft, configuration, loop, parameter, value, run, status.
     """
+    return _frame(gain_rows(engine, aircraft, configuration, parameter, since, status), GAIN_COLUMNS)
+
+
+def _frame(rows: list[dict], columns: list[str]) -> pd.DataFrame:
     import pandas as pd
 
-    rows = gain_rows(engine, aircraft, configuration, parameter, since, status)
-    frame = pd.DataFrame(rows, columns=GAIN_COLUMNS)
+    frame = pd.DataFrame(rows, columns=columns)
     if not frame.empty:
         frame["time"] = pd.to_datetime(frame["time"], utc=True)
     return frame
@@ -255,33 +258,35 @@ def runs(engine: sa.Engine, aircraft: str | None = None, status: str | None = No
     Columns (:data:`RUN_COLUMNS`): run, time (the log's UTC start), aircraft, name, log_id, loop,
     kind, status, reason, the reference models' ω_n, each loop's certificate margin and cost.
     """
-    import pandas as pd
+    return _frame(run_rows(engine, aircraft, status), RUN_COLUMNS)
 
-    frame = pd.DataFrame(run_rows(engine, aircraft, status), columns=RUN_COLUMNS)
-    if not frame.empty:
-        frame["time"] = pd.to_datetime(frame["time"], utc=True)
-    return frame
+
+def _runs_with_their_data():
+    """tuning_run joined to its dataset, log and aircraft: what every run query reads from."""
+    return (
+        tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id)
+        .join(log, dataset.c.log_id == log.c.id)
+        .join(aircraft_table, log.c.aircraft_id == aircraft_table.c.id)
+    )
+
+
+def _run_identity() -> list:
+    return [
+        tuning_run.c.id.label("run"),
+        log.c.log_id,
+        log.c.aircraft_id.label("aircraft"),
+        dataset.c.loop,
+        dataset.c.kind,
+        tuning_run.c.status,
+        tuning_run.c.reason,
+    ]
 
 
 def run_rows(engine: sa.Engine, aircraft: str | None = None, status: str | None = None) -> list[dict]:
     """The rows of :func:`runs` as dicts, without pandas (what ``ddtune runs`` prints)."""
     stmt = (
-        sa.select(
-            tuning_run.c.id.label("run"),
-            log.c.start_utc.label("time"),
-            log.c.aircraft_id.label("aircraft"),
-            aircraft_table.c.name,
-            log.c.log_id,
-            dataset.c.loop,
-            dataset.c.kind,
-            tuning_run.c.status,
-            tuning_run.c.reason,
-        )
-        .select_from(
-            tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id)
-            .join(log, dataset.c.log_id == log.c.id)
-            .join(aircraft_table, log.c.aircraft_id == aircraft_table.c.id)
-        )
+        sa.select(*_run_identity(), log.c.start_utc.label("time"), aircraft_table.c.name)
+        .select_from(_runs_with_their_data())
         .order_by(log.c.start_utc.desc(), tuning_run.c.id.desc())
     )
     with engine.connect() as conn:
@@ -322,9 +327,7 @@ def find_run(
     """The id of the stored run of this log's (loop, kind, window), spec hash and code version, if any."""
     stmt = (
         sa.select(tuning_run.c.id)
-        .select_from(
-            tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id).join(log, dataset.c.log_id == log.c.id)
-        )
+        .select_from(_runs_with_their_data())
         .where(
             log.c.sha256 == sha256,
             dataset.c.loop == loop,
@@ -345,29 +348,19 @@ def run_details(engine: sa.Engine, run_id: int) -> dict:
     with engine.connect() as conn:
         row = conn.execute(
             sa.select(
-                tuning_run.c.id.label("run"),
+                *_run_identity(),
                 tuning_run.c.method,
-                tuning_run.c.status,
-                tuning_run.c.reason,
                 tuning_run.c.spec,
                 tuning_run.c.code_version,
                 tuning_run.c.started_at,
                 tuning_run.c.finished_at,
-                log.c.log_id,
                 log.c.start_utc,
-                log.c.aircraft_id.label("aircraft"),
                 aircraft_table.c.name.label("aircraft_name"),
-                dataset.c.loop,
-                dataset.c.kind,
                 dataset.c.window_start,
                 dataset.c.window_end,
                 dataset.c.sample_time,
             )
-            .select_from(
-                tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id)
-                .join(log, dataset.c.log_id == log.c.id)
-                .join(aircraft_table, log.c.aircraft_id == aircraft_table.c.id)
-            )
+            .select_from(_runs_with_their_data())
             .where(tuning_run.c.id == run_id)
         ).mappings().first()
         if row is None:

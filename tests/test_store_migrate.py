@@ -48,17 +48,7 @@ def test_refuses_a_newer_schema(store_url):
 
 def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_upgrade(store_url):
     """A store at 0001 with a log: the upgrade adds log.log_id = the sha256's first 16 hex digits."""
-    engine = sa.create_engine(store_url)
-    migrate.upgrade(engine, "0001")
-    with engine.begin() as conn:
-        conn.execute(sa.text("INSERT INTO aircraft (id, created_at) VALUES ('AC', CURRENT_TIMESTAMP)"))
-        conn.execute(
-            sa.text(
-                "INSERT INTO log (sha256, aircraft_id, quality, ingested_at) "
-                "VALUES (:s, 'AC', '{}', CURRENT_TIMESTAMP)"
-            ),
-            {"s": "ab" * 32},
-        )
+    engine = _store_with_a_log_at(store_url, "0001", sha256="ab" * 32)
     engine.dispose()
     with pytest.raises(StoreSchemaError, match="behind this ddtune's 0004: run `ddtune store upgrade`"):
         open_engine(store_url)
@@ -114,17 +104,7 @@ def test_0003_admits_the_new_statuses_and_its_downgrade_folds_them_into_uncertif
 
 
 def test_0004_renames_log_vehicle_to_format_keeping_the_values(store_url):
-    engine = sa.create_engine(store_url)
-    migrate.upgrade(engine, "0003")
-    with engine.begin() as conn:
-        conn.execute(sa.text("INSERT INTO aircraft (id, created_at) VALUES ('AC', CURRENT_TIMESTAMP)"))
-        conn.execute(
-            sa.text(
-                "INSERT INTO log (sha256, log_id, aircraft_id, vehicle, quality, ingested_at) "
-                "VALUES (:s, :i, 'AC', 'motive-csv', '{}', CURRENT_TIMESTAMP)"
-            ),
-            {"s": "cd" * 32, "i": "cd" * 8},
-        )
+    engine = _store_with_a_log_at(store_url, "0003", sha256="cd" * 32, log_id="cd" * 8, vehicle="motive-csv")
     migrate.upgrade(engine)
     with engine.connect() as conn:
         assert conn.execute(sa.text("SELECT format FROM log")).scalar_one() == "motive-csv"
@@ -132,3 +112,21 @@ def test_0004_renames_log_vehicle_to_format_keeping_the_values(store_url):
     with engine.connect() as conn:
         assert conn.execute(sa.text("SELECT vehicle FROM log")).scalar_one() == "motive-csv"
     engine.dispose()
+
+
+def _store_with_a_log_at(store_url: str, revision: str, **columns: str) -> sa.Engine:
+    """A store migrated to ``revision`` holding one aircraft and one log with ``columns`` (that revision's)."""
+    engine = sa.create_engine(store_url)
+    migrate.upgrade(engine, revision)
+    names = ", ".join(columns)
+    values = ", ".join(f":{k}" for k in columns)
+    with engine.begin() as conn:
+        conn.execute(sa.text("INSERT INTO aircraft (id, created_at) VALUES ('AC', CURRENT_TIMESTAMP)"))
+        conn.execute(
+            sa.text(
+                f"INSERT INTO log ({names}, aircraft_id, quality, ingested_at) "
+                f"VALUES ({values}, 'AC', '{{}}', CURRENT_TIMESTAMP)"
+            ),
+            columns,
+        )
+    return engine
