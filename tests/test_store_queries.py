@@ -102,3 +102,40 @@ def test_fleet_summary(history):
 def test_bad_names_list_close_matches(history, kwargs, message):
     with pytest.raises(StoreQueryError, match=message):
         gains_over_time(history, **kwargs)
+
+
+def test_runs_lists_every_status_newest_log_first_with_names_matched_regardless_of_case(history):
+    from store.queries import run_rows, runs
+
+    every = run_rows(history)
+    assert [r["status"] for r in every].count("rejected") == 1 and len(every) == len(HISTORY)
+    assert [r["time"] for r in every] == sorted((r["time"] for r in every), reverse=True)
+    alpha = runs(history, aircraft="alpha", status="rejected")
+    assert alpha[["aircraft", "name", "status"]].values.tolist() == [["AC-1", "Alpha", "rejected"]]
+    with pytest.raises(StoreQueryError, match="the store has 3 aircraft"):  # ids and names are one aircraft each
+        run_rows(history, aircraft="Zulu")
+
+
+def test_a_run_is_found_by_its_identity_and_read_back_whole(history):
+    from store.queries import find_run, run_details
+    from store.writes import spec_hash
+
+    sha = "a3".ljust(64, "0")
+    run_id = find_run(history, sha, "pitch-attitude", "open-loop", (5.0, 65.0), spec_hash({"wn": 56}), "0.1.0")
+    assert run_id is not None
+    assert find_run(history, sha, "pitch-attitude", "open-loop", (5.0, 65.0), spec_hash({"wn": 57}), "0.1.0") is None
+    assert find_run(history, sha, "pitch-attitude", "open-loop", (5.0, 65.0), spec_hash({"wn": 56}), "0.2.0") is None
+    d = run_details(history, run_id)
+    assert (d["aircraft"], d["aircraft_name"], d["status"], d["window"]) == (
+        "AC-1",
+        "Alpha",
+        "recommended",
+        [5.0, 65.0],
+    )
+    assert {g["parameter"]: (g["value"], g["log_value"]) for g in d["gains"]} == {
+        "MC_PITCHRATE_P": (0.110, 0.15),
+        "MC_PITCH_P": (6.5, 6.5),
+    }
+    assert isinstance(d["artefacts"], dict)
+    with pytest.raises(StoreQueryError, match="no tuning run 999999 in the store: list runs with `ddtune runs`"):
+        run_details(history, 999999)
