@@ -133,11 +133,12 @@ def run(seed: int) -> None:
 
 
 def _bandwidth(u, q, model) -> None:
-    def tune(M):
+    def tune(wn):
+        M = reference.second_order(wn, 0.6, TS, delay=5, zero=100.0)
         return vrft.tune(u, q, M, PID, W=W_I, instrument=vrft.OE(5, 5), plant_model=model)
 
     t0 = time.perf_counter()
-    search = reference.search_bandwidth(tune, 0.6, TS, bounds=(20.0, 300.0), delay=5, zero=100.0)
+    search = reference.search_bandwidth(tune, bounds=(20.0, 300.0))
     seconds = time.perf_counter() - t0
     limit = None
     for wn in np.arange(20.0, 300.0, 1.0):  # brute force on the true plant

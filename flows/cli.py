@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     gains = sub.add_parser("gains", help=AVAILABLE["gains"], parents=[common, output])
     gains.add_argument("--aircraft", help="stable aircraft id or name")
     gains.add_argument("--config", help="configuration fingerprint")
-    gains.add_argument("--param", help="PX4 parameter name, e.g. MC_PITCHRATE_P")
+    gains.add_argument("--param", help="a PX4 parameter name, as `ddtune gains` lists them")
     gains.add_argument("--since", help="only logs that started at or after this UTC date (YYYY-MM-DD or ISO 8601)")
     gains.add_argument("--status", default="recommended", help="run status to show, or 'all'")
     runs = sub.add_parser("runs", help=AVAILABLE["runs"], parents=[common, output])
@@ -347,7 +347,8 @@ def describe_run(run: dict) -> str:
         f"run {run['run']}: {run['status']} — {run['loop']} ({run['kind']}), log {run['log_id']}, aircraft "
         f"{run['aircraft_name'] or run['aircraft']}, window {run['window'][0]:g}–{run['window'][1]:g} s, "
         f"Ts {run['sample_time']:g} s",
-        f"  method: {run['method']}; ddtune {run['code_version']}; log started {run['start_utc'] or 'unknown'}",
+        f"  method: {a.get('method', run['method'])}; ddtune {run['code_version']}; "
+        f"log started {run['start_utc'] or 'unknown'}",
         f"  reason: {run['reason']}",
     ]
     if run["gains"]:

@@ -15,6 +15,8 @@ import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from tuning.loops import LOOP_PAIRS, TUNED
+
 __all__ = [
     "KINDS",
     "LOOPS",
@@ -32,13 +34,7 @@ __all__ = [
     "parse_spec",
 ]
 
-LOOPS = ("roll-attitude", "pitch-attitude", "yaw-attitude", "x-position", "y-position")
-# loop pairs PX4 flies that ddtune does not tune yet, with why (a spec naming one is refused here,
-# not after the log was read)
-NOT_YET = {
-    "z-position": "the vertical pair (thrust → vertical velocity → height) is not tuned yet: its plant is the hover "
-    "thrust model, not the tilt model of x-position and y-position",
-}
+LOOPS = TUNED  # the loop pairs ddtune tunes (tuning.loops owns the table)
 KINDS = ("open-loop", "closed-loop-input", "closed-loop-reference")
 METHODS = ("vrft", "cbt")
 INSTRUMENTS = ("none", "arx", "oe", "closed-loop")
@@ -242,8 +238,9 @@ y-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (rad/s) or "a
 def _experiment(v: _Validator, raw: dict, i: int) -> ExperimentSpec | None:
     at = f"experiment[{i}]"
     v.keys(raw, at, {"loop", "kind", "window", "sample_time", "source", "tuning"})
-    if raw.get("loop") in NOT_YET:
-        v.problem(f"{at}.loop", f"{raw['loop']!r}: {NOT_YET[raw['loop']]}; tune one of {', '.join(LOOPS)}")
+    named = LOOP_PAIRS.get(raw.get("loop")) if isinstance(raw.get("loop"), str) else None
+    if named is not None and not named.tuned:
+        v.problem(f"{at}.loop", f"{named.name!r}: {named.not_tuned}; tune one of {', '.join(LOOPS)}")
         loop = None
     else:
         loop = v.choice(raw, "loop", at, LOOPS, required=True)

@@ -224,18 +224,12 @@ def simulate_flight(
     excitation[lead : lead + n_exc] = shape
     noise = gyro_noise * rng.standard_normal(n)
 
-    gains = px4.RateGains(
-        p=float(params["MC_PITCHRATE_P"]),
-        i=float(params["MC_PITCHRATE_I"]),
-        d=float(params["MC_PITCHRATE_D"]),
-        ff=float(params["MC_PITCHRATE_FF"]),
-        k=float(params["MC_PITCHRATE_K"]),
-        int_lim=float(params["MC_PR_INT_LIM"]),
-    )
+    gains = px4.RateGains.from_parameters("pitch", params)
     att_gains = (float(params["MC_ROLL_P"]), float(params["MC_PITCH_P"]), float(params["MC_YAW_P"]))
     # PX4 differentiates the filtered gyro and low-passes the derivative (2nd order) at IMU_DGYRO_CUTOFF.
-    cutoff = min(float(params["IMU_DGYRO_CUTOFF"]), 0.45 / Ts)
-    lp_b, lp_a = signal.butter(2, cutoff, fs=1.0 / Ts)
+    # (PX4 disables the filter for a cutoff at or above Nyquist: px4.d_term_cutoff is the one rule)
+    cutoff = px4.d_term_cutoff(params, Ts)
+    lp_b, lp_a = signal.butter(2, cutoff, fs=1.0 / Ts) if cutoff is not None else ([1.0], [1.0])
     g = px4.GRAVITY
     hover = float(params["MPC_THR_HOVER"])
 
@@ -315,16 +309,11 @@ def simulate_flight(
     # roll and yaw are held level: their gyros see noise only, and in flight their rate loops answer
     # it as PX4's would (same derivative filter), so a log's roll/yaw excitation ū is exactly zero
     quiet = {}
-    for axis, name in (("p", "ROLL"), ("r", "YAW")):
+    for axis, axis_name in (("p", "roll"), ("r", "yaw")):
         rate = gyro_noise * rng.standard_normal(n)
         rate_dot = signal.lfilter(lp_b, lp_a, np.concatenate([[0.0], np.diff(rate)]) / Ts)
         if sc.controllers:
-            law = px4.RateGains(
-                p=float(params[f"MC_{name}RATE_P"]),
-                i=float(params[f"MC_{name}RATE_I"]),
-                d=float(params[f"MC_{name}RATE_D"]),
-                k=float(params[f"MC_{name}RATE_K"]),
-            )
+            law = px4.RateGains.from_parameters(axis_name, params)
             torque = -px4.reconstruct_excitation(zeros, zeros, rate, rate_dot, law, Ts)
         quiet[axis] = rate
         quiet[f"{axis}_dot"] = rate_dot

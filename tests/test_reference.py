@@ -86,10 +86,11 @@ def test_search_bandwidth_finds_a_certified_and_stable_limit():
     y = simulate(plant, u) + 0.03 * np.random.default_rng(0).standard_normal(u.size)
     model = certify.plant_model(u, y, TS)  # identified once, reused by every step
 
-    def tune(M):
+    def tune(wn):
+        M = reference.second_order(wn, 0.33, TS, delay=5)
         return vrft.tune(u, y, M, fam, instrument=vrft.OE(5, 5), plant_model=model)
 
-    search = reference.search_bandwidth(tune, 0.33, TS, bounds=(20.0, 400.0), delay=5)
+    search = reference.search_bandwidth(tune, bounds=(20.0, 400.0))
     assert 20.0 < search.wn < 400.0
     assert search.result.certificate.passed
     assert validate.is_stable(validate.closed_loop(plant, fam, search.result.theta))
@@ -102,4 +103,4 @@ def test_search_bandwidth_finds_a_certified_and_stable_limit():
 
 def test_search_bandwidth_bounds():
     with pytest.raises(TuningInputError, match="bounds must be"):
-        reference.search_bandwidth(lambda M: None, 0.5, TS, bounds=(50.0, 10.0))
+        reference.search_bandwidth(lambda wn: None, bounds=(50.0, 10.0))

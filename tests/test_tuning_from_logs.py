@@ -29,7 +29,7 @@ OUTER = controllers.proportional()
 
 
 def _gains(g: dict[str, float]) -> px4.RateGains:
-    return px4.RateGains(p=g["MC_PITCHRATE_P"], i=g["MC_PITCHRATE_I"], d=g["MC_PITCHRATE_D"], k=g["MC_PITCHRATE_K"])
+    return px4.RateGains.from_parameters("pitch", g)
 
 
 def _excitation(data) -> np.ndarray:

@@ -23,8 +23,11 @@ __all__ = [
     "RateState",
     "VelocityGains",
     "VelocityState",
+    "attitude_gain",
     "attitude_step",
+    "d_term_cutoff",
     "gains_from_parameters",
+    "hover_thrust",
     "integrator",
     "parameters",
     "parse_version",
@@ -68,6 +71,56 @@ class RateGains:
     ff: float = 0.0
     k: float = 1.0
     int_lim: float = 0.3
+
+    @classmethod
+    def from_parameters(cls, axis: str, params: Mapping[str, float]) -> RateGains:
+        """The axis's rate law as a parameter set stores it (PX4's defaults for what it lacks: K 1, INT_LIM 0.3).
+
+        Examples
+        --------
+        >>> from tuning import px4
+        >>> px4.RateGains.from_parameters("pitch", {"MC_PITCHRATE_P": 0.15, "MC_PITCHRATE_I": 0.2,
+        ...                                          "MC_PITCHRATE_D": 0.003, "MC_PR_INT_LIM": 0.25})
+        RateGains(p=0.15, i=0.2, d=0.003, ff=0.0, k=1.0, int_lim=0.25)
+        """
+        name = _AXIS_RATE.get(axis)
+        if name is None:
+            raise TuningInputError(f"axis must be one of {', '.join(_AXIS_RATE)}, got {axis!r}")
+        base = f"MC_{name}RATE_"
+        return cls(
+            p=float(params.get(f"{base}P", 0.0)),
+            i=float(params.get(f"{base}I", 0.0)),
+            d=float(params.get(f"{base}D", 0.0)),
+            ff=float(params.get(f"{base}FF", 0.0)),
+            k=float(params.get(f"{base}K", 1.0)),
+            int_lim=float(params.get(f"MC_{name[0]}R_INT_LIM", 0.3)),
+        )
+
+
+def d_term_cutoff(params: Mapping[str, float], Ts: float) -> float | None:
+    """The D-term low-pass cutoff PX4 applies, in Hz: ``IMU_DGYRO_CUTOFF``, or None when it is off.
+
+    PX4's second-order low-pass disables itself for a cutoff ≤ 0 or at or above the Nyquist
+    frequency, so such a value means no filter (not a clamped one).
+
+    Examples
+    --------
+    >>> from tuning import px4
+    >>> px4.d_term_cutoff({"IMU_DGYRO_CUTOFF": 30.0}, 0.004), px4.d_term_cutoff({"IMU_DGYRO_CUTOFF": 200.0}, 0.004)
+    (30.0, None)
+    """
+    cutoff = float(params.get("IMU_DGYRO_CUTOFF", 0.0) or 0.0)
+    return cutoff if 0 < cutoff < 0.5 / Ts else None
+
+
+def attitude_gain(params: Mapping[str, float], axis: str) -> float:
+    """The attitude P of ``axis`` (``MC_<AXIS>_P``), 0 when the log lacks it."""
+    return float(params.get(f"MC_{_AXIS_RATE[axis]}_P", 0.0))
+
+
+def hover_thrust(params: Mapping[str, float]) -> float:
+    """``MPC_THR_HOVER``, the normalised hover thrust (PX4's default 0.5 when absent)."""
+    return float(params.get("MPC_THR_HOVER", 0.5))
 
 
 @dataclass(frozen=True)

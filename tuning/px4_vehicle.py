@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import NamedTuple
 
-__all__ = ["EXPERIMENTS_TO_FLY", "MAV_TYPES", "VehicleType", "vehicle_type"]
+__all__ = ["EXPERIMENTS_TO_FLY", "MAV_TYPES", "VehicleType", "not_tuned", "vehicle_type"]
 
 # MAVLink MAV_TYPE values a PX4 log can carry, with whether PX4 flies them with its multirotor
 # rate and attitude controllers (MC_*); a VTOL hovers on them.
@@ -78,6 +78,24 @@ def vehicle_type(parameters: Mapping[str, float]) -> VehicleType:
             return VehicleType(family, False, f"SYS_AUTOSTART {airframe}")
         return VehicleType(f"airframe {airframe}", None, f"SYS_AUTOSTART {airframe}")
     return VehicleType("unknown vehicle", None, "no MAV_TYPE or SYS_AUTOSTART in the log")
+
+
+def not_tuned(vehicle: VehicleType) -> str | None:
+    """Why a log of this vehicle is not tuned (None: it is a multirotor, or the log does not say).
+
+    Examples
+    --------
+    >>> from tuning.px4_vehicle import not_tuned, vehicle_type
+    >>> not_tuned(vehicle_type({"MAV_TYPE": 1}))
+    "not a multirotor: the log's MAV_TYPE 1 is a fixed wing; ddtune tunes PX4's multirotor rate, attitude and \
+position loops (MC_*, MPC_*) only"
+    """
+    if vehicle.multirotor is not False:
+        return None
+    return (
+        f"not a multirotor: the log's {vehicle.evidence} is a {vehicle.name}; ddtune tunes PX4's multirotor "
+        "rate, attitude and position loops (MC_*, MPC_*) only"
+    )
 
 
 # What to fly so that a log can be tuned: one experiment per loop pair, logged at the loop rate.

@@ -159,24 +159,20 @@ class BandwidthSearch:
 
 
 def search_bandwidth(
-    tune: Callable[[control.TransferFunction], object],
-    zeta: float,
-    Ts: float,
+    tune: Callable[[float], object],
     *,
     bounds: tuple[float, float],
-    delay: int = 0,
-    pole: float | None = None,
-    zero: float | None = None,
     rtol: float = 0.02,
     max_steps: int = 30,
     on_step: Callable[[BandwidthStep], None] | None = None,
 ) -> BandwidthSearch:
     """The largest ω_n in ``bounds`` whose tuned controller passes the stability gate, by bisection.
 
-    ``tune(M)`` tunes for the reference model M = :func:`second_order` (ω_n, ζ, …) and returns a
-    result carrying a certificate (:class:`tuning.result.TuningResult`) or two (a cascade's
-    ``inner`` and ``outer``); it passes when every certificate passes. An exception from ``tune``
-    (a non-minimum-phase inner controller, an unfalsification that fails at δ = 0) counts as a
+    ``tune(wn)`` tunes for the reference model of natural frequency ``wn`` (the caller builds it:
+    :func:`second_order`, and whatever else scales with ω_n) and returns a result carrying a
+    certificate (:class:`tuning.result.TuningResult`) or two (a cascade's ``inner`` and
+    ``outer``); it passes when every certificate passes. An exception from ``tune`` (a
+    non-minimum-phase inner controller, an unfalsification that fails at δ = 0) counts as a
     failure with its message as the reason. Bisection is geometric (ω_n spans decades) and stops
     when the bracket is narrower than ``rtol``; it assumes the gate passes below some ω_n and fails
     above, which the trace lets a reader check. ``on_step`` is called with each step as it is
@@ -186,12 +182,11 @@ def search_bandwidth(
     --------
     >>> from types import SimpleNamespace
     >>> from tuning import reference
-    >>> def fake_tune(M):  # passes while the model's pole radius shows ω_n below 70 rad/s
-    ...     wn = -np.log(abs(np.roots(M.den[0][0])).max()) / 0.004 / 0.5
+    >>> def fake_tune(wn):  # passes below 70 rad/s
     ...     cert = SimpleNamespace(passed=wn < 70.0, margin=0.95 - wn / 70.0, status="pass" if wn < 70 else "fail",
     ...                            reason="")
     ...     return SimpleNamespace(certificate=cert, gains={"kp": wn})
-    >>> search = reference.search_bandwidth(fake_tune, 0.5, 0.004, bounds=(10.0, 200.0))
+    >>> search = reference.search_bandwidth(fake_tune, bounds=(10.0, 200.0))
     >>> 68.6 < search.wn < 70.0, len(search.trace) < 12
     (True, True)
     """
@@ -201,9 +196,8 @@ def search_bandwidth(
     trace: list[BandwidthStep] = []
 
     def attempt(wn: float):
-        M = second_order(wn, zeta, Ts, delay=delay, pole=pole, zero=zero)
         try:
-            result = tune(M)
+            result = tune(wn)
         except (TuningInputError, ValueError) as exc:
             trace.append(BandwidthStep(wn, False, {}, float("nan"), "failed", str(exc)))
             if on_step is not None:
