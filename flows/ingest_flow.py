@@ -5,7 +5,7 @@ from __future__ import annotations
 from ingest import discover
 from ingest.discover import FLIGHT_SUFFIXES
 
-from . import progress
+from . import progress, work
 from ._prefect import flow
 from .tasks import ingest_task
 
@@ -16,13 +16,15 @@ __all__ = ["ingest_flow"]
 def ingest_flow(paths: list[str], home: str, lake: str, store_url: str, options: dict | None = None) -> dict:
     """Flight logs first (in parallel), then mocap files, each paired with its flight log by name."""
     found, refused = discover(paths)
+    found = work.with_mocap_beside(found)
     failed = [{"path": str(p), "reason": why} for p, why in refused]
     done: list[dict] = []
     flights = [p for p in found if p.suffix.lower() in FLIGHT_SUFFIXES]
     mocap = [p for p in found if p.suffix.lower() not in FLIGHT_SUFFIXES]
     count = 0
-    for batch in (flights, mocap):
-        futures = [(p, ingest_task.submit(str(p), home, lake, store_url, options or {})) for p in batch]
+    # the flights' tasks leave their mocap files to the mocap batch, so each is ingested and paired once
+    for batch, extra in ((flights, {"beside": False}), (mocap, {})):
+        futures = [(p, ingest_task.submit(str(p), home, lake, store_url, {**(options or {}), **extra})) for p in batch]
         for path, future in futures:
             progress.report("ingesting", count, len(found), path.name)
             result = future.result()

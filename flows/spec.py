@@ -9,8 +9,6 @@ nearest ``ddtune.toml`` in the log's folder or above. Every problem is reported 
 
 from __future__ import annotations
 
-import hashlib
-import json
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -127,7 +125,9 @@ class Spec:
     @property
     def digest(self) -> str:
         """sha256 of the spec's canonical JSON: part of a run's identity."""
-        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True, default=str).encode()).hexdigest()
+        from store.writes import canonical_digest
+
+        return canonical_digest(self.as_dict())
 
 
 def experiment_from_dict(d: dict) -> ExperimentSpec:

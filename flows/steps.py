@@ -159,6 +159,7 @@ class Survey:
     detected: dict[str, Detected] = field(default_factory=dict)
     causes: dict[str, str] = field(default_factory=dict)
     refused: str | None = None
+    chosen: dict[str, str] = field(default_factory=dict)  # loop → why the log decided its kind
 
     def document(self) -> dict:
         return {
@@ -167,6 +168,7 @@ class Survey:
             "detected": self.detected,
             "causes": self.causes,
             "refused": self.refused,
+            "chosen": self.chosen,
         }
 
     @classmethod
@@ -180,6 +182,7 @@ class Survey:
             detected,
             dict(d.get("causes", {})),
             d.get("refused"),
+            dict(d.get("chosen", {})),
         )
 
     def why_nothing(self) -> str:
@@ -253,7 +256,7 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
             if kind is not None:
                 out.append(replace(e, kind=kind))
         return Survey(out, notes, {}, causes)
-    out, detected = [], {}
+    out, detected, chosen = [], {}, {}
     for loop in ATTITUDE_PAIRS + POSITION_PAIRS:
         kind = _kind_of(log, loop, notes, causes)
         if kind is None:
@@ -265,8 +268,9 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
             causes[loop] = exc.cause
             continue
         out.append(ExperimentSpec(loop, kind))
-        notes.append(f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})")
-    return Survey(out, notes, detected, causes)
+        chosen[loop] = f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})"
+        notes.append(chosen[loop])
+    return Survey(out, notes, detected, causes, chosen=chosen)
 
 
 _KIND_REASONS = {
@@ -514,7 +518,7 @@ def record_tuned_run(engine, run: TunedRun) -> int:
             kind=run.kind,
             window=run.window,
             sample_time=run.sample_time,
-            method=run.method[:40],
+            method=run.method,
             spec=run.spec,
             code_version=code_version(),
             status=run.status,

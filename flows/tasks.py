@@ -8,8 +8,6 @@ to — so a re-run of the same log with the same spec and code returns the store
 
 from __future__ import annotations
 
-import hashlib
-import json
 from functools import lru_cache
 from pathlib import Path
 
@@ -43,7 +41,9 @@ def _settings(home: str, lake: str, store_url: str) -> Settings:
 
 
 def _key(*parts: object) -> str:
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+    from store.writes import canonical_digest
+
+    return canonical_digest(list(parts))
 
 
 def _store_identity(store_url: str) -> object:

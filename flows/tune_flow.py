@@ -54,7 +54,7 @@ def tune_flow(
                 home,
                 lake,
                 store_url,
-                work.why_kind(result["notes"], e["loop"]),
+                result["chosen"].get(e["loop"]),
                 result["detected"].get(e["loop"]),
             )
             for e in result["experiments"]

@@ -27,7 +27,7 @@ __all__ = [
     "tune_experiment",
     "tune_log",
     "tune_paths",
-    "why_kind",
+    "with_mocap_beside",
     "with_names",
 ]
 
@@ -48,7 +48,14 @@ def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) 
 
 
 def ingest_paths(
-    paths, lake: Path, engine, *, pair_with: str | None = None, spec: str | None = None, **options
+    paths,
+    lake: Path,
+    engine,
+    *,
+    pair_with: str | None = None,
+    spec: str | None = None,
+    beside: bool = True,
+    **options,
 ) -> tuple[list[dict], list[dict]]:
     """Ingest every log found under ``paths``: (reports, failures with ``path`` and ``reason``).
 
@@ -57,18 +64,12 @@ def ingest_paths(
     flight log of the same stem given alongside or lying beside it (how ``ddtune simulate``
     writes a flight and its bag), with the spec's ``[[mocap]]`` keys (body, units, up); a mocap
     file with neither is ingested on its own when ``aircraft_id`` names its aircraft, else
-    skipped with the instruction.
+    skipped with the instruction. ``beside`` False leaves those mocap files to the caller (a flow
+    that ingests them in a batch of their own).
     """
     found, refused = discover(paths)
-    # a flight log given on its own brings the mocap files of its name lying beside it
-    beside = [
-        q
-        for p in found
-        if p.suffix.lower() == ".ulg"
-        for q in (p.with_suffix(s) for s in MOCAP_SUFFIXES)
-        if q.is_file()
-    ]
-    found += [q for q in beside if q not in found]
+    if beside:
+        found = with_mocap_beside(found)
     done: list[dict] = []
     failed = [{"path": str(p), "reason": why} for p, why in refused]
     by_path: dict[Path, str] = {}
@@ -116,6 +117,18 @@ def ingest_paths(
     return done, failed
 
 
+def with_mocap_beside(found: list[Path]) -> list[Path]:
+    """``found`` and the mocap files of a flight log's name lying beside it (a flight given on its own)."""
+    partners = [
+        q
+        for p in found
+        if p.suffix.lower() == ".ulg"
+        for q in (p.with_suffix(s) for s in MOCAP_SUFFIXES)
+        if q.is_file()
+    ]
+    return found + [q for q in partners if q not in found]
+
+
 def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None = None) -> dict:
     """One run as ``ddtune tune --json`` prints it (README: the JSON keys of every command)."""
     return {
@@ -149,7 +162,7 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     runs, failed = [], []
     for number, experiment in enumerate(survey.experiments):
         progress.report("tuning", number, len(survey.experiments), f"log {log_id} {experiment.loop}")
-        chosen = why_kind(survey.notes, experiment.loop)
+        chosen = survey.chosen.get(experiment.loop)
         result = tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(experiment.loop))
         runs += [result["run"]] if "run" in result else []
         failed += [result["failed"]] if "failed" in result else []
@@ -211,11 +224,6 @@ def stored_entry(engine, run_id: int) -> dict:
         "warnings": list(a.get("warnings", [])),
     }
     return {"run": entry}
-
-
-def why_kind(notes: list[str], loop: str) -> str | None:
-    """The note saying why a loop's experiment kind was chosen from the log (None when the spec gave it)."""
-    return next((n for n in notes if n.startswith(f"{loop}:") and "experiment found" in n), None)
 
 
 def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | None = None) -> dict:
@@ -292,14 +300,8 @@ def with_names(store_url: str, home: str, runs: list[dict], failed: list[dict]) 
 
 
 def _name_runs(engine, runs: list[dict]) -> None:
-    import sqlalchemy as sa
+    from store.queries import aircraft_names
 
-    from store.schema import aircraft
-
-    ids = sorted({r["aircraft"] for r in runs})
-    if not ids:
-        return
-    with engine.connect() as conn:
-        names = dict(conn.execute(sa.select(aircraft.c.id, aircraft.c.name).where(aircraft.c.id.in_(ids))).all())
+    names = aircraft_names(engine, {r["aircraft"] for r in runs})
     for r in runs:
         r["aircraft_name"] = names.get(r["aircraft"])

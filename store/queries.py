@@ -20,6 +20,7 @@ __all__ = [
     "GAIN_COLUMNS",
     "RUN_COLUMNS",
     "StoreQueryError",
+    "aircraft_names",
     "drift",
     "find_run",
     "fleet_summary",
@@ -313,6 +314,18 @@ def run_rows(engine: sa.Engine, aircraft: str | None = None, status: str | None 
         if r["time"] is not None and r["time"].tzinfo is None:
             r["time"] = r["time"].replace(tzinfo=UTC)
     return rows
+
+
+def aircraft_names(engine: sa.Engine, ids) -> dict[str, str | None]:
+    """{aircraft id: its name (None when unnamed)} for the ids the store knows."""
+    ids = sorted(set(ids))
+    if not ids:
+        return {}
+    with engine.connect() as conn:
+        rows = conn.execute(
+            sa.select(aircraft_table.c.id, aircraft_table.c.name).where(aircraft_table.c.id.in_(ids))
+        ).all()
+    return dict(rows)
 
 
 def find_run(

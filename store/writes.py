@@ -30,6 +30,7 @@ __all__ = [
     "GainRecord",
     "LogRecord",
     "RunRecord",
+    "canonical_digest",
     "record_log",
     "record_logs",
     "record_quarantine",
@@ -101,9 +102,14 @@ class RunRecord:
     artefacts: Mapping[str, object] | None = None  # JSON: warnings, certificates, models, search trace
 
 
+def canonical_digest(value: object) -> str:
+    """sha256 of ``value``'s canonical JSON (sorted keys, anything else as its text): ddtune's one digest."""
+    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()
+
+
 def spec_hash(spec: Mapping[str, object]) -> str:
-    """sha256 of the spec's canonical JSON (sorted keys): the run's spec identity."""
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()
+    """The run's spec identity: the :func:`canonical_digest` of the spec."""
+    return canonical_digest(spec)
 
 
 def _insert(conn: sa.Connection):
@@ -233,62 +239,13 @@ def record_run(engine: sa.Engine, run: RunRecord) -> int:
 
     Idempotent on (dataset, spec hash, code version): a re-run of the same spec and code returns
     the existing run and writes nothing. The log must already be registered (:func:`record_log`).
+    The same rows as :func:`record_runs` writes, by the same code.
     """
-    if run.status not in RUN_STATUSES:
-        raise ValueError(f"status must be one of {', '.join(RUN_STATUSES)}; got {run.status!r}")
+    _check_statuses([run])
 
     def work() -> int:
         with engine.begin() as conn:
-            row = conn.execute(sa.select(log.c.id).where(log.c.sha256 == run.log_sha256)).first()
-            if row is None:
-                raise LookupError(f"no log with sha256 {run.log_sha256} in the store: ingest it first")
-            dkey = {
-                "log_id": row[0],
-                "loop": run.loop,
-                "kind": run.kind,
-                "window_start": float(run.window[0]),
-                "window_end": float(run.window[1]),
-                "sample_time": float(run.sample_time),
-            }
-            _insert_ignore(conn, dataset, dkey, list(dkey))
-            dataset_id = _id_of(conn, dataset, dkey)
-            rkey = {"dataset_id": dataset_id, "spec_hash": spec_hash(run.spec), "code_version": run.code_version}
-            now = _now()
-            _insert_ignore(
-                conn,
-                tuning_run,
-                {
-                    **rkey,
-                    "method": run.method,
-                    "spec": dict(run.spec),
-                    "status": run.status,
-                    "reason": run.reason,
-                    "started_at": run.started_at or now,
-                    "finished_at": run.finished_at or now,
-                },
-                list(rkey),
-            )
-            run_id = int(_id_of(conn, tuning_run, rkey))
-            for g in run.gains:
-                _insert_ignore(
-                    conn,
-                    gain,
-                    {
-                        "run_id": run_id,
-                        "loop": g.loop,
-                        "parameter": g.parameter,
-                        "value": float(g.value),
-                        "log_value": g.log_value,
-                    },
-                    ["run_id", "loop", "parameter"],
-                )
-            for name, value in run.metrics.items():
-                _insert_ignore(
-                    conn, metric, {"run_id": run_id, "name": name, "value": float(value)}, ["run_id", "name"]
-                )
-            if run.artefacts is not None:
-                _insert_ignore(conn, run_artefact, {"run_id": run_id, "document": dict(run.artefacts)}, ["run_id"])
-            return run_id
+            return _write_runs(conn, [run])[0]
 
     return retrying(work)
 
@@ -337,90 +294,88 @@ def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) 
 
 
 def record_runs(engine: sa.Engine, runs: list[RunRecord], batch: int = 1000) -> None:
-    """Bulk :func:`record_run`: one transaction per ``batch`` runs, same idempotency (for backfills)."""
-    for run in runs:
-        if run.status not in RUN_STATUSES:
-            raise ValueError(f"status must be one of {', '.join(RUN_STATUSES)}; got {run.status!r}")
+    """Bulk :func:`record_run`: one transaction per ``batch`` runs, same rows and idempotency (for backfills)."""
+    _check_statuses(runs)
     for start in range(0, len(runs), batch):
         chunk = runs[start : start + batch]
 
         def work(chunk=chunk) -> None:
             with engine.begin() as conn:
-                shas = sorted({r.log_sha256 for r in chunk})
-                log_ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(shas))).all())
-                missing = [s for s in shas if s not in log_ids]
-                if missing:
-                    raise LookupError(f"no log with sha256 {missing[0]} in the store: ingest it first")
-
-                def dkey(r: RunRecord) -> tuple:
-                    return (
-                        log_ids[r.log_sha256],
-                        r.loop,
-                        r.kind,
-                        float(r.window[0]),
-                        float(r.window[1]),
-                        float(r.sample_time),
-                    )
-
-                names = ["log_id", "loop", "kind", "window_start", "window_end", "sample_time"]
-                _insert_many(conn, dataset, [dict(zip(names, k, strict=True)) for k in {dkey(r) for r in chunk}], names)
-                dataset_ids = {
-                    tuple(row[1:]): row[0]
-                    for row in conn.execute(
-                        sa.select(dataset.c.id, *(dataset.c[n] for n in names)).where(
-                            dataset.c.log_id.in_(sorted(set(log_ids.values())))
-                        )
-                    )
-                }
-                now = _now()
-                rows, keys = [], []
-                for r in chunk:
-                    key = (dataset_ids[dkey(r)], spec_hash(r.spec), r.code_version)
-                    keys.append(key)
-                    rows.append(
-                        {
-                            "dataset_id": key[0],
-                            "spec_hash": key[1],
-                            "code_version": key[2],
-                            "method": r.method,
-                            "spec": dict(r.spec),
-                            "status": r.status,
-                            "reason": r.reason,
-                            "started_at": r.started_at or now,
-                            "finished_at": r.finished_at or now,
-                        }
-                    )
-                _insert_many(conn, tuning_run, rows, ["dataset_id", "spec_hash", "code_version"])
-                run_ids = {
-                    (d, h, v): i
-                    for i, d, h, v in conn.execute(
-                        sa.select(
-                            tuning_run.c.id, tuning_run.c.dataset_id, tuning_run.c.spec_hash, tuning_run.c.code_version
-                        ).where(tuning_run.c.dataset_id.in_(sorted({k[0] for k in keys})))
-                    )
-                }
-                gains_rows, metric_rows, artefact_rows = [], [], []
-                for r, key in zip(chunk, keys, strict=True):
-                    rid = run_ids[key]
-                    gains_rows += [
-                        {
-                            "run_id": rid,
-                            "loop": g.loop,
-                            "parameter": g.parameter,
-                            "value": float(g.value),
-                            "log_value": g.log_value,
-                        }
-                        for g in r.gains
-                    ]
-                    metric_rows += [{"run_id": rid, "name": n, "value": float(v)} for n, v in r.metrics.items()]
-                    if r.artefacts is not None:
-                        artefact_rows.append({"run_id": rid, "document": dict(r.artefacts)})
-                _insert_many(conn, gain, gains_rows, ["run_id", "loop", "parameter"])
-                _insert_many(conn, metric, metric_rows, ["run_id", "name"])
-                _insert_many(conn, run_artefact, artefact_rows, ["run_id"])
+                _write_runs(conn, chunk)
 
         retrying(work)
     refresh_statistics(engine)
+
+
+def _check_statuses(runs: list[RunRecord]) -> None:
+    for run in runs:
+        if run.status not in RUN_STATUSES:
+            raise ValueError(f"status must be one of {', '.join(RUN_STATUSES)}; got {run.status!r}")
+
+
+def _write_runs(conn: sa.Connection, chunk: list[RunRecord]) -> list[int]:
+    """Datasets, runs, gains, metrics and artefacts of ``chunk`` in the open transaction; the runs' ids."""
+    shas = sorted({r.log_sha256 for r in chunk})
+    log_ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(shas))).all())
+    missing = [s for s in shas if s not in log_ids]
+    if missing:
+        raise LookupError(f"no log with sha256 {missing[0]} in the store: ingest it first")
+
+    def dkey(r: RunRecord) -> tuple:
+        return (log_ids[r.log_sha256], r.loop, r.kind, float(r.window[0]), float(r.window[1]), float(r.sample_time))
+
+    names = ["log_id", "loop", "kind", "window_start", "window_end", "sample_time"]
+    _insert_many(conn, dataset, [dict(zip(names, k, strict=True)) for k in {dkey(r) for r in chunk}], names)
+    dataset_ids = {
+        tuple(row[1:]): row[0]
+        for row in conn.execute(
+            sa.select(dataset.c.id, *(dataset.c[n] for n in names)).where(
+                dataset.c.log_id.in_(sorted(set(log_ids.values())))
+            )
+        )
+    }
+    now = _now()
+    method_width = tuning_run.c.method.type.length  # the column's width, known here only
+    rows, keys = [], []
+    for r in chunk:
+        key = (dataset_ids[dkey(r)], spec_hash(r.spec), r.code_version)
+        keys.append(key)
+        rows.append(
+            {
+                "dataset_id": key[0],
+                "spec_hash": key[1],
+                "code_version": key[2],
+                "method": r.method[:method_width],
+                "spec": dict(r.spec),
+                "status": r.status,
+                "reason": r.reason,
+                "started_at": r.started_at or now,
+                "finished_at": r.finished_at or now,
+            }
+        )
+    _insert_many(conn, tuning_run, rows, ["dataset_id", "spec_hash", "code_version"])
+    run_ids = {
+        (d, h, v): i
+        for i, d, h, v in conn.execute(
+            sa.select(
+                tuning_run.c.id, tuning_run.c.dataset_id, tuning_run.c.spec_hash, tuning_run.c.code_version
+            ).where(tuning_run.c.dataset_id.in_(sorted({k[0] for k in keys})))
+        )
+    }
+    gains_rows, metric_rows, artefact_rows = [], [], []
+    for r, key in zip(chunk, keys, strict=True):
+        rid = run_ids[key]
+        gains_rows += [
+            {"run_id": rid, "loop": g.loop, "parameter": g.parameter, "value": float(g.value), "log_value": g.log_value}
+            for g in r.gains
+        ]
+        metric_rows += [{"run_id": rid, "name": n, "value": float(v)} for n, v in r.metrics.items()]
+        if r.artefacts is not None:
+            artefact_rows.append({"run_id": rid, "document": dict(r.artefacts)})
+    _insert_many(conn, gain, gains_rows, ["run_id", "loop", "parameter"])
+    _insert_many(conn, metric, metric_rows, ["run_id", "name"])
+    _insert_many(conn, run_artefact, artefact_rows, ["run_id"])
+    return [int(run_ids[k]) for k in keys]
 
 
 def refresh_statistics(engine: sa.Engine) -> None:

@@ -311,20 +311,20 @@ def tune(
     --------
     A test-bed record of plant (6.5), the loops off, tuned with the thesis's models:
 
+    >>> import control
     >>> import numpy as np
-    >>> from scipy import signal
     >>> from tuning import px4, px4_cascade
     >>> Ts, rng = 0.004, np.random.default_rng(0)
     >>> G = px4.thesis_pitch_plant(Ts)
     >>> u = 0.05 * np.repeat(rng.choice([-1.0, 1.0], 5000), 3)
-    >>> q = signal.lfilter(G.num[0][0], G.den[0][0], u) + 0.005 * rng.standard_normal(u.size)
+    >>> q = control.forced_response(G, U=u).outputs + 0.005 * rng.standard_normal(u.size)
     >>> theta = np.cumsum(q) * Ts
     >>> options = px4_cascade.CascadeOptions(inner=px4_cascade.LoopReference(56.0, 0.33, delay=0.02),
     ...     outer=px4_cascade.LoopReference(45.0, 0.52, delay=0.02, pole=45.0))
     >>> run = px4_cascade.tune("pitch-attitude", "open-loop", {"u": u, "y_inner": q, "y_outer": theta}, Ts,
     ...                        {"IMU_DGYRO_CUTOFF": 30.0}, options=options)
-    >>> run.certificate["passed"], sorted(run.gains)
-    (True, ['MC_PITCHRATE_D', 'MC_PITCHRATE_I', 'MC_PITCHRATE_K', 'MC_PITCHRATE_P', 'MC_PITCH_P'])
+    >>> run.certificate["passed"], run.status, round(run.gains["MC_PITCHRATE_D"], 4)
+    (True, 'out of range', 0.0015)
     """
     o = options or CascadeOptions()
     pair = loop_pair(loop)
