@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize
 
-from flows import steps
+from flows import experiments, steps
 from flows.spec import load_spec
 from ingest import ingest_ulog
 from ingest import lake as lake_io
@@ -96,10 +96,9 @@ def datasets(scenario: str, kind: str, seeds, root: Path):
         path = write_flight_ulog(flight, root / f"{scenario}-{seed}.ulg")
         res = ingest_ulog(path, root / "lake")
         meta = lake_io.read_meta(root / "lake", res.log_id)
-        survey = steps.experiments_for(root / "lake", res.log_id, spec)
-        experiments, detected = survey.experiments, survey.detected
-        e = experiments[0]
-        yield steps.datasets_for(root / "lake", res.log_id, e, detected.get(e.loop)), meta, e
+        survey = experiments.experiments_for(root / "lake", res.log_id, spec)
+        e = survey.experiments[0]
+        yield experiments.datasets_for(root / "lake", res.log_id, e, survey.detected.get(e.loop)), meta, e
 
 
 def _ratios(run, j_star: float, jo_star: float) -> tuple[float, float, float, str]:

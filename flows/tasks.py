@@ -11,7 +11,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from . import steps, work
+from . import experiments, steps, work
 from ._prefect import task
 from .config import Settings
 from .spec import experiment_from_dict, load_spec, parse_spec
@@ -91,9 +91,9 @@ def ingest_task(
 
 @task(name="find experiments", result_serializer="json", retries=2, retry_condition_fn=_transient)
 def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
-    """The log's experiments (``steps.experiments_for``), as spec dicts the tune tasks take."""
+    """The log's experiments (``flows.experiments.survey``), as spec dicts the tune tasks take."""
     loaded = parse_spec(spec) if spec is not None else None
-    return steps.survey(Path(lake), log_id, loaded).document()
+    return experiments.survey(Path(lake), log_id, loaded).document()
 
 
 @task(

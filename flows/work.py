@@ -13,7 +13,7 @@ from ingest import lake as lake_io
 from ingest.datasets import DatasetError
 from ingest.discover import MOCAP_SUFFIXES, same_stem_flight_log
 
-from . import progress, steps
+from . import experiments, progress, steps
 from .spec import Spec, SpecError, find_spec, load_spec
 
 __all__ = [
@@ -156,7 +156,7 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     meta = lake_io.read_meta(lake, log_id)
     if meta is None:
         return [], [{"log_id": log_id, "reason": f"no log {log_id} in the lake at {lake}: ingest it first"}]
-    survey = steps.survey(lake, log_id, spec)
+    survey = experiments.survey(lake, log_id, spec)
     if not survey.experiments:
         return [], [nothing_to_tune(log_id, survey.document())]
     runs, failed = [], []
@@ -176,7 +176,7 @@ def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | No
     if stored is not None:  # tuned before with this spec and code: the stored run is the answer
         return stored_entry(engine, stored)
     try:
-        data = steps.datasets_for(lake, log_id, experiment, detected)
+        data = experiments.datasets_for(lake, log_id, experiment, detected)
     except DatasetError as exc:
         return {"failed": {"log_id": log_id, "loop": experiment.loop, "reason": str(exc)}}
     run = steps.tune_dataset(data, experiment, meta, chosen=chosen)
@@ -189,9 +189,9 @@ def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | No
 def nothing_to_tune(log_id: str, survey: dict) -> dict:
     """The failure entry of a log with no experiment: the summary line, and each loop pair with why not.
 
-    ``survey`` is :meth:`flows.steps.Survey.document` (what a flow's task returns).
+    ``survey`` is :meth:`flows.experiments.Survey.document` (what a flow's task returns).
     """
-    found = steps.Survey([], survey["notes"], causes=survey.get("causes", {}), refused=survey.get("refused"))
+    found = experiments.Survey([], survey["notes"], causes=survey.get("causes", {}), refused=survey.get("refused"))
     loops = {n.split(":", 1)[0]: n.split(":", 1)[1].strip() for n in survey["notes"] if ":" in n}
     return {"log_id": log_id, "reason": found.why_nothing(), "loops": {} if found.refused else loops}
 

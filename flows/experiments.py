@@ -1,0 +1,254 @@
+"""A log's experiments: which loop pairs it can tune and why not, their windows, and their datasets.
+
+:func:`experiments_for` looks at every loop pair (:mod:`tuning.loops`) and says, for each, what
+experiment the log holds or why none (a :class:`Survey`); :func:`survey` keeps that beside the
+log's meta.json; :func:`datasets_for` extracts an experiment's dataset on its window.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ingest import lake as lake_io
+from ingest.datasets import CHANNELS, Dataset, DatasetError, LakeLog, detect_windows, extract, span
+from tuning.loops import ATTITUDE_PAIRS, POSITION_PAIRS, loop_pair
+
+from .config import code_version
+from .spec import ExperimentSpec, Spec
+
+__all__ = ["MOCAP_SAMPLE_TIME", "Detected", "Survey", "datasets_for", "experiments_for", "survey"]
+
+MOCAP_SAMPLE_TIME = 0.01  # s: position experiments tuned on a paired mocap stream
+
+
+Detected = tuple[tuple[float, float], tuple[str, ...]]  # (window, the reasons it was chosen)
+
+
+@dataclass(frozen=True)
+class Survey:
+    """What was looked for in one log: the experiments to tune, and for every loop pair why or why not.
+
+    ``notes`` are one sentence per loop pair ("pitch-attitude: …"); ``causes`` sorts the loop
+    pairs left untuned (:class:`ingest.datasets.DatasetError` causes: "logging", "no experiment",
+    "channels", "data"); ``refused`` is set when the log is not one ddtune tunes at all (not a
+    multirotor). Serialisable as JSON (:meth:`document`) for a flow's task result.
+    """
+
+    experiments: list[ExperimentSpec]
+    notes: list[str]
+    detected: dict[str, Detected] = field(default_factory=dict)
+    causes: dict[str, str] = field(default_factory=dict)
+    refused: str | None = None
+    chosen: dict[str, str] = field(default_factory=dict)  # loop → why the log decided its kind
+
+    def document(self) -> dict:
+        return {
+            "experiments": [asdict(e) for e in self.experiments],
+            "notes": self.notes,
+            "detected": self.detected,
+            "causes": self.causes,
+            "refused": self.refused,
+            "chosen": self.chosen,
+        }
+
+    @classmethod
+    def from_document(cls, d: dict) -> Survey:
+        from .spec import experiment_from_dict
+
+        detected = {k: (tuple(v[0]), tuple(v[1])) for k, v in d.get("detected", {}).items()}
+        return cls(
+            [experiment_from_dict(e) for e in d["experiments"]],
+            list(d["notes"]),
+            detected,
+            dict(d.get("causes", {})),
+            d.get("refused"),
+            dict(d.get("chosen", {})),
+        )
+
+    def why_nothing(self) -> str:
+        """One line for a log with no experiment: refused, an ordinary flight, or what the log lacks."""
+        from tuning.px4_vehicle import EXPERIMENTS_TO_FLY
+
+        if self.refused:
+            return self.refused
+        causes = set(self.causes.values())
+        if causes and causes <= {"no experiment", "channels"} and "no experiment" in causes:
+            head = "ordinary flight: no experiment found (nothing in the log excites a loop pair)"
+        elif "logging" in causes:
+            head = "no experiment can be found: the log does not record what tuning needs at the loop rate"
+        else:
+            head = "no experiment found"
+        return f"{head}; {EXPERIMENTS_TO_FLY}"
+
+
+def survey(lake: Path, log_id: str, spec: Spec | None) -> Survey:
+    """:func:`experiments_for`, kept beside the log in the lake for the same meta.json, spec and code.
+
+    Finding the experiments reads every channel and replays PX4's rate law (seconds); a log tuned
+    again unchanged should cost a lookup. The key covers meta.json's bytes (a reconfigured or
+    re-read log is surveyed again), the spec's experiments and ddtune's version.
+    """
+    meta_file = lake_io.meta_path(lake, log_id)
+    if not meta_file.is_file():
+        return experiments_for(lake, log_id, spec)
+    experiments = [asdict(e) for e in spec.experiments] if spec is not None else None
+    key = hashlib.blake2b(digest_size=12)
+    for part in (meta_file.read_bytes(), json.dumps(experiments, sort_keys=True).encode(), code_version().encode()):
+        key.update(part)
+        key.update(b"\0")
+    cached = lake_io.derived_path(lake, log_id, f"survey-{key.hexdigest()}.json")
+    if cached.is_file():
+        try:
+            return Survey.from_document(json.loads(cached.read_text(encoding="utf-8")))
+        except (ValueError, KeyError, TypeError):
+            pass  # a damaged cache is recomputed
+    found = experiments_for(lake, log_id, spec)
+    lake_io.write_json_atomic(cached, found.document())
+    return found
+
+
+def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
+    """The experiments to tune in a log, why each loop pair was taken or left, and the windows found.
+
+    With a spec that lists experiments, those (a missing kind is found from the log). Without:
+    every loop pair the log carries whose experiment is detected — the kind from the log: no rate
+    setpoint (absent, or NaN: loops off) → open-loop; the autotuner's rate_sp exciting →
+    closed-loop-reference; else closed-loop-input when the reconstructed ū is rich. The windows
+    found on the way (loop → (window, reasons)) go to :func:`datasets_for`, which need not
+    detect them again. A log whose ``MAV_TYPE`` (or airframe) is not a multirotor is refused.
+    """
+    from tuning.px4_vehicle import not_tuned, vehicle_type
+
+    log = LakeLog(lake, log_id)
+    meta = lake_io.read_meta(lake, log_id) or {}
+    refused = not_tuned(vehicle_type(meta.get("parameters", {})))
+    if refused is not None:
+        return Survey([], [refused], refused=refused)
+    notes: list[str] = []
+    causes: dict[str, str] = {}
+    if spec is not None and spec.experiments:
+        out = []
+        for e in spec.experiments:
+            kind = e.kind or _kind_of(log, e.loop, notes, causes)
+            if kind is not None:
+                out.append(replace(e, kind=kind))
+        return Survey(out, notes, {}, causes)
+    out, detected, chosen = [], {}, {}
+    for loop in ATTITUDE_PAIRS + POSITION_PAIRS:
+        kind = _kind_of(log, loop, notes, causes)
+        if kind is None:
+            continue
+        try:
+            detected[loop] = _window(log, loop, kind, ExperimentSpec(loop, kind))
+        except DatasetError as exc:
+            notes.append(f"{loop}: no {kind} experiment ({str(exc).removeprefix(f'{loop}: ')})")
+            causes[loop] = exc.cause
+            continue
+        out.append(ExperimentSpec(loop, kind))
+        chosen[loop] = f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})"
+        notes.append(chosen[loop])
+    return Survey(out, notes, detected, causes, chosen=chosen)
+
+
+_KIND_REASONS = {
+    "open-loop": "no rate setpoint in the log (absent, or NaN: the loops were off)",
+    "closed-loop-reference": "PX4's autotuner logged an excitation on the rate setpoint",
+    "closed-loop-input": "the loops were closed and ū = τ − C_d(r, ω, ω̇) is rich",
+}
+
+
+def _kind_of(log: LakeLog, loop: str, notes: list[str], causes: dict[str, str]) -> str | None:
+    meta = lake_io.read_meta(log.lake, log.log_id) or {}
+    groups = set(meta.get("groups", {}))
+    channels = CHANNELS[loop]
+    needed = {channels[r][0] for r in ("u", "y_inner", "y_outer")}
+    if not needed <= groups:
+        notes.append(f"{loop}: the log has no {', '.join(sorted(needed - groups))}")
+        causes[loop] = "channels"
+        return None
+    r_group, r_column, _ = channels["r_inner"]
+    if loop in POSITION_PAIRS:
+        # position loops off: no velocity setpoint; the experiment is the attitude setpoint's
+        if _has_values(log, r_group, r_column):
+            notes.append(f"{loop}: the velocity loop was on (a velocity setpoint is logged): no open-loop experiment")
+            causes[loop] = "no experiment"
+            return None
+        return "open-loop"
+    if not _has_values(log, r_group, r_column):
+        return "open-loop"
+    if "excitation" in channels and _has_values(log, *channels["excitation"][:2], nonzero=True):
+        return "closed-loop-reference"
+    return "closed-loop-input"
+
+
+def _has_values(log: LakeLog, group: str, column: str, nonzero: bool = False) -> bool:
+    try:
+        frame = lake_io.read_channel(log.lake, group, log.log_id)
+    except FileNotFoundError:
+        return False
+    if column not in frame:
+        return False
+    values = frame[column].to_numpy(dtype=float)
+    values = values[np.isfinite(values)]
+    return bool(values.size and (np.any(values != 0) if nonzero else True))
+
+
+def _window(log: LakeLog, loop: str, kind: str, e: ExperimentSpec) -> tuple[tuple[float, float], tuple[str, ...]]:
+    """The experiment's window: the spec's, or detected on its excitation (ū for closed-loop-input)."""
+    if e.window is not None:
+        return e.window, ()
+    excitation = None
+    if kind == "closed-loop-input":
+        whole = extract(log, loop, kind, window=span(log, loop, kind), sample_time=e.sample_time)
+        excitation = (whole.t, _input_excitation(whole))
+    # a position experiment's PRBS holds each level ~0.5 s, so a 2 s piece can hold one level throughout
+    segment = 3.0 if loop in POSITION_PAIRS else 2.0
+    found = detect_windows(log, loop, kind, excitation=excitation, segment=segment)
+    best = max(found, key=lambda w: w.end - w.start)
+    return (best.start, best.end), best.reasons
+
+
+def _input_excitation(data: Dataset) -> np.ndarray:
+    """ū of an input-excited flight (:func:`tuning.px4_cascade.input_excitation`); a signal the log lacks
+    is refused with what to log, or with what to fly where the firmware does not log it."""
+    from tuning.px4_cascade import MissingSignalsError, input_excitation
+
+    try:
+        return input_excitation(data.signals, loop_pair(data.loop).axis, data.gains_in_force, data.sample_time)
+    except MissingSignalsError as exc:
+        coarse = any(w.endswith(f"({r} left out)") for r in exc.signals for w in data.warnings)
+        remedy = (
+            "log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+            if coarse
+            else "the log has no topic with it (vehicle_angular_acceleration on PX4 v1.11–v1.13, "
+            "vehicle_angular_velocity.xyz_derivative from v1.14; older firmware logs none): on such firmware fly "
+            "PX4's autotuner or an open-loop test bed instead"
+        )
+        raise DatasetError(f"{data.loop}: {exc}: {remedy}", cause="logging") from None
+
+
+def datasets_for(lake: Path, log_id: str, experiment: ExperimentSpec, detected: Detected | None = None) -> Dataset:
+    """The experiment's dataset: window from the spec, ``detected`` by :func:`experiments_for`, or detected
+    here (on ū for input-excited flights)."""
+    log = LakeLog(lake, log_id)
+    if experiment.source == "mocap" and experiment.sample_time is None:
+        # a 100–250 Hz camera system cannot feed a 250 Hz grid; the position loops are slow enough for 100 Hz
+        experiment = replace(experiment, sample_time=MOCAP_SAMPLE_TIME)
+    if experiment.window is None and detected is not None:
+        window, reasons = detected
+    else:
+        window, reasons = _window(log, experiment.loop, experiment.kind, experiment)
+    data = extract(
+        log,
+        experiment.loop,
+        experiment.kind,
+        window=window,
+        sample_time=experiment.sample_time,
+        source=experiment.source,
+    )
+    return replace(data, detection=reasons)

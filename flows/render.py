@@ -1,0 +1,223 @@
+"""What the command line prints: run tables with their legend, a run in full, ingest lines, CSV and JSON cells.
+
+Pure text from the plain data the commands return (``flows.work`` entries, ``store.queries``
+rows): no store, no lake, no printing.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+
+__all__ = [
+    "RUNS_LEGEND",
+    "aircraft_label",
+    "csv_text",
+    "describe_run",
+    "failures_text",
+    "ingest_line",
+    "json_value",
+    "missing",
+    "number",
+    "run_rows_text",
+    "table_text",
+    "tune_runs_text",
+]
+
+RUNS_LEGEND = (
+    "margin: the smaller of the two loops' certificate margins, (1 − α) − sup|Δ(e^jω)| over the excited band"
+    " (> 0 certified; – not computed). cost J_i: the rate loop's virtual-reference cost. ω_n i/o: the inner"
+    " and outer reference models' natural frequencies, rad/s."
+)
+
+
+def tune_runs_text(runs: list[dict]) -> str:
+    """The runs of ``ddtune tune`` / ``ddtune demo``: one row each, the reason of any not recommended, a legend."""
+    if not runs:
+        return ""
+    head = (
+        f"{'run':>4}  {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<15} {'margin':>6} {'cost J_i':>9}"
+        f" {'ω_n i/o':>11}  gains (tuned ← in log)"
+    )
+    lines = [head, "-" * len(head)]
+    for r in runs:
+        margin = r["certificate"].get("margin")
+        shown = ", ".join(
+            f"{k} {v:.4g} ← {r['previous'][k]:.4g}" if r["previous"].get(k) is not None else f"{k} {v:.4g}"
+            for k, v in r["gains"].items()
+            if r["previous"].get(k) != v  # a gain the tuning leaves as flown (PX4's K = 1) is not news
+        )
+        wn = r.get("wn") or {}
+        bandwidths = "/".join(format(wn[k], ".3g") if wn.get(k) is not None else "–" for k in ("inner", "outer"))
+        lines.append(
+            f"{r['run_id']:>4}  {aircraft_label(r['aircraft'], r['aircraft_name']):<14} {r['loop']:<15} "
+            f"{r['kind']:<22} {r['status']:<15} {'–' if margin is None else format(margin, '.2f'):>6} "
+            f"{number(r.get('cost', {}).get('inner')):>9} {bandwidths:>11}  {shown}"
+        )
+        if r["status"] != "recommended":
+            lines.append(f"      {r['reason']}")
+    lines.append(f"\n{RUNS_LEGEND}")
+    return "\n".join(lines) + "\n"
+
+
+def failures_text(failed: list[dict]) -> str:
+    """Each input not tuned, with its reason; a log with nothing to tune lists its loop pairs and the advice."""
+    lines = []
+    for f in failed:
+        what = f"{f['loop']} not tuned" if f.get("loop") else "not tuned"
+        reason, _, advice = f["reason"].partition("; to tune this aircraft, ")
+        lines.append(f"{f.get('path') or f.get('log_id')}: {what}: {reason}")
+        lines += [f"  {loop}: {why}" for loop, why in (f.get("loops") or {}).items()]
+        if advice:
+            lines.append(f"  to tune this aircraft, {advice}")
+    return "".join(f"{line}\n" for line in lines)
+
+
+def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:
+    """The aircraft's name, else its id, fitted to ``width``: a long id keeps its distinguishing end.
+
+    >>> aircraft_label("uuid-0000000000000000dd7e0000", None)
+    '…00000dd7e0000'
+    >>> aircraft_label("x", "bravo")
+    'bravo'
+    """
+    text = name or aircraft_id
+    return text if len(text) <= width else "…" + text[-(width - 1):]
+
+
+def run_rows_text(rows: list[dict]) -> str:
+    """The rows of ``ddtune runs`` (:func:`store.queries.run_rows`) as a table with the reasons and a legend."""
+    lines = [
+        f"{'run':>4}  {'time (UTC)':<16} {'aircraft':<14} {'loop pair':<15} {'kind':<22} {'status':<15}"
+        f" {'ω_n i/o':>11} {'margin i/o':>11} {'cost J_i':>9}"
+    ]
+    lines.append("-" * len(lines[0]))
+    for r in rows:
+        wn = "/".join(number(r[k]) or "–" for k in ("wn_inner", "wn_outer"))
+        margins = "/".join("–" if missing(r[k]) else f"{r[k]:.2f}" for k in ("margin_inner", "margin_outer"))
+        when = "" if missing(r["time"]) else r["time"].strftime("%Y-%m-%d %H:%M")
+        lines.append(
+            f"{r['run']:>4}  {when:<16} {aircraft_label(r['aircraft'], r['name']):<14} {r['loop']:<15} "
+            f"{r['kind']:<22} {r['status']:<15} {wn:>11} {margins:>11} {number(r['cost_inner']):>9}"
+        )
+        if r["status"] != "recommended" and r["reason"]:
+            lines.append(f"      {r['reason']}")
+    lines.append(f"\n{RUNS_LEGEND}\nddtune show RUN: one run in full")
+    return "\n".join(lines) + "\n"
+
+
+def describe_run(run: dict) -> str:
+    """A run's document as a control engineer reads it: what was tuned, the verdicts and why."""
+    a = run["artefacts"]
+    lines = [
+        f"run {run['run']}: {run['status']} — {run['loop']} ({run['kind']}), log {run['log_id']}, aircraft "
+        f"{run['aircraft_name'] or run['aircraft']}, window {run['window'][0]:g}–{run['window'][1]:g} s, "
+        f"Ts {run['sample_time']:g} s",
+        f"  method: {a.get('method', run['method'])}; ddtune {run['code_version']}; "
+        f"log started {run['start_utc'] or 'unknown'}",
+        f"  reason: {run['reason']}",
+    ]
+    if run["gains"]:
+        lines.append("  gains (tuned ← in log):")
+        for g in run["gains"]:
+            old = "" if g["log_value"] is None else f" ← {g['log_value']:.6g}"
+            lines.append(f"    {g['parameter']:<18} {g['value']:.6g}{old}")
+    for loop, c in (a.get("certificates") or {}).items():
+        band = [x for x in c.get("band") or [] if x is not None]
+        figures = [
+            f"sup|Δ| {number(c['delta'])}, margin {number(c['margin'])}" if c.get("delta") is not None else "",
+            f"band {number(band[0])}–{number(band[1])} rad/s" if len(band) == 2 else "",
+            f"binding at {number(c['binding_frequency'])} rad/s" if c.get("binding_frequency") is not None else "",
+        ]
+        lines.append(f"  certificate {loop}: {'; '.join([c['status'], *filter(None, figures)])}")
+        lines.append(f"    {c['reason']}")
+        lines += [f"    assumes: {x}" for x in c.get("assumptions", [])]
+    for loop, m in (a.get("reference_models") or {}).items():
+        extra = "".join(f", {k} {number(m[k])}" for k in ("zero", "pole") if m.get(k) is not None)
+        lines.append(
+            f"  reference {loop}: ω_n {number(m.get('wn'))} rad/s, ζ {number(m.get('zeta'))}, "
+            f"delay {number(m.get('delay_s'))} s{extra}"
+        )
+    if a.get("instrument"):
+        lines.append(f"  instrument: {a['instrument']}")
+    search = a.get("bandwidth_search") or []
+    if search:
+        lines.append("  bandwidth search (ω_n rad/s: verdict):")
+        for step in search:
+            why = "" if step["passed"] else f" — {step['reason']}"
+            lines.append(f"    {number(step['wn']):>6}: {step['status']}{why}")
+    warnings = list(a.get("warnings", [])) + list(a.get("dataset_warnings", []))
+    lines += [f"  warning: {w}" for w in warnings]
+    lines += [f"  window: {d}" for d in a.get("detection", [])]
+    shown = ("crossover", "phase_margin", "predicted_jmr_inner", "seconds")
+    figures = {k: v for k, v in run["metrics"].items() if any(k.startswith(p) for p in shown)}
+    if figures:
+        lines.append("  " + ", ".join(f"{k} {number(v)}" for k, v in sorted(figures.items())))
+    return "\n".join(lines) + "\n"
+
+
+def missing(x) -> bool:
+    return x is None or (isinstance(x, float) and x != x) or str(x) == "NaT"
+
+
+def ingest_line(d: dict) -> str:
+    state = "already in the lake" if d["already_ingested"] else f"{len(d['groups'])} channel groups"
+    q = d["quality"]
+    damage = []
+    if q.get("file_corruption"):
+        damage.append("corrupted messages skipped")
+    if q.get("truncated"):
+        damage.append(f"truncated ({q.get('truncated_bytes', 0)} bytes lost)")
+    if q.get("dropouts"):
+        damage.append(f"{q['dropouts']} dropouts ({q.get('dropout_seconds', 0):.3f} s)")
+    paired = d.get("paired")
+    if paired:
+        state += (
+            f"; aligned to log {paired['flight_log_id']}: offset {1e3 * paired['offset_s']:.1f} ms,"
+            f" correlation {paired['quality']:.2f}"
+        )
+    if d.get("start_utc_source") == "file_mtime":
+        state += "; start time guessed from the file's modification time"
+    tail = f" (damaged: {', '.join(damage)}; recorded)" if damage else ""
+    return f"{d['path']}: log {d['log_id']}, aircraft {d['aircraft_id']}, {state}{tail}"
+
+
+def _cell(x) -> str:
+    if missing(x):
+        return ""
+    if isinstance(x, float):
+        return format(x, ".6g")
+    return str(x)
+
+
+def table_text(rows: list[dict], columns: list[str]) -> str:
+    """Right-aligned columns under their names; zero rows print the names and "0 rows"."""
+    cells = [[_cell(r.get(c)) for c in columns] for r in rows]
+    widths = [max([len(c), *(len(row[i]) for row in cells)]) for i, c in enumerate(columns)]
+    lines = [" ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
+    lines += [" ".join(x.rjust(w) for x, w in zip(row, widths, strict=True)) for row in cells]
+    if not rows:
+        lines.append("0 rows")
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(rows: list[dict], columns: list[str]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows([["" if missing(r.get(c)) else r.get(c) for c in columns] for r in rows])
+    return buffer.getvalue()
+
+
+def json_value(x):
+    if missing(x):
+        return None
+    if hasattr(x, "isoformat"):
+        return x.isoformat()
+    if hasattr(x, "item"):  # numpy scalars from a DuckDB frame
+        return x.item()
+    return x
+
+
+def number(x) -> str:
+    return "" if x is None else f"{x:.3g}"
