@@ -18,13 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .ulog_framing import bytes_missing
+
 __all__ = [
     "FAST_PATH_MIN_BYTES",
     "GPS_TOPICS",
     "IngestError",
     "TopicInstance",
     "ULogFile",
-    "bytes_missing",
     "file_sha256",
     "gps_start_utc_us",
     "parse_version",
@@ -313,18 +314,6 @@ def _walk(data, size: int) -> int:
             break
         offset = after
     return bytes_missing(data, offset, size)
-
-
-def bytes_missing(data, offset: int, size: int) -> int:
-    """How many bytes the message starting at ``offset`` lacks, its header's included (0 at the file's end).
-
-    ``data``: the file's bytes (an mmap, bytes or a uint8 array); ``offset``: where a walk of the
-    message headers stopped because the message there does not fit the ``size`` bytes.
-    """
-    if offset >= size:
-        return 0
-    length = int(data[offset]) | (int(data[offset + 1]) << 8) if offset + 3 <= size else 0
-    return offset + 3 + length - size
 
 
 def release_version(raw: object) -> str | None:

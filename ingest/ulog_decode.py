@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from . import ulog_scan as scan
-from .ulog import bytes_missing
+from .ulog_framing import bytes_missing
 
 __all__ = ["FastULog", "NotFramable", "Subscription"]
 

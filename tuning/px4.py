@@ -136,7 +136,7 @@ def rate_step(
     rate: float | np.ndarray,
     rate_dot: float | np.ndarray,
     gains: RateGains,
-    dt: float,
+    Ts: float,
     *,
     saturated_positive: bool = False,
     saturated_negative: bool = False,
@@ -144,7 +144,7 @@ def rate_step(
     """One step of PX4's rate law; returns (torque, next state).
 
         τ_k = K·P·e_k + ι_k − K·D·ω̇_k + FF·r_k,   e = r − ω
-        ι_{k+1} = clamp(ι_k + φ(e_k)·K·I·e_k·dt, ±INT_LIM),  φ(e) = max(0, 1 − (e/6.98)²)
+        ι_{k+1} = clamp(ι_k + φ(e_k)·K·I·e_k·Ts, ±INT_LIM),  φ(e) = max(0, 1 − (e/6.98)²)
 
     ``rate_dot`` is the filtered measured angular acceleration PX4 differentiates and low-passes
     at ``IMU_DGYRO_CUTOFF``. The integral used in τ_k is the one before this step's update (a
@@ -169,7 +169,7 @@ def rate_step(
         grow &= e <= 0
     if saturated_negative:
         grow &= e >= 0
-    integral = np.clip(state.integral + np.where(grow, factor * ki * e * dt, 0.0), -gains.int_lim, gains.int_lim)
+    integral = np.clip(state.integral + np.where(grow, factor * ki * e * Ts, 0.0), -gains.int_lim, gains.int_lim)
     return _scalar(torque), RateState(_scalar(integral))
 
 
@@ -179,7 +179,7 @@ def reconstruct_excitation(
     rate: np.ndarray,
     rate_dot: np.ndarray,
     gains: RateGains,
-    dt: float,
+    Ts: float,
     *,
     integral0: float | str = 0.0,
     saturated_positive: np.ndarray | None = None,
@@ -210,7 +210,7 @@ def reconstruct_excitation(
         angular acceleration [rad/s²], one axis, same length.
     gains : RateGains
         The axis's gains as flown.
-    dt : float
+    Ts : float
         Rate-loop sample time [s].
 
     Returns
@@ -236,13 +236,13 @@ def reconstruct_excitation(
     start = 0.0 if isinstance(integral0, str) else float(integral0)
     if isinstance(integral0, str) and integral0 != "zero-mean":
         raise TuningInputError(f"integral0 is a number or 'zero-mean', got {integral0!r}")
-    controller = _rate_law_unclamped(r, w, wd, gains, dt, start, sat_p, sat_n)
+    controller = _rate_law_unclamped(r, w, wd, gains, Ts, start, sat_p, sat_n)
     if controller is None:  # the integral reaches its clamp: step the law sample by sample
         controller = np.empty(n)
         state = RateState(start)
         for k in range(n):
             controller[k], state = rate_step(
-                state, r[k], w[k], wd[k], gains, dt,
+                state, r[k], w[k], wd[k], gains, Ts,
                 saturated_positive=bool(sat_p[k]), saturated_negative=bool(sat_n[k]),
             )  # fmt: skip
     excitation = tau - controller
@@ -258,7 +258,7 @@ def _rate_law_unclamped(
     w: np.ndarray,
     wd: np.ndarray,
     gains: RateGains,
-    dt: float,
+    Ts: float,
     start: float,
     sat_p: np.ndarray,
     sat_n: np.ndarray,
@@ -272,7 +272,7 @@ def _rate_law_unclamped(
     kp, ki, kd = gains.k * gains.p, gains.k * gains.i, gains.k * gains.d
     factor = np.maximum(0.0, 1.0 - (e / _ITERM_SCALE) ** 2)
     grow = ~((sat_p & (e > 0)) | (sat_n & (e < 0)))
-    integral = start + np.concatenate([[0.0], np.cumsum(np.where(grow, factor * ki * e * dt, 0.0))])
+    integral = start + np.concatenate([[0.0], np.cumsum(np.where(grow, factor * ki * e * Ts, 0.0))])
     if np.max(np.abs(integral), initial=0.0) > gains.int_lim:
         return None
     return kp * e + integral[:-1] - kd * wd + gains.ff * r
@@ -351,12 +351,12 @@ def velocity_step(
     vel: float | np.ndarray,
     vel_dot: float | np.ndarray,
     gains: VelocityGains,
-    dt: float,
+    Ts: float,
     acc_ff: float | np.ndarray = 0.0,
 ) -> tuple[float | np.ndarray, VelocityState]:
     """One step of PX4's velocity law; returns (acceleration setpoint, next state).
 
-        a_sp = a_ff + P·e_v + ι − D·v̇,   ι_{k+1} = ι_k + I·e_v·dt
+        a_sp = a_ff + P·e_v + ι − D·v̇,   ι_{k+1} = ι_k + I·e_v·Ts
 
     D acts on the measured acceleration; the integral lags one sample as in the rate loop.
     There is no feed-forward gain (``acc_ff`` is a feed-forward *signal* from the trajectory).
@@ -370,7 +370,7 @@ def velocity_step(
     """
     e = np.subtract(vel_sp, vel)
     acc = np.asarray(acc_ff) + gains.p * e + state.integral - gains.d * np.asarray(vel_dot)
-    return _scalar(acc), VelocityState(_scalar(state.integral + gains.i * e * dt))
+    return _scalar(acc), VelocityState(_scalar(state.integral + gains.i * e * Ts))
 
 
 def position_step(
