@@ -24,21 +24,14 @@ def tune_flow(
     aircraft_id: str | None = None,
 ) -> dict:
     """The same work as ``flows.work.tune_paths``, recorded by Prefect: {"runs", "failed"}."""
-    paths = [x for x in logs if Path(x).exists()]
-    ids = [x for x in logs if not Path(x).exists()]
-    failed: list[dict] = []
-    targets: list[tuple[str, str | None]] = []  # (log id, spec file)
-    if paths:
-        ingested = ingest_flow(paths, home, lake, store_url, {"aircraft_id": aircraft_id, "spec": spec})
+    files, log_ids, failed = work.split_refs(logs, Path(lake))
+    targets: list[tuple[str, str | None]] = [(log_id, spec) for log_id in log_ids]  # (log id, spec file)
+    if files:
+        options = {"aircraft_id": aircraft_id, "spec": spec}
+        ingested = ingest_flow([str(p) for p in files], home, lake, store_url, options)
         failed += ingested["failed"]
         flights = [d for d in ingested["ingested"] if d["format"] == "ulog"]
-        targets += [(d["log_id"], work.spec_path_for(d["path"], spec)) for d in flights]
-    for ref in ids:
-        log_id = work.log_id_or_failure(Path(lake), ref, failed)
-        if log_id is not None:
-            targets.append((log_id, spec))
-        elif not any(f.get("path") == ref for f in failed):
-            failed.append({"path": ref, "reason": "no such file, and no log with that id in the lake"})
+        targets = [(d["log_id"], work.spec_path_for(d["path"], spec)) for d in flights] + targets
     found = [(log_id, experiments_task.submit(log_id, lake, spec_document(path))) for log_id, path in targets]
     jobs = []
     for log_id, future in found:
@@ -59,13 +52,11 @@ def tune_flow(
             )
             for e in result["experiments"]
         ]
-    runs = []
+    results = []
     for number, job in enumerate(jobs):
         progress.report("tuning", number, len(jobs), "datasets: tune, certify, store")
-        result = job.result()
-        if "run" in result:
-            runs.append(result["run"])
-        else:
-            failed.append(result["failed"])
+        results.append(job.result())
     progress.report("tuning", len(jobs), len(jobs))
+    runs, bad = work.outcomes(results)
+    failed += bad
     return work.with_names(store_url, home, runs, failed)

@@ -21,8 +21,10 @@ __all__ = [
     "ingest_paths",
     "log_id_or_failure",
     "nothing_to_tune",
+    "outcomes",
     "run_entry",
     "spec_path_for",
+    "split_refs",
     "stored_entry",
     "tune_experiment",
     "tune_log",
@@ -159,14 +161,12 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     survey = experiments.survey(lake, log_id, spec)
     if not survey.experiments:
         return [], [nothing_to_tune(log_id, survey.document())]
-    runs, failed = [], []
+    results = []
     for number, experiment in enumerate(survey.experiments):
         progress.report("tuning", number, len(survey.experiments), f"log {log_id} {experiment.loop}")
         chosen = survey.chosen.get(experiment.loop)
-        result = tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(experiment.loop))
-        runs += [result["run"]] if "run" in result else []
-        failed += [result["failed"]] if "failed" in result else []
-    return runs, failed
+        results.append(tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(experiment.loop)))
+    return outcomes(results)
 
 
 def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | None = None, detected=None) -> dict:
@@ -229,35 +229,43 @@ def stored_entry(engine, run_id: int) -> dict:
 def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | None = None) -> dict:
     """``ddtune tune``: ingest what is not in the lake yet, tune every experiment, store the runs."""
     engine = settings.engine()
+    files, log_ids, failed = split_refs(paths, settings.lake)
     runs: list[dict] = []
-    failed: list[dict] = []
-    for ref in paths:
-        p = Path(ref)
-        if p.exists():
-            done, bad = ingest_paths([p], settings.lake, engine, aircraft_id=aircraft_id, spec=spec)
-            failed += bad
-            for d in (d for d in done if d["format"] == "ulog"):
-                try:
-                    log_spec = _spec_for(Path(d["path"]), spec)
-                except SpecError as exc:
-                    failed.append({"path": d["path"], "reason": str(exc)})
-                    continue
-                r, f = tune_log(d["log_id"], settings.lake, engine, log_spec)
-                runs += r
-                failed += [{"path": d["path"], **x} for x in f]
-        elif (log_id := log_id_or_failure(settings.lake, str(ref), failed)) is not None:
-            try:
-                loaded = load_spec(spec) if spec else None
-            except SpecError as exc:
-                failed.append({"log_id": log_id, "reason": str(exc)})
-                continue
-            r, f = tune_log(log_id, settings.lake, engine, loaded)
-            runs += r
-            failed += f
-        elif not any(f.get("path") == str(ref) for f in failed):
-            failed.append({"path": str(ref), "reason": "no such file, and no log with that id in the lake"})
+    targets: list[tuple[str, str | None, str | None]] = []  # (log id, the spec file, the path it came from)
+    for p in files:
+        done, bad = ingest_paths([p], settings.lake, engine, aircraft_id=aircraft_id, spec=spec)
+        failed += bad
+        targets += [(d["log_id"], spec_path_for(d["path"], spec), d["path"]) for d in done if d["format"] == "ulog"]
+    targets += [(log_id, spec, None) for log_id in log_ids]
+    for log_id, spec_file, path in targets:
+        try:
+            log_spec = load_spec(spec_file) if spec_file else None
+        except SpecError as exc:
+            failed.append({"path": path, "reason": str(exc)} if path else {"log_id": log_id, "reason": str(exc)})
+            continue
+        r, f = tune_log(log_id, settings.lake, engine, log_spec)
+        runs += r
+        failed += [{"path": path, **x} if path else x for x in f]
     _name_runs(engine, runs)
     return {"runs": runs, "failed": failed}
+
+
+def split_refs(refs, lake: Path) -> tuple[list[Path], list[str], list[dict]]:
+    """What ``ddtune tune`` was given: (files and folders, lake log ids — a unique prefix will do —, failures)."""
+    files, log_ids, failed = [], [], []
+    for ref in refs:
+        if Path(ref).exists():
+            files.append(Path(ref))
+        elif (log_id := log_id_or_failure(lake, str(ref), failed)) is not None:
+            log_ids.append(log_id)
+        elif not any(f.get("path") == str(ref) for f in failed):
+            failed.append({"path": str(ref), "reason": "no such file, and no log with that id in the lake"})
+    return files, log_ids, failed
+
+
+def outcomes(results: list[dict]) -> tuple[list[dict], list[dict]]:
+    """(runs, failures) of :func:`tune_experiment` results."""
+    return [r["run"] for r in results if "run" in r], [r["failed"] for r in results if "failed" in r]
 
 
 def log_id_or_failure(lake: Path, ref: str, failed: list[dict]) -> str | None:
