@@ -9,7 +9,7 @@ and from its result to a run for the store.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -28,6 +28,7 @@ from store.writes import (
     record_run,
     resolve_quarantine,
 )
+from tuning.px4_cascade import CascadeTuning
 
 from .config import code_version
 from .experiments import Detected
@@ -135,9 +136,9 @@ def ingest_and_register(
 
 
 # --------------------------------------------------------------------------- tuning
-@dataclass(frozen=True)
-class TunedRun:
-    """One (log, loop pair) tuned: what the store records and what ``ddtune tune --json`` prints."""
+@dataclass(frozen=True, kw_only=True)
+class TunedRun(CascadeTuning):
+    """One (log, loop pair) tuned: the tuning's result with the dataset it came from (what the store records)."""
 
     log_id: str
     sha256: str
@@ -146,17 +147,7 @@ class TunedRun:
     kind: str
     window: tuple[float, float]
     sample_time: float
-    method: str
-    status: str
-    reason: str
-    gains: dict[str, float] = field(default_factory=dict)
-    previous: dict[str, float | None] = field(default_factory=dict)
-    certificate: dict[str, object] = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    metrics: dict[str, float] = field(default_factory=dict)
-    artefacts: dict[str, object] = field(default_factory=dict)
     spec: dict[str, object] = field(default_factory=dict)
-    gain_loops: dict[str, str] = field(default_factory=dict)  # PX4 name → the loop it belongs to
 
 
 def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: str | None = None) -> TunedRun:
@@ -187,7 +178,9 @@ def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: 
         artefacts.update(detection=list(data.detection), dataset_warnings=list(data.warnings))
         if chosen:
             artefacts["kind_chosen"] = chosen
+    result = {f.name: getattr(tuned, f.name) for f in fields(CascadeTuning)}
     return TunedRun(
+        **{**result, "artefacts": artefacts},
         log_id=meta["log_id"],
         sha256=meta["sha256"],
         aircraft_id=meta["aircraft_id"],
@@ -196,16 +189,6 @@ def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: 
         window=data.window,
         sample_time=data.sample_time,
         spec=_spec_dict(experiment),
-        method=tuned.method,
-        status=tuned.status,
-        reason=tuned.reason,
-        gains=tuned.gains,
-        previous=tuned.previous,
-        certificate=tuned.certificate,
-        warnings=tuned.warnings,
-        metrics=tuned.metrics,
-        artefacts=artefacts,
-        gain_loops=tuned.gain_loops,
     )
 
 
