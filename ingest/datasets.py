@@ -18,6 +18,7 @@ __all__ = [
     "LakeLog",
     "detect_windows",
     "extract",
+    "parameters_in_force",
     "span",
 ]
 
@@ -87,9 +88,6 @@ _PROFILE_HINT = {
     "attitude": "HIGH_RATE (bit 16)",
     "attitude_setpoint": "HIGH_RATE (bit 16)",
 }
-_GAIN_PREFIXES = {"roll": "MC_ROLL", "pitch": "MC_PITCH", "yaw": "MC_YAW", "x": "MPC_XY", "y": "MPC_XY", "z": "MPC_Z"}
-
-
 @dataclass(frozen=True)
 class Dataset:
     """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart).
@@ -106,7 +104,7 @@ class Dataset:
     sample_time: float
     t: np.ndarray
     signals: dict[str, np.ndarray]
-    gains_in_force: dict[str, float] = field(default_factory=dict)
+    gains_in_force: dict[str, float] = field(default_factory=dict)  # every parameter in force at the window's end
     gaps: tuple[tuple[str, float, float], ...] = ()
     warnings: tuple[str, ...] = ()
     detection: tuple[str, ...] = ()  # how the window was found, when it was not given
@@ -267,7 +265,7 @@ def extract(
         Ts,
         grid,
         signals,
-        _gains(meta, loop, t1),
+        parameters_in_force(meta, t1),
         tuple(gaps),
         tuple(warnings),
         detection,
@@ -505,14 +503,14 @@ def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
     }
 
 
-def _gains(meta: dict, loop: str, t_end: float) -> dict[str, float]:
-    """Parameters of the loop's controllers (and the D-term filter) in force when the window ends."""
-    axis = loop.split("-")[0]
-    prefix = _GAIN_PREFIXES[axis]
+def parameters_in_force(meta: dict, t_end: float) -> dict[str, float]:
+    """Every numeric parameter in force when the window ends (the log's, with its changes up to ``t_end``).
+
+    Which of them are gains, filters or thrust is the tuning's knowledge, not the lake's.
+    """
     params = dict(meta.get("parameters", {}))
     start_us = meta["start_timestamp_us"]
     for ts, name, value in meta.get("changed_parameters", []):
         if (ts - start_us) / 1e6 <= t_end:
             params[name] = value
-    keep = ("IMU_DGYRO_CUTOFF", "IMU_GYRO_RATEMAX", "MPC_THR_HOVER")
-    return {k: float(v) for k, v in sorted(params.items()) if k.startswith(prefix) or k in keep}
+    return {k: float(v) for k, v in sorted(params.items()) if isinstance(v, int | float) and not isinstance(v, bool)}

@@ -8,7 +8,7 @@ import pytest
 
 from ingest import ingest_ulog
 from ingest import lake as lake_mod
-from ingest.datasets import DatasetError, LakeLog, _gains, extract
+from ingest.datasets import DatasetError, LakeLog, extract, parameters_in_force
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ulog"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the shared test logs are not at {DATA}")
@@ -78,8 +78,8 @@ def test_gains_in_force_follow_the_parameter_changes():
         "parameters": {"MC_PITCHRATE_P": 0.15, "MC_ROLLRATE_P": 0.1},
         "changed_parameters": [(3_000_000, "MC_PITCHRATE_P", 0.2)],
     }
-    assert _gains(meta, "pitch-attitude", 1.0) == {"MC_PITCHRATE_P": 0.15}
-    assert _gains(meta, "pitch-attitude", 2.5) == {"MC_PITCHRATE_P": 0.2}
+    assert parameters_in_force(meta, 1.0) == {"MC_PITCHRATE_P": 0.15, "MC_ROLLRATE_P": 0.1}
+    assert parameters_in_force(meta, 2.5) == {"MC_PITCHRATE_P": 0.2, "MC_ROLLRATE_P": 0.1}
 
 
 def test_bad_requests(tmp_path):
