@@ -60,7 +60,7 @@ def log_record(meta: dict, aircraft_name: str | None = None) -> LogRecord:
         configuration=ConfigurationRecord(config["fingerprint"], config["attributes"], start)
         if config and start
         else None,
-        lake_path=str(Path("logs") / meta["log_id"]),
+        lake_path=lake_io.log_folder(meta["log_id"]),
         px4_version=meta.get("px4_version"),
         format=meta.get("format"),
         quality=meta.get("quality", {}),

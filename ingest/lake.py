@@ -22,6 +22,7 @@ __all__ = [
     "arrow_table",
     "channel_path",
     "derived_path",
+    "log_folder",
     "log_id_of",
     "meta_path",
     "parquet_options",
@@ -49,13 +50,18 @@ def channel_path(
     return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / f"part-{part}.parquet"
 
 
+def log_folder(log_id: str) -> str:
+    """A log's folder inside the lake (its meta.json and derived files), relative to the lake's root."""
+    return f"logs/{log_id}"
+
+
 def meta_path(lake: str | os.PathLike, log_id: str) -> Path:
-    return Path(lake) / "logs" / log_id / "meta.json"
+    return Path(lake) / log_folder(log_id) / "meta.json"
 
 
 def derived_path(lake: str | os.PathLike, log_id: str, name: str) -> Path:
     """A file derived from a log (a cache that can be rebuilt), kept beside its meta.json."""
-    return Path(lake) / "logs" / log_id / name
+    return Path(lake) / log_folder(log_id) / name
 
 
 def _atomic(path: Path, write) -> None:

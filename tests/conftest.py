@@ -146,3 +146,30 @@ def ddtune(*args: str, home, timeout: float | None = 900):
     env = {**os.environ, "DDTUNE_HOME": str(home)}
     env.pop("DDTUNE_STORE_URL", None)
     return subprocess.run([str(DDTUNE), *map(str, args)], capture_output=True, text=True, env=env, timeout=timeout)
+
+
+INTERRUPTED = "interrupted; nothing half-written, run it again to finish"
+
+
+def interrupt_ddtune(args: list[str], home, after: float) -> tuple[int, str, str, float]:
+    """Run ``ddtune`` in its own process group, send SIGINT after ``after`` s; (rc, stdout, stderr, seconds to exit)."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    env = {**os.environ, "DDTUNE_HOME": str(home)}
+    env.pop("DDTUNE_STORE_URL", None)
+    proc = subprocess.Popen(
+        [str(DDTUNE), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        start_new_session=True,
+    )  # fmt: skip
+    time.sleep(after)
+    sent = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole foreground group
+    out, err = proc.communicate(timeout=60)
+    took = time.monotonic() - sent
+    time.sleep(0.5)
+    with pytest.raises(ProcessLookupError):  # nothing of the command left (Prefect's server included)
+        os.killpg(proc.pid, 0)
+    return proc.returncode, out, err, took

@@ -7,10 +7,6 @@ real logs), as a person on a fresh clone would.
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,12 +14,10 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import sqlalchemy as sa
-from conftest import DDTUNE, ddtune, shared_data
+from conftest import INTERRUPTED, ddtune, interrupt_ddtune, shared_data
 
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
-
-INTERRUPTED = "interrupted; nothing half-written, run it again to finish"
 
 
 @pytest.fixture(scope="module")
@@ -62,30 +56,11 @@ def _consistent(home: Path) -> dict[str, int]:
 
 
 # --------------------------------------------------------------------------- never a traceback, never a hang
-def _interrupt(args: list[str], home: Path, after: float) -> tuple[int, str, str, float]:
-    """Run ``ddtune`` in its own process group, send SIGINT after ``after`` s; (rc, stdout, stderr, seconds to exit)."""
-    env = {**os.environ, "DDTUNE_HOME": str(home)}
-    env.pop("DDTUNE_STORE_URL", None)
-    proc = subprocess.Popen(
-        [str(DDTUNE), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        start_new_session=True,
-    )  # fmt: skip
-    time.sleep(after)
-    sent = time.monotonic()
-    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole foreground group
-    out, err = proc.communicate(timeout=60)
-    took = time.monotonic() - sent
-    time.sleep(0.5)
-    with pytest.raises(ProcessLookupError):  # nothing of the command left running (Prefect's server included)
-        os.killpg(proc.pid, 0)
-    return proc.returncode, out, err, took
-
-
 @pytest.mark.parametrize("after", [0.3, 2.5, 6.0])  # importing, ingesting / finding experiments, tuning
 def test_ctrl_c_stops_tune_at_once_with_one_line_and_a_rerun_finishes(flights, tmp_path, after):
     home = tmp_path / "home"
     log = flights / "torque" / "inflight-torque.ulg"
-    rc, out, err, took = _interrupt(["tune", str(log)], home, after)
+    rc, out, err, took = interrupt_ddtune(["tune", str(log)], home, after)
     if rc == 0:  # the machine was fast enough to finish first: nothing to interrupt
         pytest.skip(f"ddtune tune finished within {after} s")
     assert rc == 130 and took < 2.0, (rc, took, err)
@@ -96,29 +71,6 @@ def test_ctrl_c_stops_tune_at_once_with_one_line_and_a_rerun_finishes(flights, t
     assert again.returncode == 0, again.stderr
     assert [r["status"] for r in json.loads(again.stdout)["runs"]] == ["recommended"]
     assert _consistent(home)["tuning_run"] == 1
-
-
-@pytest.mark.parametrize("after", [3.0, 25.0])  # inside Prefect's import; mid-flow with its API running
-def test_ctrl_c_stops_the_demo_within_two_seconds_and_leaves_no_process(tmp_path, after):
-    rc, out, err, took = _interrupt(["demo"], tmp_path / "home", after)
-    assert rc == 130 and took < 2.0, (rc, took, err[-2000:])
-    assert err.strip() == f"ddtune demo: {INTERRUPTED}", err[-2000:]
-    assert "Traceback" not in out + err and "EventsWorker" not in err
-
-
-def test_the_demo_ends_clean_and_every_line_of_its_output_is_ddtunes(tmp_path):
-    out = ddtune("demo", "--out", tmp_path / "demo", home=tmp_path / "home")
-    assert out.returncode == 0 and out.stderr == "", out.stderr[-3000:]
-    lines = out.stdout.splitlines()
-    assert lines[0].split()[:4] == ["run", "aircraft", "loop", "pair"] and set(lines[1]) == {"-"}
-    rows = [line for line in lines[2:] if line[:4].strip().isdigit()]
-    assert len(rows) == 5 and all(" recommended " in r for r in rows)
-    legend = lines.index(next(line for line in lines if line.startswith("margin:")))
-    assert lines[legend - 1] == "" and "cost J_i" in lines[legend] and "ω_n i/o" in lines[legend]
-    assert lines[legend + 1 :][:2] == ["", ".params files (ddtune export RUN --out FILE):"]
-    params = lines[legend + 3 :]
-    assert len(params) == 5 and all(p.startswith("  run ") and p.endswith(".params") for p in params)
-    assert all(Path(p.split(": ", 1)[1]).is_file() for p in params)
 
 
 def test_an_uncertified_run_prints_in_the_table(flights, tmp_path):

@@ -1,0 +1,34 @@
+"""The main job as a new user meets it: ``ddtune demo``'s whole output, and Ctrl-C at two points of it.
+
+(Its own file, so that pytest-xdist's ``--dist loadfile`` runs these two minutes beside the rest.)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from conftest import INTERRUPTED, ddtune, interrupt_ddtune
+
+
+@pytest.mark.parametrize("after", [3.0, 25.0])  # inside Prefect's import; mid-flow with its API running
+def test_ctrl_c_stops_the_demo_within_two_seconds_and_leaves_no_process(tmp_path, after):
+    rc, out, err, took = interrupt_ddtune(["demo"], tmp_path / "home", after)
+    assert rc == 130 and took < 2.0, (rc, took, err[-2000:])
+    assert err.strip() == f"ddtune demo: {INTERRUPTED}", err[-2000:]
+    assert "Traceback" not in out + err and "EventsWorker" not in err
+
+
+def test_the_demo_ends_clean_and_every_line_of_its_output_is_ddtunes(tmp_path):
+    out = ddtune("demo", "--out", tmp_path / "demo", home=tmp_path / "home")
+    assert out.returncode == 0 and out.stderr == "", out.stderr[-3000:]
+    lines = out.stdout.splitlines()
+    assert lines[0].split()[:4] == ["run", "aircraft", "loop", "pair"] and set(lines[1]) == {"-"}
+    rows = [line for line in lines[2:] if line[:4].strip().isdigit()]
+    assert len(rows) == 5 and all(" recommended " in r for r in rows)
+    legend = lines.index(next(line for line in lines if line.startswith("margin:")))
+    assert lines[legend - 1] == "" and "cost J_i" in lines[legend] and "ω_n i/o" in lines[legend]
+    assert lines[legend + 1 :][:2] == ["", ".params files (ddtune export RUN --out FILE):"]
+    params = lines[legend + 3 :]
+    assert len(params) == 5 and all(p.startswith("  run ") and p.endswith(".params") for p in params)
+    assert all(Path(p.split(": ", 1)[1]).is_file() for p in params)
