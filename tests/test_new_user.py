@@ -19,12 +19,23 @@ from conftest import INTERRUPTED, ddtune, interrupt_ddtune, shared_data
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
 
+# the models the automatic search finds on the input-excited flight (38/19 rad/s): given, so that
+# the tests that only need a tuned run do not pay for the search each time
+TORQUE_EXPERIMENT = """
+[[experiment]]
+loop = "pitch-attitude"
+[experiment.tuning]
+inner.reference = { wn = 38.0, zeta = 0.5 }
+outer.reference = { wn = 19.0, zeta = 0.7 }
+"""
+
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory) -> Path:
-    """An input-excited flight, an autotune-style one, an ordinary hover and a fixed-wing log."""
+    """An input-excited flight (its spec beside it), an autotune-style one, an ordinary hover and a fixed-wing log."""
     root = tmp_path_factory.mktemp("flights")
     write_scenario("inflight-torque", root / "torque", seed=5, duration=30.0)
+    (root / "torque" / "inflight-torque.ddtune.toml").write_text(TORQUE_EXPERIMENT)
     write_scenario("inflight-rate-setpoint", root / "steps", seed=6)
     quiet = replace(SCENARIOS["inflight-torque"], amplitude=0.0)
     write_flight_ulog(simulate_flight(quiet, duration=20.0, seed=7), root / "hover" / "hover.ulg", sys_uuid="a" * 24)
@@ -120,7 +131,7 @@ def test_spec_attributes_apply_to_a_log_already_in_the_lake(flights, tmp_path):
     home, log = tmp_path / "home", flights / "torque" / "inflight-torque.ulg"
     assert ddtune("ingest", log, home=home).returncode == 0
     spec = tmp_path / "camera.toml"
-    spec.write_text('[aircraft]\nname = "Bravo"\nattributes = { payload = "camera" }\n')
+    spec.write_text('[aircraft]\nname = "Bravo"\nattributes = { payload = "camera" }\n' + TORQUE_EXPERIMENT)
     assert ddtune("ingest", log, "--json", home=home).returncode == 0
     tuned = ddtune("tune", log, "--spec", spec, "--json", home=home)
     assert tuned.returncode == 0, tuned.stderr
