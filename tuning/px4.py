@@ -161,16 +161,24 @@ def rate_step(
     (0.15, 0.00078359)
     """
     e = np.subtract(rate_sp, rate)
-    kp, ki, kd = gains.k * gains.p, gains.k * gains.i, gains.k * gains.d
-    torque = kp * e + state.integral - kd * np.asarray(rate_dot) + gains.ff * np.asarray(rate_sp)
-    factor = np.maximum(0.0, 1.0 - (e / _ITERM_SCALE) ** 2)
-    grow = np.ones_like(e, dtype=bool)
-    if saturated_positive:
-        grow &= e <= 0
-    if saturated_negative:
-        grow &= e >= 0
-    integral = np.clip(state.integral + np.where(grow, factor * ki * e * Ts, 0.0), -gains.int_lim, gains.int_lim)
+    torque = _rate_torque(e, state.integral, rate_dot, rate_sp, gains)
+    step = _integral_step(e, gains, Ts, np.asarray(saturated_positive), np.asarray(saturated_negative))
+    integral = np.clip(state.integral + step, -gains.int_lim, gains.int_lim)
     return _scalar(torque), RateState(_scalar(integral))
+
+
+def _rate_torque(e, integral, rate_dot, rate_sp, gains: RateGains):
+    """τ = K·P·e + ι − K·D·ω̇ + FF·r (the integral before this step's update)."""
+    kp, kd = gains.k * gains.p, gains.k * gains.d
+    return kp * e + integral - kd * np.asarray(rate_dot) + gains.ff * np.asarray(rate_sp)
+
+
+def _integral_step(e, gains: RateGains, Ts: float, saturated_positive, saturated_negative):
+    """φ(e)·K·I·e·Ts, none while the allocator saturates in the error's direction (PX4's anti-windup)."""
+    ki = gains.k * gains.i
+    factor = np.maximum(0.0, 1.0 - (e / _ITERM_SCALE) ** 2)
+    grow = ~((saturated_positive & (e > 0)) | (saturated_negative & (e < 0)))
+    return np.where(grow, factor * ki * e * Ts, 0.0)
 
 
 def reconstruct_excitation(
@@ -269,13 +277,10 @@ def _rate_law_unclamped(
     a minute of 250 Hz data) is only needed when it is.
     """
     e = r - w
-    kp, ki, kd = gains.k * gains.p, gains.k * gains.i, gains.k * gains.d
-    factor = np.maximum(0.0, 1.0 - (e / _ITERM_SCALE) ** 2)
-    grow = ~((sat_p & (e > 0)) | (sat_n & (e < 0)))
-    integral = start + np.concatenate([[0.0], np.cumsum(np.where(grow, factor * ki * e * Ts, 0.0))])
+    integral = start + np.concatenate([[0.0], np.cumsum(_integral_step(e, gains, Ts, sat_p, sat_n))])
     if np.max(np.abs(integral), initial=0.0) > gains.int_lim:
         return None
-    return kp * e + integral[:-1] - kd * wd + gains.ff * r
+    return _rate_torque(e, integral[:-1], wd, r, gains)
 
 
 # --------------------------------------------------------------------------- attitude loop
