@@ -7,7 +7,6 @@ log's meta.json; :func:`datasets_for` extracts an experiment's dataset on its wi
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -33,14 +32,14 @@ Detected = tuple[tuple[float, float], tuple[str, ...]]  # (window, the reasons i
 class Survey:
     """What was looked for in one log: the experiments to tune, and for every loop pair why or why not.
 
-    ``notes`` are one sentence per loop pair ("pitch-attitude: …"); ``causes`` sorts the loop
+    ``notes`` say, per loop pair, what was found or why nothing was; ``causes`` sorts the loop
     pairs left untuned (:class:`ingest.datasets.DatasetError` causes: "logging", "no experiment",
     "channels", "data"); ``refused`` is set when the log is not one ddtune tunes at all (not a
     multirotor). Serialisable as JSON (:meth:`document`) for a flow's task result.
     """
 
     experiments: list[ExperimentSpec]
-    notes: list[str]
+    notes: dict[str, str]  # loop pair → one sentence
     detected: dict[str, Detected] = field(default_factory=dict)
     causes: dict[str, str] = field(default_factory=dict)
     refused: str | None = None
@@ -49,7 +48,7 @@ class Survey:
     def document(self) -> dict:
         return {
             "experiments": [asdict(e) for e in self.experiments],
-            "notes": self.notes,
+            "notes": list(self.notes.items()),  # pairs: the loop table's order survives sorted-key JSON
             "detected": self.detected,
             "causes": self.causes,
             "refused": self.refused,
@@ -62,8 +61,8 @@ class Survey:
 
         detected = {k: (tuple(v[0]), tuple(v[1])) for k, v in d.get("detected", {}).items()}
         return cls(
-            [experiment_from_dict(e) for e in d["experiments"]],
-            list(d["notes"]),
+            [experiment_from_dict(e) for e in d.get("experiments", [])],
+            {loop: note for loop, note in d.get("notes", [])},
             detected,
             dict(d.get("causes", {})),
             d.get("refused"),
@@ -93,15 +92,14 @@ def survey(lake: Path, log_id: str, spec: Spec | None) -> Survey:
     again unchanged should cost a lookup. The key covers meta.json's bytes (a reconfigured or
     re-read log is surveyed again), the spec's experiments and ddtune's version.
     """
+    from store.writes import canonical_digest
+
     meta_file = lake_io.meta_path(lake, log_id)
     if not meta_file.is_file():
         return experiments_for(lake, log_id, spec)
     experiments = [asdict(e) for e in spec.experiments] if spec is not None else None
-    key = hashlib.blake2b(digest_size=12)
-    for part in (meta_file.read_bytes(), json.dumps(experiments, sort_keys=True).encode(), code_version().encode()):
-        key.update(part)
-        key.update(b"\0")
-    cached = lake_io.derived_path(lake, log_id, f"survey-{key.hexdigest()}.json")
+    key = canonical_digest([meta_file.read_text(encoding="utf-8"), experiments, code_version()])[:24]
+    cached = lake_io.derived_path(lake, log_id, f"survey-{key}.json")
     if cached.is_file():
         try:
             return Survey.from_document(json.loads(cached.read_text(encoding="utf-8")))
@@ -128,30 +126,30 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
     meta = lake_io.read_meta(lake, log_id) or {}
     refused = not_tuned(vehicle_type(meta.get("parameters", {})))
     if refused is not None:
-        return Survey([], [refused], refused=refused)
-    notes: list[str] = []
+        return Survey([], {}, refused=refused)
+    notes: dict[str, str] = {}
     causes: dict[str, str] = {}
     if spec is not None and spec.experiments:
         out = []
         for e in spec.experiments:
-            kind = e.kind or _kind_of(log, e.loop, notes, causes)
+            kind = e.kind or _kind_of(log, meta, e.loop, notes, causes)
             if kind is not None:
                 out.append(replace(e, kind=kind))
         return Survey(out, notes, {}, causes)
     out, detected, chosen = [], {}, {}
     for loop in ATTITUDE_PAIRS + POSITION_PAIRS:
-        kind = _kind_of(log, loop, notes, causes)
+        kind = _kind_of(log, meta, loop, notes, causes)
         if kind is None:
             continue
         try:
             detected[loop] = _window(log, loop, kind, ExperimentSpec(loop, kind))
         except DatasetError as exc:
-            notes.append(f"{loop}: no {kind} experiment ({str(exc).removeprefix(f'{loop}: ')})")
+            notes[loop] = f"no {kind} experiment ({str(exc).removeprefix(f'{loop}: ')})"
             causes[loop] = exc.cause
             continue
         out.append(ExperimentSpec(loop, kind))
-        chosen[loop] = f"{loop}: {kind} experiment found ({_KIND_REASONS[kind]})"
-        notes.append(chosen[loop])
+        notes[loop] = f"{kind} experiment found ({_KIND_REASONS[kind]})"
+        chosen[loop] = f"{loop}: {notes[loop]}"
     return Survey(out, notes, detected, causes, chosen=chosen)
 
 
@@ -162,20 +160,19 @@ _KIND_REASONS = {
 }
 
 
-def _kind_of(log: LakeLog, loop: str, notes: list[str], causes: dict[str, str]) -> str | None:
-    meta = lake_io.read_meta(log.lake, log.log_id) or {}
+def _kind_of(log: LakeLog, meta: dict, loop: str, notes: dict[str, str], causes: dict[str, str]) -> str | None:
     groups = set(meta.get("groups", {}))
     channels = CHANNELS[loop]
     needed = {channels[r][0] for r in ("u", "y_inner", "y_outer")}
     if not needed <= groups:
-        notes.append(f"{loop}: the log has no {', '.join(sorted(needed - groups))}")
+        notes[loop] = f"the log has no {', '.join(sorted(needed - groups))}"
         causes[loop] = "channels"
         return None
     r_group, r_column, _ = channels["r_inner"]
     if loop in POSITION_PAIRS:
         # position loops off: no velocity setpoint; the experiment is the attitude setpoint's
         if _has_values(log, r_group, r_column):
-            notes.append(f"{loop}: the velocity loop was on (a velocity setpoint is logged): no open-loop experiment")
+            notes[loop] = "the velocity loop was on (a velocity setpoint is logged): no open-loop experiment"
             causes[loop] = "no experiment"
             return None
         return "open-loop"

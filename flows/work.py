@@ -191,9 +191,8 @@ def nothing_to_tune(log_id: str, survey: dict) -> dict:
 
     ``survey`` is :meth:`flows.experiments.Survey.document` (what a flow's task returns).
     """
-    found = experiments.Survey([], survey["notes"], causes=survey.get("causes", {}), refused=survey.get("refused"))
-    loops = {n.split(":", 1)[0]: n.split(":", 1)[1].strip() for n in survey["notes"] if ":" in n}
-    return {"log_id": log_id, "reason": found.why_nothing(), "loops": {} if found.refused else loops}
+    found = experiments.Survey.from_document(survey)
+    return {"log_id": log_id, "reason": found.why_nothing(), "loops": {} if found.refused else found.notes}
 
 
 def stored_entry(engine, run_id: int) -> dict:

@@ -24,7 +24,10 @@ def test_outcomes_and_the_mocap_files_beside_a_flight(tmp_path):
 
 def test_nothing_to_tune_says_ordinary_flight_and_lists_each_loop():
     survey = {
-        "notes": ["pitch-attitude: no closed-loop-input experiment (no 2 s stretch is rich)", "x-position: no x"],
+        "notes": [
+            ["pitch-attitude", "no closed-loop-input experiment (no 2 s stretch is rich)"],
+            ["x-position", "no x"],
+        ],
         "causes": {"pitch-attitude": "no experiment", "x-position": "channels"},
         "refused": None,
     }
@@ -34,5 +37,5 @@ def test_nothing_to_tune_says_ordinary_flight_and_lists_each_loop():
                               "x-position": "no x"}  # fmt: skip
     logging = work.nothing_to_tune("L1", {**survey, "causes": {"pitch-attitude": "logging"}})
     assert logging["reason"].startswith("no experiment can be found: the log does not record")
-    refused = work.nothing_to_tune("L1", {"notes": ["not a multirotor"], "refused": "not a multirotor: …"})
+    refused = work.nothing_to_tune("L1", {"notes": [], "refused": "not a multirotor: …"})
     assert refused == {"log_id": "L1", "reason": "not a multirotor: …", "loops": {}}
