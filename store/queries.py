@@ -41,14 +41,19 @@ GAIN_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value
 def parse_since(since: str | datetime | None) -> datetime | None:
     """A UTC datetime from ``YYYY-MM-DD`` or an ISO 8601 timestamp (naive means UTC)."""
     if since is None or isinstance(since, datetime):
-        return since if since is None or since.tzinfo else since.replace(tzinfo=UTC)
+        return _utc(since)
     try:
         value = datetime.fromisoformat(str(since))
     except ValueError:
         raise StoreQueryError(
             f"--since {since!r} is not a date: use YYYY-MM-DD or an ISO 8601 time such as 2026-03-01T12:00:00Z"
         ) from None
-    return value if value.tzinfo else value.replace(tzinfo=UTC)
+    return _utc(value)
+
+
+def _utc(value: datetime | None) -> datetime | None:
+    """A naive datetime read as UTC (SQLite hands times back naive; every stored time is UTC)."""
+    return value if value is None or value.tzinfo else value.replace(tzinfo=UTC)
 
 
 def _base():
@@ -151,9 +156,8 @@ def gain_rows(
             stmt = stmt.where(tuning_run.c.status == status)
         order = stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter)
         rows = [dict(r) for r in conn.execute(order).mappings()]
-    for r in rows:  # SQLite hands back naive datetimes; every stored time is UTC
-        if r["time"] is not None and r["time"].tzinfo is None:
-            r["time"] = r["time"].replace(tzinfo=UTC)
+    for r in rows:
+        r["time"] = _utc(r["time"])
     return rows
 
 
@@ -311,8 +315,7 @@ def run_rows(engine: sa.Engine, aircraft: str | None = None, status: str | None 
     for r in rows:
         for name in _RUN_METRICS:
             r[name.removeprefix("certificate_")] = values.get((r["run"], name))
-        if r["time"] is not None and r["time"].tzinfo is None:
-            r["time"] = r["time"].replace(tzinfo=UTC)
+        r["time"] = _utc(r["time"])
     return rows
 
 
