@@ -210,14 +210,20 @@ def _follow_configuration(conn: sa.Connection, pairs: Iterable[tuple[str, int | 
     Everything else about a log is fixed by its bytes; the configuration is what the user says
     the aircraft carried, and the latest word wins.
     """
+    by_configuration: dict[int, list[str]] = {}
     for sha, config_id in pairs:
-        if config_id is None:
-            continue
-        conn.execute(
-            sa.update(log)
-            .where(log.c.sha256 == sha, sa.or_(log.c.configuration_id.is_(None), log.c.configuration_id != config_id))
-            .values(configuration_id=config_id)
-        )
+        if config_id is not None:
+            by_configuration.setdefault(config_id, []).append(sha)
+    for config_id, shas in by_configuration.items():  # one statement per configuration, not per log
+        for start in range(0, len(shas), 500):  # bounded IN lists
+            conn.execute(
+                sa.update(log)
+                .where(
+                    log.c.sha256.in_(shas[start : start + 500]),
+                    sa.or_(log.c.configuration_id.is_(None), log.c.configuration_id != config_id),
+                )
+                .values(configuration_id=config_id)
+            )
 
 
 def record_log(engine: sa.Engine, rec: LogRecord) -> int:
