@@ -50,9 +50,12 @@ def channel_path(
     return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / f"part-{part}.parquet"
 
 
+_LOGS = "logs"  # the lake's folder of per-log folders
+
+
 def log_folder(log_id: str) -> str:
     """A log's folder inside the lake (its meta.json and derived files), relative to the lake's root."""
-    return f"logs/{log_id}"
+    return f"{_LOGS}/{log_id}"
 
 
 def meta_path(lake: str | os.PathLike, log_id: str) -> Path:
@@ -176,7 +179,7 @@ def resolve_log_id(lake: str | os.PathLike, ref: str) -> str | None:
         return None
     if meta_path(lake, ref).is_file():
         return ref
-    folder = Path(lake) / "logs"
+    folder = Path(lake) / _LOGS
     if len(ref) < 4 or not folder.is_dir():
         return None
     matches = sorted(p.name for p in folder.glob(f"{ref.lower()}*") if (p / "meta.json").is_file())
