@@ -62,7 +62,7 @@ def _stop_on_interrupt(args: argparse.Namespace) -> None:
     Prefect engine waiting on a worker thread) and Prefect's local API server, a child process,
     would be left running or dead under a flow that keeps retrying it.
     """
-    message = f"ddtune {args.command or ''}: {INTERRUPTED}".replace("  ", " ")
+    message = f"{'ddtune ' + args.command if args.command else 'ddtune'}: {INTERRUPTED}"
 
     def stop(signum: int, _frame) -> None:
         _stop_prefect_server()
