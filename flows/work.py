@@ -174,16 +174,19 @@ def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | No
     log_id = meta["log_id"]
     stored = steps.stored_run(engine, meta, experiment, detected)
     if stored is not None:  # tuned before with this spec and code: the stored run is the answer
-        return stored_entry(engine, stored)
+        return stored_entry(engine, stored, meta["sha256"])
     try:
         data = experiments.datasets_for(lake, log_id, experiment, detected)
     except DatasetError as exc:
         return {"failed": {"log_id": log_id, "loop": experiment.loop, "reason": str(exc)}}
     run = steps.tune_dataset(data, experiment, meta, chosen=chosen)
-    run_id = steps.record_tuned_run(engine, run)
+    return _result(run, steps.record_tuned_run(engine, run))
+
+
+def _result(run: steps.TunedRun, run_id: int, aircraft_name: str | None = None) -> dict:
     if run.status == "failed":
-        return {"failed": {"log_id": log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
-    return {"run": run_entry(run, run_id)}
+        return {"failed": {"log_id": run.log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
+    return {"run": run_entry(run, run_id, aircraft_name)}
 
 
 def nothing_to_tune(log_id: str, survey: dict) -> dict:
@@ -195,34 +198,33 @@ def nothing_to_tune(log_id: str, survey: dict) -> dict:
     return {"log_id": log_id, "reason": found.why_nothing(), "loops": {} if found.refused else found.notes}
 
 
-def stored_entry(engine, run_id: int) -> dict:
+def stored_entry(engine, run_id: int, sha256: str) -> dict:
     """A stored run as :func:`tune_experiment` returns it: {"run": entry} or, for a failed run, {"failed": …}."""
     from store.queries import run_details
 
     d = run_details(engine, run_id)
     a = d["artefacts"]
-    metrics = d["metrics"]
-    if d["status"] == "failed":
-        return {"failed": {"log_id": d["log_id"], "loop": d["loop"], "run_id": run_id, "reason": d["reason"]}}
-    entry = {
-        "run_id": run_id,
-        "aircraft": d["aircraft"],
-        "aircraft_name": d["aircraft_name"],
-        "log_id": d["log_id"],
-        "loop": d["loop"],
-        "kind": d["kind"],
-        "window": d["window"],
-        "method": a.get("method", d["method"]),
-        "status": d["status"],
-        "reason": d["reason"],
-        "gains": {g["parameter"]: g["value"] for g in d["gains"]},
-        "previous": {g["parameter"]: g["log_value"] for g in d["gains"]},
-        "certificate": a.get("certificate", {}),
-        "cost": {"inner": metrics.get("cost_inner"), "outer": metrics.get("cost_outer")},
-        "wn": {"inner": metrics.get("wn_inner"), "outer": metrics.get("wn_outer")},
-        "warnings": list(a.get("warnings", [])),
-    }
-    return {"run": entry}
+    run = steps.TunedRun(
+        method=a.get("method", d["method"]),  # the column holds its first 40 characters
+        status=d["status"],
+        reason=d["reason"],
+        gains={g["parameter"]: g["value"] for g in d["gains"]},
+        previous={g["parameter"]: g["log_value"] for g in d["gains"]},
+        gain_loops={g["parameter"]: g["loop"] for g in d["gains"]},
+        certificate=a.get("certificate", {}),
+        warnings=tuple(a.get("warnings", [])),
+        metrics=d["metrics"],
+        artefacts=a,
+        log_id=d["log_id"],
+        sha256=sha256,
+        aircraft_id=d["aircraft"],
+        loop=d["loop"],
+        kind=d["kind"],
+        window=tuple(d["window"]),
+        sample_time=d["sample_time"],
+        spec=d["spec"],
+    )
+    return _result(run, run_id, d["aircraft_name"])
 
 
 def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | None = None) -> dict:
