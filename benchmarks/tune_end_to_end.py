@@ -1,7 +1,8 @@
 """End-to-end benchmark: one ``ddtune tune`` of a 60 s, 250 Hz in-flight log as a whole process.
 
 Times, median of ``--repeat`` runs each in a fresh home (so every run ingests, finds the
-experiment and tunes): ``ddtune tune LOG --spec`` (the thesis's models given), ``ddtune tune LOG``
+experiment and tunes): ``ddtune tune LOG --spec`` (the thesis's models given; also in a home whose
+store exists, a user's usual case: the first run of all creates the store), ``ddtune tune LOG``
 (the automatic bandwidth search), and the same command again on an unchanged log (the stored runs
 returned). The baseline run alongside is ``python -c "import control, pyulog"``: the libraries
 every tune loads before it computes anything, so ``− floor`` is what ddtune itself costs.
@@ -49,6 +50,11 @@ def main() -> None:
     spec.write_text(SPEC)
     floor = [_seconds([sys.executable, "-c", "import control, pyulog"]) for _ in range(args.repeat)]
     given = [_seconds([str(DDTUNE), "tune", str(log), "--spec", str(spec)], root / f"s{i}") for i in range(args.repeat)]
+    for i in range(args.repeat):  # a user's usual case: the store exists, the log is new
+        _seconds([str(DDTUNE), "store", "upgrade"], root / f"e{i}")
+    existing = [
+        _seconds([str(DDTUNE), "tune", str(log), "--spec", str(spec)], root / f"e{i}") for i in range(args.repeat)
+    ]
     auto = [_seconds([str(DDTUNE), "tune", str(log)], root / f"a{i}") for i in range(args.repeat)]
     again = [_seconds([str(DDTUNE), "tune", str(log)], root / "a0") for _ in range(args.repeat)]
     f = statistics.median(floor)
@@ -58,6 +64,7 @@ def main() -> None:
     for label, times in (
         ('python -c "import control, pyulog"', floor),
         ("ddtune tune LOG --spec (models given)", given),
+        ("  the same, the store already made", existing),
         ("ddtune tune LOG (automatic search)", auto),
         ("ddtune tune LOG (unchanged, stored)", again),
     ):

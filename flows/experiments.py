@@ -14,7 +14,16 @@ from pathlib import Path
 import numpy as np
 
 from ingest import lake as lake_io
-from ingest.datasets import CHANNELS, Dataset, DatasetError, LakeLog, detect_windows, extract, span
+from ingest.datasets import (
+    Dataset,
+    DatasetError,
+    ExperimentKind,
+    LakeLog,
+    detect_windows,
+    extract,
+    find_kind,
+    span,
+)
 from tuning.loops import ATTITUDE_PAIRS, POSITION_PAIRS, loop_pair
 
 from .config import code_version
@@ -148,51 +157,17 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
             causes[loop] = exc.cause
             continue
         out.append(ExperimentSpec(loop, kind))
-        notes[loop] = f"{kind} experiment found ({_KIND_REASONS[kind]})"
+        notes[loop] = f"{kind} experiment found ({ExperimentKind(kind).evidence})"
         chosen[loop] = f"{loop}: {notes[loop]}"
     return Survey(out, notes, detected, causes, chosen=chosen)
 
 
-_KIND_REASONS = {
-    "open-loop": "no rate setpoint in the log (absent, or NaN: the loops were off)",
-    "closed-loop-reference": "PX4's autotuner logged an excitation on the rate setpoint",
-    "closed-loop-input": "the loops were closed and ū = τ − C_d(r, ω, ω̇) is rich",
-}
-
-
 def _kind_of(log: LakeLog, meta: dict, loop: str, notes: dict[str, str], causes: dict[str, str]) -> str | None:
-    groups = set(meta.get("groups", {}))
-    channels = CHANNELS[loop]
-    needed = {channels[r][0] for r in ("u", "y_inner", "y_outer")}
-    if not needed <= groups:
-        notes[loop] = f"the log has no {', '.join(sorted(needed - groups))}"
-        causes[loop] = "channels"
+    found = find_kind(log, loop, set(meta.get("groups", {})))
+    if found.kind is None:
+        notes[loop], causes[loop] = found.note, found.cause
         return None
-    r_group, r_column, _ = channels["r_inner"]
-    if loop in POSITION_PAIRS:
-        # position loops off: no velocity setpoint; the experiment is the attitude setpoint's
-        if _has_values(log, r_group, r_column):
-            notes[loop] = "the velocity loop was on (a velocity setpoint is logged): no open-loop experiment"
-            causes[loop] = "no experiment"
-            return None
-        return "open-loop"
-    if not _has_values(log, r_group, r_column):
-        return "open-loop"
-    if "excitation" in channels and _has_values(log, *channels["excitation"][:2], nonzero=True):
-        return "closed-loop-reference"
-    return "closed-loop-input"
-
-
-def _has_values(log: LakeLog, group: str, column: str, nonzero: bool = False) -> bool:
-    try:
-        frame = lake_io.read_channel(log.lake, group, log.log_id)
-    except FileNotFoundError:
-        return False
-    if column not in frame:
-        return False
-    values = frame[column].to_numpy(dtype=float)
-    values = values[np.isfinite(values)]
-    return bool(values.size and (np.any(values != 0) if nonzero else True))
+    return found.kind.value
 
 
 def _window(log: LakeLog, loop: str, kind: str, e: ExperimentSpec) -> tuple[tuple[float, float], tuple[str, ...]]:

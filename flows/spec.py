@@ -13,6 +13,7 @@ import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from ingest.datasets import ExperimentKind
 from tuning.loops import LOOP_PAIRS, TUNED
 
 __all__ = [
@@ -33,7 +34,7 @@ __all__ = [
 ]
 
 LOOPS = TUNED  # the loop pairs ddtune tunes (tuning.loops owns the table)
-KINDS = ("open-loop", "closed-loop-input", "closed-loop-reference")
+KINDS = tuple(kind.value for kind in ExperimentKind)  # the spec's `kind` values
 METHODS = ("vrft", "cbt")
 INSTRUMENTS = ("none", "arx", "oe", "closed-loop")
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -15,9 +17,12 @@ __all__ = [
     "Dataset",
     "DatasetError",
     "DetectedWindow",
+    "ExperimentKind",
+    "KindFinding",
     "LakeLog",
     "detect_windows",
     "extract",
+    "find_kind",
     "parameters_in_force",
     "span",
 ]
@@ -34,6 +39,34 @@ class DatasetError(ValueError):
     def __init__(self, message: str, cause: str = "data") -> None:
         super().__init__(message)
         self.cause = cause
+
+
+class ExperimentKind(StrEnum):
+    """How an experiment excited a loop pair, which decides the instrument it is tuned with."""
+
+    OPEN_LOOP = "open-loop"  # the loops were off: the torque setpoint was the input
+    CLOSED_LOOP_INPUT = "closed-loop-input"  # loops closed, the excitation added at the plant input
+    CLOSED_LOOP_REFERENCE = "closed-loop-reference"  # loops closed, the excitation on the rate setpoint
+
+    @property
+    def evidence(self) -> str:
+        """What in a log shows this kind (the sentence a survey prints)."""
+        return _KIND_EVIDENCE[self]
+
+
+_KIND_EVIDENCE = {
+    ExperimentKind.OPEN_LOOP: "no rate setpoint in the log (absent, or NaN: the loops were off)",
+    ExperimentKind.CLOSED_LOOP_REFERENCE: "PX4's autotuner logged an excitation on the rate setpoint",
+    ExperimentKind.CLOSED_LOOP_INPUT: "the loops were closed and ū = τ − C_d(r, ω, ω̇) is rich",
+}
+
+
+class KindFinding(NamedTuple):
+    """The kind of experiment a log holds for a loop pair, or None with why not (``note``, ``cause``)."""
+
+    kind: ExperimentKind | None
+    note: str = ""
+    cause: str | None = None  # a DatasetError cause when kind is None
 
 
 @dataclass(frozen=True)
@@ -88,6 +121,8 @@ _PROFILE_HINT = {
     "attitude": "HIGH_RATE (bit 16)",
     "attitude_setpoint": "HIGH_RATE (bit 16)",
 }
+
+
 @dataclass(frozen=True)
 class Dataset:
     """One tuning experiment: channels resampled onto ``t`` (uniform, ``sample_time`` apart).
@@ -195,15 +230,14 @@ def extract(
             continue
         frames[role] = values
     if sample_time is None:
-        sample_time = float(np.median(np.diff(frames["u"]["t"].to_numpy())))
+        sample_time = float(np.median(np.diff(frames["u"].t)))
     Ts = float(sample_time)
     limit = 10 * Ts if gap_limit is None else float(gap_limit)
     grid = t0 + Ts * np.arange(int(np.floor((t1 - t0) / Ts + 1e-9)) + 1)
     signals, gaps, warnings = {}, [], []
-    for role, frame in frames.items():
+    for role, (t, v) in frames.items():
         group, column, nature = channels[role]
-        t = frame["t"].to_numpy()
-        v = frame[column].to_numpy(dtype=float)
+        v = v.astype(float)
         inside = (t >= t0) & (t <= t1)
         back = np.flatnonzero((np.diff(t) < 0) & (inside[:-1] | inside[1:]))
         if inside.sum() < 2 or t.min() > t0 or t.max() < t1 or back.size:
@@ -293,8 +327,7 @@ def span(log: LakeLog, loop: str, kind: str) -> tuple[float, float]:
             if role in ("u", "y_inner", "y_outer", *_KIND_NEEDS[kind]):
                 raise DatasetError(f"log {log.log_id} has no {group}.{column} for the {role} of {loop} ({kind})")
             continue
-        t = frame["t"].to_numpy()
-        first, last = max(first, float(t.min())), min(last, float(t.max()))
+        first, last = max(first, float(frame.t.min())), min(last, float(frame.t.max()))
     if not last > first:
         raise DatasetError(f"log {log.log_id}: the channels of {loop} ({kind}) never overlap in time")
     return first, last
@@ -445,47 +478,84 @@ def _excitation_signal(
         letter = {"roll": "x", "pitch": "y", "yaw": "z"}[axis]
         frame = _column(log, "autotune_status", f"rate_sp_{letter}")
         if frame is not None:
-            frame = frame.sort_values("t")
-            return f"autotune_status.rate_sp_{letter}", frame["t"].to_numpy(), frame.iloc[:, 1].to_numpy(float), True
+            return f"autotune_status.rate_sp_{letter}", *frame.sorted(), True
     role = "r_inner" if kind == "closed-loop-reference" else "u"
     group, column, _ = CHANNELS[loop][role]
     frame = _column(log, group, column)
     if frame is None:
         raise DatasetError(f"log {log.log_id} has no {group}.{column} to find the {kind} experiment in")
-    frame = frame.sort_values("t")
-    return f"{group}.{column}", frame["t"].to_numpy(), frame[column].to_numpy(dtype=float), kind == "open-loop"
+    return f"{group}.{column}", *frame.sorted(), kind == "open-loop"
 
 
 def _airborne(log: LakeLog, t: np.ndarray) -> tuple[np.ndarray, str]:
     """Whether the aircraft was airborne at each time, and from which signal."""
     landed = _column(log, "vehicle_land_detected", "landed", raw=True)
     if landed is not None:
-        landed = landed.sort_values("t")
-        idx = np.clip(np.searchsorted(landed["t"].to_numpy(), t, side="right") - 1, 0, len(landed) - 1)
-        return ~landed["landed"].to_numpy(dtype=bool)[idx], "vehicle_land_detected.landed"
-    try:
-        thrust = lake.read_channel(log.lake, "thrust_setpoint", log.log_id).sort_values("t")
-    except FileNotFoundError:
+        t_landed, is_landed = landed.sorted()
+        idx = np.clip(np.searchsorted(t_landed, t, side="right") - 1, 0, len(t_landed) - 1)
+        return ~is_landed.astype(bool)[idx], "vehicle_land_detected.landed"
+    thrust = lake.read_column(log.lake, "thrust_setpoint", log.log_id, "thrust_z", keep_nan=True)
+    if thrust is None or not thrust[0].size:
         return np.ones(len(t), bool), "no land detector or thrust in the log: assumed"
-    if "thrust_z" not in thrust:
-        return np.ones(len(t), bool), "no thrust_z in the log: assumed"
-    level = np.abs(np.interp(t, thrust["t"], thrust["thrust_z"].fillna(0.0)))  # no thrust set: on the ground
+    t_thrust, level = _Column(*thrust).sorted()
+    level = np.abs(np.interp(t, t_thrust, np.nan_to_num(level, nan=0.0)))  # no thrust set: on the ground
     return level > 0.1, "thrust setpoint above 10 %"
 
 
-def _column(log: LakeLog, group: str, column: str, raw: bool = False):
+def find_kind(log: LakeLog, loop: str, groups: set[str]) -> KindFinding:
+    """The experiment kind a log holds for ``loop``, from which setpoints it logged (``groups``: its channel groups).
+
+    No rate setpoint (absent, or NaN: the loops were off) → open-loop; the autotuner's excitation
+    logged → closed-loop-reference; else closed-loop-input (whether ū is rich is the window
+    detection's question). A position pair is open-loop only: with a velocity setpoint logged the
+    velocity loop was on.
+    """
+    channels = CHANNELS[loop]
+    needed = {channels[r][0] for r in ("u", "y_inner", "y_outer")}
+    if not needed <= groups:
+        return KindFinding(None, f"the log has no {', '.join(sorted(needed - groups))}", "channels")
+    r_group, r_column, _ = channels["r_inner"]
+    if loop.endswith("-position"):
+        if _has_values(log, r_group, r_column):
+            note = "the velocity loop was on (a velocity setpoint is logged): no open-loop experiment"
+            return KindFinding(None, note, "no experiment")
+        return KindFinding(ExperimentKind.OPEN_LOOP)
+    if not _has_values(log, r_group, r_column):
+        return KindFinding(ExperimentKind.OPEN_LOOP)
+    if "excitation" in channels and _has_values(log, *channels["excitation"][:2], nonzero=True):
+        return KindFinding(ExperimentKind.CLOSED_LOOP_REFERENCE)
+    return KindFinding(ExperimentKind.CLOSED_LOOP_INPUT)
+
+
+def _has_values(log: LakeLog, group: str, column: str, nonzero: bool = False) -> bool:
+    found = _column(log, group, column)
+    if found is None:
+        return False
+    values = found.values.astype(float)
+    values = values[np.isfinite(values)]
+    return bool(values.size and (np.any(values != 0) if nonzero else True))
+
+
+class _Column(NamedTuple):
+    """One logged signal: its times and values in logged order (times may go backwards)."""
+
+    t: np.ndarray
+    values: np.ndarray
+
+    def sorted(self) -> tuple[np.ndarray, np.ndarray]:
+        order = np.argsort(self.t, kind="stable")
+        return self.t[order], self.values[order].astype(float)
+
+
+def _column(log: LakeLog, group: str, column: str, raw: bool = False) -> _Column | None:
     """``t`` and one column of a log's group, NaN rows dropped; None when absent or never set."""
-    try:
-        frame = lake.read_channel(log.lake, group, log.log_id, raw=raw)
-    except FileNotFoundError:
-        return None
-    if column not in frame:
-        return None
-    values = frame[["t", column]].dropna()
-    return None if values.empty else values  # empty: never set (NaN setpoints of a disabled loop)
+    found = lake.read_column(log.lake, group, log.log_id, column, raw=raw)
+    if found is None or not found[0].size:
+        return None  # empty: never set (NaN setpoints of a disabled loop)
+    return _Column(*found)
 
 
-def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
+def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict[str, _Column]:
     """Position and velocity (central differences) of the loop's axis from the paired mocap stream."""
     axis = loop.split("-")[0]
     try:
@@ -497,10 +567,7 @@ def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict:
     t = pose["t"].to_numpy()
     position = pose[axis].to_numpy(dtype=float)
     velocity = np.gradient(position, t)
-    return {
-        "y_outer": pose[["t", axis]],
-        "y_inner": pose[["t"]].assign(**{f"v{axis}": velocity}),
-    }
+    return {"y_outer": _Column(t, position), "y_inner": _Column(t, velocity)}
 
 
 def parameters_in_force(meta: dict, t_end: float) -> dict[str, float]:

@@ -27,6 +27,7 @@ __all__ = [
     "meta_path",
     "parquet_options",
     "read_channel",
+    "read_column",
     "read_meta",
     "resolve_log_id",
     "write_json_atomic",
@@ -217,6 +218,49 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None,
                 .assign(aircraft_id=folder.parent.name.removeprefix("aircraft_id="), log_id=log_id)
             )
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def read_column(
+    lake: str | os.PathLike, group: str, log_id: str, column: str, raw: bool = False, keep_nan: bool = False
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(t, values)`` of a numeric column of a log's group as float64, in logged order, null or NaN rows dropped.
+
+    With ``keep_nan`` only rows without a time are dropped and a missing value reads NaN. None when
+    the log has no such group or column. Reads the two columns only, without pandas (what a tune
+    needs of the lake costs no DataFrame).
+    """
+    root = Path(lake) / ("raw" if raw else "channels") / group
+    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"))
+    parts = [part for folder in folders for part in sorted(folder.glob("part-*.parquet"))]
+    t, values = [], []
+    for part in parts:
+        with pq.ParquetFile(part) as file:  # not pq.read_table: pyarrow.dataset imports pandas
+            if "t" not in file.schema_arrow.names or column not in file.schema_arrow.names:
+                continue
+            table = file.read(columns=["t", column]).combine_chunks()
+        t.append(_float64(table, "t"))
+        values.append(_float64(table, column))  # per part: a later part may store another type
+    if not t:
+        return None
+    t, values = np.concatenate(t), np.concatenate(values)
+    keep = ~np.isnan(t) if keep_nan else ~(np.isnan(t) | np.isnan(values))
+    return t[keep], values[keep]
+
+
+def _float64(table: pa.Table, name: str) -> np.ndarray:
+    # read from the Arrow buffers (validity bitmap, values): pyarrow's own conversions of an array
+    # with nulls (to_numpy, fill_null's scalar) import pandas, ≈ 0.2 s of a 2 s tune
+    column = table.column(name)
+    if not column.num_chunks:
+        return np.empty(0)
+    array = column.chunk(0).cast(pa.float64())
+    n, offset = len(array), array.offset
+    validity, data = array.buffers()
+    values = np.frombuffer(data, np.float64, count=n, offset=8 * offset).copy()
+    if validity is not None and array.null_count:
+        bits = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")[offset : offset + n]
+        values[bits == 0] = np.nan
+    return values
 
 
 def channel_views(lake: str | os.PathLike) -> dict[str, str]:

@@ -1,7 +1,11 @@
 """The lake's layout: log ids and their prefixes, a log's folder, atomic JSON, derived files beside meta.json."""
 
 import json
+import subprocess
+import sys
 
+import numpy as np
+import pyarrow as pa
 import pytest
 
 from ingest import lake
@@ -33,3 +37,33 @@ def test_a_logs_folder_holds_its_meta_and_what_is_derived_from_it(tmp_path):
     assert json.loads(derived.read_text()) == {"a": [1.5], "b": 1}
     assert not list(derived.parent.glob(".*.tmp"))  # no temporary left behind
     assert lake.log_id_of("ab" * 32) == "ab" * 8
+
+
+def test_one_column_reads_as_float64_in_logged_order_with_null_and_nan_rows_dropped(tmp_path):
+    log_id = "0123456789abcdef"
+    part0 = pa.table(
+        {
+            "t": pa.array([0.0, 0.1, 0.2, 0.15, None], pa.float64()),
+            "rate": pa.array([1.0, None, float("nan"), 4.0, 5.0], pa.float64()),
+            "landed": pa.array([True, False, None, True, False], pa.bool_()),
+        }
+    )
+    part1 = pa.table({"t": pa.array([0.3], pa.float64()), "rate": pa.array([6], pa.int32())})
+    lake.write_table(lake.channel_path(tmp_path, "g", "a1", log_id), part0.slice(1).slice(0, 4).combine_chunks())
+    lake.write_table(lake.channel_path(tmp_path, "g", "a1", log_id, part="1"), part1)
+    t, rate = lake.read_column(tmp_path, "g", log_id, "rate")
+    assert t.tolist() == [0.15, 0.3] and rate.tolist() == [4.0, 6.0]  # logged order, not sorted
+    assert rate.dtype == t.dtype == float
+    t, landed = lake.read_column(tmp_path, "g", log_id, "landed")
+    assert t.tolist() == [0.1, 0.15] and landed.tolist() == [0.0, 1.0]  # the part without the column skipped
+    t, rate = lake.read_column(tmp_path, "g", log_id, "rate", keep_nan=True)
+    assert t.tolist()[:3] == [0.1, 0.2, 0.15] and np.isnan(rate[:2]).all() and rate[2] == 4.0
+    assert lake.read_column(tmp_path, "g", log_id, "absent") is None
+    assert lake.read_column(tmp_path, "nothing", log_id, "rate") is None
+    assert lake.read_column(tmp_path, "g", "fedcba9876543210", "rate") is None
+    # what a tune reads of the lake costs no pandas import (≈ 0.2 s of a 2 s tune)
+    code = (
+        "import sys; from ingest import lake; "
+        f"lake.read_column({str(tmp_path)!r}, 'g', {log_id!r}, 'rate'); print('pandas' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"

@@ -190,7 +190,9 @@ def unidentifiable(Phi: np.ndarray, names: list[str], rcond: float = 1e-8) -> li
     dead = [names[i] for i in np.flatnonzero(norms == 0)]
     if dead:
         return dead
-    _, s, vt = np.linalg.svd(Phi / norms, full_matrices=False)
+    # the SVD of R (Phi = QR) has Phi's singular values and right vectors, without the tall U
+    r = np.linalg.qr(Phi / norms, mode="r") if Phi.shape[0] > Phi.shape[1] else Phi / norms
+    _, s, vt = np.linalg.svd(r, full_matrices=False)
     small = s < rcond * s[0]
     if not small.any():
         return []
