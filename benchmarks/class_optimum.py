@@ -25,7 +25,7 @@ from scipy import optimize
 from flows import experiments, steps
 from flows.spec import load_spec
 from ingest import ingest_ulog
-from ingest import lake as lake_io
+from ingest.meta import read_log_meta
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog
 from tuning import controllers, px4, reference, validate
@@ -95,7 +95,7 @@ def datasets(scenario: str, kind: str, seeds, root: Path):
             flight = simulate_flight(scenario, seed=seed, gyro_noise=(0.005, 0.01, 0.02)[k % 3])
         path = write_flight_ulog(flight, root / f"{scenario}-{seed}.ulg")
         res = ingest_ulog(path, root / "lake")
-        meta = lake_io.read_meta(root / "lake", res.log_id)
+        meta = read_log_meta(root / "lake", res.log_id)
         survey = experiments.experiments_for(root / "lake", res.log_id, spec)
         e = survey.experiments[0]
         yield experiments.datasets_for(root / "lake", res.log_id, e, survey.detected.get(e.loop)), meta, e

@@ -24,6 +24,7 @@ from ingest.datasets import (
     find_kind,
     span,
 )
+from ingest.meta import LogMeta, read_log_meta
 from tuning.loops import ATTITUDE_PAIRS, POSITION_PAIRS, loop_pair
 
 from .config import code_version
@@ -132,8 +133,8 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
     from tuning.px4_vehicle import not_tuned, vehicle_type
 
     log = LakeLog(lake, log_id)
-    meta = lake_io.read_meta(lake, log_id) or {}
-    refused = not_tuned(vehicle_type(meta.get("parameters", {})))
+    meta = read_log_meta(lake, log_id)
+    refused = not_tuned(vehicle_type(meta.parameters if meta else {}))
     if refused is not None:
         return Survey([], {}, refused=refused)
     notes: dict[str, str] = {}
@@ -162,8 +163,10 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
     return Survey(out, notes, detected, causes, chosen=chosen)
 
 
-def _kind_of(log: LakeLog, meta: dict, loop: str, notes: dict[str, str], causes: dict[str, str]) -> str | None:
-    found = find_kind(log, loop, set(meta.get("groups", {})))
+def _kind_of(
+    log: LakeLog, meta: LogMeta | None, loop: str, notes: dict[str, str], causes: dict[str, str]
+) -> str | None:
+    found = find_kind(log, loop, set(meta.groups) if meta else set())
     if found.kind is None:
         notes[loop], causes[loop] = found.note, found.cause
         return None

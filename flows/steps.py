@@ -18,6 +18,7 @@ import numpy as np
 from ingest import IngestError, ingest_file
 from ingest import lake as lake_io
 from ingest.datasets import Dataset
+from ingest.meta import LogMeta, read_log_meta
 from store.writes import (
     ConfigurationRecord,
     GainRecord,
@@ -47,23 +48,20 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- ingest
-def log_record(meta: dict, aircraft_name: str | None = None) -> LogRecord:
+def log_record(meta: LogMeta, aircraft_name: str | None = None) -> LogRecord:
     """The store's record of a log, from its meta.json (flight logs and mocap files alike)."""
-    start = datetime.fromisoformat(meta["start_utc"]) if meta.get("start_utc") else None
-    config = meta.get("configuration")
+    config, start = meta.configuration, meta.start_utc
     return LogRecord(
-        meta["sha256"],
-        meta["aircraft_id"],
+        meta.sha256,
+        meta.aircraft_id,
         start,
-        meta.get("start_utc_source"),
+        meta.start_utc_source,
         aircraft_name=aircraft_name,
-        configuration=ConfigurationRecord(config["fingerprint"], config["attributes"], start)
-        if config and start
-        else None,
-        lake_path=lake_io.log_folder(meta["log_id"]),
-        px4_version=meta.get("px4_version"),
-        format=meta.get("format"),
-        quality=meta.get("quality", {}),
+        configuration=ConfigurationRecord(config.fingerprint, config.attributes, start) if config and start else None,
+        lake_path=lake_io.log_folder(meta.log_id),
+        px4_version=meta.px4_version,
+        format=meta.format,
+        quality=meta.quality,
     )
 
 
@@ -88,14 +86,14 @@ def ingest_and_register(
     quarantine of the same bytes. A mocap file paired with a flight log takes that log's aircraft.
     """
     p = Path(path)
-    flight = lake_io.read_meta(lake, pair_with) if pair_with else None
+    flight = read_log_meta(lake, pair_with) if pair_with else None
     if pair_with and flight is None:
         raise IngestError(f"no log {pair_with!r} in the lake at {lake} to pair {p} with: ingest the flight log first")
     try:
         res = ingest_file(
             p,
             lake,
-            aircraft_id=flight["aircraft_id"] if flight else aircraft_id,
+            aircraft_id=flight.aircraft_id if flight else aircraft_id,
             attributes=attributes,
             units=units,
             up=up,
@@ -107,7 +105,7 @@ def ingest_and_register(
 
             record_quarantine(engine, str(p), file_sha256(p), str(exc))
         raise IngestError(str(exc)) from exc
-    meta = lake_io.read_meta(lake, res.log_id)
+    meta = read_log_meta(lake, res.log_id)
     record_log(engine, log_record(meta, aircraft_name))
     resolve_quarantine(engine, res.sha256)
     report = {
@@ -119,12 +117,12 @@ def ingest_and_register(
         "already_ingested": res.already_ingested,
         "decoder": res.decoder,
         "quality": res.quality,
-        "start_utc_source": meta.get("start_utc_source"),
+        "start_utc_source": meta.start_utc_source,
     }
     if flight is not None:
         from ingest.pairing import pair_mocap
 
-        pairing = pair_mocap(lake, flight["log_id"], res.log_id, body=body)
+        pairing = pair_mocap(lake, flight.log_id, res.log_id, body=body)
         report["paired"] = {
             "flight_log_id": pairing.flight_log_id,
             "source": pairing.source,
@@ -150,7 +148,7 @@ class TunedRun(CascadeTuning):
     spec: dict[str, object] = field(default_factory=dict)
 
 
-def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: str | None = None) -> TunedRun:
+def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: LogMeta, chosen: str | None = None) -> TunedRun:
     """Tune one dataset's loop pair as the experiment says (:func:`tuning.px4_cascade.tune`).
 
     The adapter between the stages: the spec's tuning becomes the tuning's options, the dataset
@@ -170,7 +168,7 @@ def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: 
         data.signals,
         data.sample_time,
         data.gains_in_force,
-        meta.get("px4_version"),
+        meta.px4_version,
         replace(cascade_options(experiment.tuning), on_search_step=shown),
     )
     artefacts = dict(tuned.artefacts)
@@ -181,9 +179,9 @@ def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: dict, chosen: 
     result = {f.name: getattr(tuned, f.name) for f in fields(CascadeTuning)}
     return TunedRun(
         **{**result, "artefacts": artefacts},
-        log_id=meta["log_id"],
-        sha256=meta["sha256"],
-        aircraft_id=meta["aircraft_id"],
+        log_id=meta.log_id,
+        sha256=meta.sha256,
+        aircraft_id=meta.aircraft_id,
         loop=data.loop,
         kind=data.kind,
         window=data.window,
@@ -231,7 +229,7 @@ def _spec_dict(e: ExperimentSpec) -> dict:
 
 
 # --------------------------------------------------------------------------- store
-def stored_run(engine, meta: dict, experiment: ExperimentSpec, detected: Detected | None) -> int | None:
+def stored_run(engine, meta: LogMeta, experiment: ExperimentSpec, detected: Detected | None) -> int | None:
     """The id of the run this code already stored for this log, experiment and window (None: tune it).
 
     The run's identity is the store's (dataset, spec hash, code version); the dataset's sample
@@ -244,7 +242,7 @@ def stored_run(engine, meta: dict, experiment: ExperimentSpec, detected: Detecte
     if window is None:
         return None
     return find_run(
-        engine, meta["sha256"], experiment.loop, experiment.kind, window, spec_hash(_spec_dict(experiment)),
+        engine, meta.sha256, experiment.loop, experiment.kind, window, spec_hash(_spec_dict(experiment)),
         code_version(),
     )  # fmt: skip
 

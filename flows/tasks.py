@@ -79,9 +79,7 @@ def simulate_task(scenario: str, out_dir: str, seed: int, options: dict) -> dict
 
 
 @task(name="ingest log", result_serializer="json", retries=2, retry_delay_seconds=1, retry_condition_fn=_transient)
-def ingest_task(
-    path: str, home: str, lake: str, store_url: str, options: dict, pair_with: str | None = None
-) -> dict:
+def ingest_task(path: str, home: str, lake: str, store_url: str, options: dict, pair_with: str | None = None) -> dict:
     """One file through ``flows.work.ingest_paths``: {"ingested": [...], "failed": [...]}."""
     s = _settings(home, lake, store_url)
     engine = _engine(store_url, s.default_store)
@@ -118,11 +116,11 @@ def tune_task(
 
     ``detected``: the (window, reasons) ``experiments_task`` found for this loop (JSON lists).
     """
-    from ingest import lake as lake_io
+    from ingest.meta import read_log_meta
 
     s = _settings(home, lake, store_url)
     found = (tuple(detected[0]), tuple(detected[1])) if detected else None
-    meta = lake_io.read_meta(s.lake, log_id)
+    meta = read_log_meta(s.lake, log_id)
     engine = _engine(store_url, s.default_store)
     return work.tune_experiment(s.lake, engine, meta, experiment_from_dict(experiment), chosen, found)
 

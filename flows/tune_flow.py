@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ingest import lake as lake_io
+from ingest.meta import read_log_meta
 
 from . import progress, work
 from ._prefect import flow
@@ -38,7 +38,7 @@ def tune_flow(
         result = future.result()
         if not result["experiments"]:
             failed.append(work.nothing_to_tune(log_id, result))
-        sha = lake_io.read_meta(lake, log_id)["sha256"]
+        sha = read_log_meta(lake, log_id).sha256
         jobs += [
             tune_task.submit(
                 log_id,

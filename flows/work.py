@@ -12,6 +12,7 @@ from ingest import IngestError, discover
 from ingest import lake as lake_io
 from ingest.datasets import DatasetError
 from ingest.discover import MOCAP_SUFFIXES, same_stem_flight_log
+from ingest.meta import LogMeta, read_log_meta
 
 from . import experiments, progress, steps
 from .spec import Spec, SpecError, find_spec, load_spec
@@ -155,7 +156,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
 
 def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[dict], list[dict]]:
     """Tune every experiment of one log in the lake: (run entries, failures with ``log_id`` and ``reason``)."""
-    meta = lake_io.read_meta(lake, log_id)
+    meta = read_log_meta(lake, log_id)
     if meta is None:
         return [], [{"log_id": log_id, "reason": f"no log {log_id} in the lake at {lake}: ingest it first"}]
     survey = experiments.survey(lake, log_id, spec)
@@ -169,12 +170,12 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     return outcomes(results)
 
 
-def tune_experiment(lake: Path, engine, meta: dict, experiment, chosen: str | None = None, detected=None) -> dict:
+def tune_experiment(lake: Path, engine, meta: LogMeta, experiment, chosen: str | None = None, detected=None) -> dict:
     """One dataset extracted, tuned, certified and stored: {"run": entry} or {"failed": {log_id, loop, reason}}."""
-    log_id = meta["log_id"]
+    log_id = meta.log_id
     stored = steps.stored_run(engine, meta, experiment, detected)
     if stored is not None:  # tuned before with this spec and code: the stored run is the answer
-        return stored_entry(engine, stored, meta["sha256"])
+        return stored_entry(engine, stored, meta.sha256)
     try:
         data = experiments.datasets_for(lake, log_id, experiment, detected)
     except DatasetError as exc:

@@ -10,6 +10,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import lake
+from .meta import LogMeta, read_log_meta
 from .ulog import IngestError
 
 __all__ = [
@@ -198,7 +199,7 @@ def extract(
         raise DatasetError(f"unknown source {source!r}; expected 'px4' (the log's estimate) or 'mocap'")
     if source == "mocap" and not loop.endswith("-position"):
         raise DatasetError(f"source 'mocap' is for position loops; {loop} takes its signals from the flight log")
-    meta = lake.read_meta(log.lake, log.log_id)
+    meta = read_log_meta(log.lake, log.log_id)
     if meta is None:
         raise DatasetError(f"log {log.log_id} is not in the lake at {log.lake}: ingest it first")
     roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
@@ -279,8 +280,8 @@ def extract(
             # held: the last value logged at or before each grid time; clocks tick in µs, so a value
             # stamped within half a µs of a grid time is in force there (float rounding of t)
             signals[role] = v[np.clip(np.searchsorted(t, grid + 0.5e-6, side="right") - 1, 0, len(v) - 1)]
-    start_us = meta["start_timestamp_us"]
-    for d in meta.get("dropouts", []):
+    start_us = meta.start_timestamp_us
+    for d in meta.dropouts:
         ts = (d["timestamp_us"] - start_us) / 1e6
         if t0 <= ts <= t1:
             gaps.append(("logger dropout", ts, ts + d["duration_ms"] / 1e3))
@@ -570,14 +571,14 @@ def _mocap_frames(log: LakeLog, loop: str, name: str | None) -> dict[str, _Colum
     return {"y_outer": _Column(t, position), "y_inner": _Column(t, velocity)}
 
 
-def parameters_in_force(meta: dict, t_end: float) -> dict[str, float]:
+def parameters_in_force(meta: LogMeta, t_end: float) -> dict[str, float]:
     """Every numeric parameter in force when the window ends (the log's, with its changes up to ``t_end``).
 
     Which of them are gains, filters or thrust is the tuning's knowledge, not the lake's.
     """
-    params = dict(meta.get("parameters", {}))
-    start_us = meta["start_timestamp_us"]
-    for ts, name, value in meta.get("changed_parameters", []):
+    params = dict(meta.parameters)
+    start_us = meta.start_timestamp_us
+    for ts, name, value in meta.changed_parameters:
         if (ts - start_us) / 1e6 <= t_end:
             params[name] = value
     return {k: float(v) for k, v in sorted(params.items()) if isinstance(v, int | float) and not isinstance(v, bool)}

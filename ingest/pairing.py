@@ -8,7 +8,7 @@ applied offset), so a position-loop dataset can take its position from motion ca
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -16,6 +16,7 @@ import pyarrow as pa
 
 from . import lake
 from .align import Alignment, estimate_offset
+from .meta import read_log_meta, write_log_meta
 from .ulog import IngestError
 
 __all__ = ["Pairing", "aligned_poses", "body_rates", "pair_mocap"]
@@ -93,12 +94,12 @@ def pair_mocap(
         (:class:`ingest.align.AlignmentError`), or a check fails; the message says which
         option to change.
     """
-    flight = lake.read_meta(lake_root, flight_log_id)
-    mocap = lake.read_meta(lake_root, mocap_log_id)
+    flight = read_log_meta(lake_root, flight_log_id)
+    mocap = read_log_meta(lake_root, mocap_log_id)
     for name, meta, log_id in (("flight", flight, flight_log_id), ("mocap", mocap, mocap_log_id)):
         if meta is None:
             raise IngestError(f"the {name} log {log_id} is not in the lake at {lake_root}: ingest it first")
-    if "angular_velocity" not in flight.get("groups", {}):
+    if "angular_velocity" not in flight.groups:
         raise IngestError(f"flight log {flight_log_id} has no angular velocity to align the mocap stream to")
     poses = lake.read_channel(lake_root, "mocap_pose", mocap_log_id)
     sources = sorted(poses["source"].unique())
@@ -125,9 +126,7 @@ def pair_mocap(
     frame = pose.drop(columns=[c for c in ("aircraft_id", "log_id") if c in pose]).assign(
         t=aligned_t, time_offset_s=alignment.offset, source=f"mocap:{mocap_log_id}:{source}"
     )
-    path = lake.channel_path(
-        lake_root, "mocap_pose", flight["aircraft_id"], flight_log_id, part=f"mocap-{mocap_log_id}"
-    )
+    path = lake.channel_path(lake_root, "mocap_pose", flight.aircraft_id, flight_log_id, part=f"mocap-{mocap_log_id}")
     lake.write_table(path, pa.Table.from_pandas(frame.reset_index(drop=True), preserve_index=False))
     pairing = {
         "source": source,
@@ -136,9 +135,9 @@ def pair_mocap(
         "quality": alignment.quality,
         "checks": checks,
     }
-    flight.setdefault("pairings", {})[mocap_log_id] = pairing
-    flight["groups"].setdefault("mocap_pose", f"paired:{mocap_log_id}")
-    lake.write_json_atomic(lake.meta_path(lake_root, flight_log_id), flight)
+    pairings = {**flight.details.get("pairings", {}), mocap_log_id: pairing}
+    groups = {"mocap_pose": f"paired:{mocap_log_id}", **flight.groups}
+    write_log_meta(lake_root, replace(flight, groups=groups, details={**flight.details, "pairings": pairings}))
     return Pairing(flight_log_id, mocap_log_id, source, alignment, checks)
 
 

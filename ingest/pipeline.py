@@ -13,6 +13,7 @@ import pyarrow as pa
 
 from . import lake
 from .identity import configuration_attributes, fingerprint
+from .meta import Configuration, LogMeta, read_log_meta, write_log_meta
 from .topics import GROUPS, RULES, Rule, map_topic, rule_applies
 from .ulog import (
     GPS_TOPICS,
@@ -117,29 +118,31 @@ def ingest_ulog(
     raw = [t.raw_name for t in log.topics]
     start, source = start_time_utc(log, start_utc, gps)
     config = configuration_attributes(log.parameters, log.info, attributes)
-    meta = {
-        "configuration": {"fingerprint": fingerprint(config), "attributes": config},
-        "sha256": log.sha256,
-        "log_id": log_id,
-        "aircraft_id": aid,
-        "source_path": str(log.path),
-        "format": "ulog",
-        "px4_version": parse_version(log.info),
-        "start_utc": start.isoformat(),
-        "start_utc_source": source,
-        "start_timestamp_us": log.start_us,
-        "quality": log.quality,
-        "warnings": log.warnings,
-        "info": log.info,
-        "parameters": log.parameters,
-        "changed_parameters": log.changed_parameters,
-        "default_parameters": log.default_parameters,
-        "logged_messages": log.logged_messages,
-        "dropouts": log.dropouts,
-        "groups": groups,
-        "raw_topics": raw,
-    }
-    lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
+    meta = LogMeta(
+        log_id=log_id,
+        sha256=log.sha256,
+        aircraft_id=aid,
+        format="ulog",
+        source_path=str(log.path),
+        start_timestamp_us=log.start_us,
+        start_utc=start,
+        start_utc_source=source,
+        px4_version=parse_version(log.info),
+        configuration=Configuration(fingerprint(config), config),
+        quality=log.quality,
+        warnings=log.warnings,
+        groups=groups,
+        parameters=log.parameters,
+        changed_parameters=log.changed_parameters,
+        dropouts=log.dropouts,
+        details={
+            "info": log.info,
+            "default_parameters": log.default_parameters,
+            "logged_messages": log.logged_messages,
+            "raw_topics": raw,
+        },
+    )
+    write_log_meta(lake_root, meta)
     return IngestResult(
         log.path,
         log.sha256,
@@ -216,23 +219,19 @@ def ingest_mcap(
     table = pa.Table.from_pandas(pd.concat(parts, ignore_index=True), preserve_index=False)
     lake.write_table(lake.channel_path(lake_root, "mocap_pose", aid, log_id), table)
     quality = {**poses.quality, "warnings": len(poses.warnings)}
-    meta = {
-        "sha256": sha,
-        "log_id": log_id,
-        "aircraft_id": aid,
-        "source_path": str(p),
-        "format": "mcap",
-        "start_timestamp_us": first // 1000,
-        "quality": quality,
-        "warnings": poses.warnings,
-        "sources": {s: len(f) for s, f in poses.sources.items()},
-        "reader_options": options,
-        "groups": {"mocap_pose": "mcap"},
-        "dropouts": [],
-        "parameters": {},
-        "changed_parameters": [],
-    }
-    lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
+    meta = LogMeta(
+        log_id=log_id,
+        sha256=sha,
+        aircraft_id=aid,
+        format="mcap",
+        source_path=str(p),
+        start_timestamp_us=first // 1000,
+        quality=quality,
+        warnings=poses.warnings,
+        groups={"mocap_pose": "mcap"},
+        details={"sources": {s: len(f) for s, f in poses.sources.items()}, "reader_options": options},
+    )
+    write_log_meta(lake_root, meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "mcap"}, (), quality, False, tuple(poses.warnings))
 
 
@@ -285,22 +284,17 @@ def ingest_mocap_csv(
         lake.channel_path(lake_root, "mocap_pose", aid, log_id), pa.Table.from_pandas(frame, preserve_index=False)
     )
     quality = {"occluded_frames": take.occluded}
-    meta = {
-        "sha256": sha,
-        "log_id": log_id,
-        "aircraft_id": aid,
-        "source_path": str(p),
-        "format": fmt,
-        "start_timestamp_us": 0,
-        "quality": quality,
-        **extra,
-        "reader_options": options,
-        "groups": {"mocap_pose": "csv"},
-        "dropouts": [],
-        "parameters": {},
-        "changed_parameters": [],
-    }
-    lake.write_json_atomic(lake.meta_path(lake_root, log_id), meta)
+    meta = LogMeta(
+        log_id=log_id,
+        sha256=sha,
+        aircraft_id=aid,
+        format=fmt,
+        source_path=str(p),
+        quality=quality,
+        groups={"mocap_pose": "csv"},
+        details={**extra, "reader_options": options},
+    )
+    write_log_meta(lake_root, meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "csv"}, (), quality, False)
 
 
@@ -321,20 +315,18 @@ def _reconfigured(done: IngestResult, lake_root, attributes: dict[str, object] |
     """
     if not attributes:
         return done
-    meta = lake.read_meta(lake_root, done.log_id)
+    meta = read_log_meta(lake_root, done.log_id)
     assert meta is not None
-    config = configuration_attributes(meta.get("parameters", {}), meta.get("info", {}), attributes)
-    before = meta.get("configuration", {})
-    if config == before.get("attributes"):
+    config = configuration_attributes(meta.parameters, meta.details.get("info", {}), attributes)
+    before = meta.configuration
+    if before is not None and config == before.attributes:
         return done
-    meta["configuration"] = {"fingerprint": fingerprint(config), "attributes": config}
-    lake.write_json_atomic(lake.meta_path(lake_root, done.log_id), meta)
-    old = before.get("fingerprint", "none")
-    return replace(
-        done,
-        warnings=(*done.warnings, f"configuration {old} → {meta['configuration']['fingerprint']}: the attributes "
-                  f"given now ({', '.join(f'{k}={v}' for k, v in attributes.items())}) apply"),
-    )
+    now = Configuration(fingerprint(config), config)
+    write_log_meta(lake_root, replace(meta, configuration=now))
+    given = ", ".join(f"{k}={v}" for k, v in attributes.items())
+    old = before.fingerprint if before else "none"
+    note = f"configuration {old} → {now.fingerprint}: the attributes given now ({given}) apply"
+    return replace(done, warnings=(*done.warnings, note))
 
 
 def _reader_options(**options) -> dict[str, object]:
@@ -342,9 +334,7 @@ def _reader_options(**options) -> dict[str, object]:
     return {k: v for k, v in options.items() if v is not None}
 
 
-def _identity(
-    p: Path, lake_root, options: dict[str, object] | None = None
-) -> tuple[str, str, IngestResult | None]:
+def _identity(p: Path, lake_root, options: dict[str, object] | None = None) -> tuple[str, str, IngestResult | None]:
     """(sha256, log id, the earlier result when the lake already has these bytes read this way).
 
     A mocap file read with other options than the lake's copy (``--units mm`` after ``m``
@@ -353,19 +343,19 @@ def _identity(
     """
     sha = file_sha256(p) if p.is_file() else ""
     log_id = lake.log_id_of(sha) if sha else ""
-    existing = lake.read_meta(lake_root, log_id) if sha else None
-    stored = (existing or {}).get("reader_options", {})
+    existing = read_log_meta(lake_root, log_id) if sha else None
+    stored = existing.details.get("reader_options", {}) if existing else {}
     if options and any(stored.get(k) != v for k, v in options.items()):
         return sha, log_id, None
-    if existing is not None and existing.get("sha256") == sha:
+    if existing is not None and existing.sha256 == sha:
         earlier = IngestResult(
             p,
             sha,
             log_id,
-            existing["aircraft_id"],
-            existing.get("groups", {}),
-            tuple(existing.get("raw_topics", ())),
-            existing.get("quality", {}),
+            existing.aircraft_id,
+            existing.groups,
+            tuple(existing.details.get("raw_topics", ())),
+            existing.quality,
             True,
         )
         return sha, log_id, earlier

@@ -9,6 +9,7 @@ import pytest
 from ingest import ingest_ulog
 from ingest import lake as lake_mod
 from ingest.datasets import DatasetError, LakeLog, extract, parameters_in_force
+from ingest.meta import LogMeta, write_log_meta
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ulog"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the shared test logs are not at {DATA}")
@@ -55,9 +56,9 @@ def _synthetic(tmp_path, gap_at=None):
     for group, cols in (("torque_setpoint", ("tau_y",)), ("angular_velocity", ("q",)), ("attitude", ("pitch",))):
         table = pa.table({"t": t, "timestamp_us": (t * 1e6).astype(np.int64), **{c: np.sin(t) for c in cols}})
         lake_mod.write_table(lake_mod.channel_path(tmp_path, group, "ac", "L1"), table)
-    lake_mod.write_json_atomic(
-        lake_mod.meta_path(tmp_path, "L1"),
-        {"start_timestamp_us": 0, "parameters": {}, "changed_parameters": [], "dropouts": []},
+    write_log_meta(
+        tmp_path,
+        LogMeta(log_id="L1", sha256="ab" * 32, aircraft_id="ac", format="ulog", source_path="L1.ulg"),
     )
     return LakeLog(tmp_path, "L1")
 
@@ -73,11 +74,16 @@ def test_gaps_are_reported_and_long_ones_refused(tmp_path):
 
 
 def test_gains_in_force_follow_the_parameter_changes():
-    meta = {
-        "start_timestamp_us": 1_000_000,
-        "parameters": {"MC_PITCHRATE_P": 0.15, "MC_ROLLRATE_P": 0.1},
-        "changed_parameters": [(3_000_000, "MC_PITCHRATE_P", 0.2)],
-    }
+    meta = LogMeta(
+        log_id="0123456789abcdef",
+        sha256="ab" * 32,
+        aircraft_id="x",
+        format="ulog",
+        source_path="x.ulg",
+        start_timestamp_us=1_000_000,
+        parameters={"MC_PITCHRATE_P": 0.15, "MC_ROLLRATE_P": 0.1},
+        changed_parameters=[(3_000_000, "MC_PITCHRATE_P", 0.2)],
+    )
     assert parameters_in_force(meta, 1.0) == {"MC_PITCHRATE_P": 0.15, "MC_ROLLRATE_P": 0.1}
     assert parameters_in_force(meta, 2.5) == {"MC_PITCHRATE_P": 0.2, "MC_ROLLRATE_P": 0.1}
 

@@ -188,6 +188,7 @@ def test_a_mocap_file_read_with_other_units_is_read_again(tmp_path):
 def test_a_channel_whose_times_go_backwards_is_named_not_a_reversed_span(tmp_path):
     from ingest import lake as lake_io
     from ingest.datasets import DatasetError, LakeLog, extract
+    from ingest.meta import LogMeta, write_log_meta
 
     t = np.arange(0.0, 20.0, 0.004)
     back = np.concatenate([t[:2500], t[2500:] - 6.0])  # the clock steps back 6 s at 10 s
@@ -195,9 +196,9 @@ def test_a_channel_whose_times_go_backwards_is_named_not_a_reversed_span(tmp_pat
                                  ("attitude", "pitch", t)):  # fmt: skip
         table = pa.table({"t": times, "timestamp_us": (times * 1e6).astype(np.int64), column: np.sin(times)})
         lake_io.write_table(lake_io.channel_path(tmp_path, group, "ac", "L2"), table)
-    lake_io.write_json_atomic(
-        lake_io.meta_path(tmp_path, "L2"),
-        {"start_timestamp_us": 0, "parameters": {}, "changed_parameters": [], "dropouts": []},
+    write_log_meta(
+        tmp_path,
+        LogMeta(log_id="L2", sha256="ab" * 32, aircraft_id="ac", format="ulog", source_path="L2.ulg"),
     )
     with pytest.raises(
         DatasetError, match=r"angular_velocity.q's times go backwards 1 times \(first at 9.996 → 4.000 s\)"

@@ -1,7 +1,10 @@
 """The adapter between the stages: the spec's tuning as the tuning's options, a log's meta as the store's record."""
 
+from dataclasses import replace
+
 from flows import steps
 from flows.spec import parse_spec
+from ingest.meta import LogMeta
 
 
 def test_the_specs_tuning_becomes_the_tunings_options():
@@ -30,19 +33,22 @@ def test_the_specs_tuning_becomes_the_tunings_options():
 
 
 def test_a_logs_meta_becomes_the_stores_record():
-    meta = {
-        "sha256": "ab" * 32,
-        "log_id": "ab" * 8,
-        "aircraft_id": "uuid-1",
-        "start_utc": "2026-06-01T12:00:00+00:00",
-        "start_utc_source": "time_ref_utc",
-        "configuration": {"fingerprint": "f" * 16, "attributes": {"payload": "camera"}},
-        "px4_version": "v1.15.0",
-        "format": "ulog",
-        "quality": {"dropouts": 0},
-    }
+    meta = LogMeta.from_document(
+        {
+            "sha256": "ab" * 32,
+            "log_id": "ab" * 8,
+            "aircraft_id": "uuid-1",
+            "source_path": "a.ulg",
+            "start_utc": "2026-06-01T12:00:00+00:00",
+            "start_utc_source": "time_ref_utc",
+            "configuration": {"fingerprint": "f" * 16, "attributes": {"payload": "camera"}},
+            "px4_version": "v1.15.0",
+            "format": "ulog",
+            "quality": {"dropouts": 0},
+        }
+    )
     rec = steps.log_record(meta, aircraft_name="bravo")
     assert (rec.sha256, rec.aircraft_id, rec.aircraft_name, rec.format) == ("ab" * 32, "uuid-1", "bravo", "ulog")
     assert rec.lake_path == f"logs/{'ab' * 8}" and rec.configuration.attributes == {"payload": "camera"}
     assert rec.configuration.valid_from.isoformat() == "2026-06-01T12:00:00+00:00"
-    assert steps.log_record({**meta, "start_utc": None}).configuration is None  # no time, no validity
+    assert steps.log_record(replace(meta, start_utc=None)).configuration is None  # no time, no validity
