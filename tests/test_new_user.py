@@ -51,6 +51,9 @@ def _store(home: Path) -> sa.Engine:
 def _consistent(home: Path) -> dict[str, int]:
     """The lake and the store agree: every stored log is in the lake, no dataset or run twice."""
     engine = _store(home)
+    if not sa.inspect(engine).has_table("log"):  # stopped while the store was being made: nothing stored
+        engine.dispose()
+        return {"logs": 0, "dataset": 0, "tuning_run": 0}
     with engine.connect() as conn:
         logs = [r[0] for r in conn.execute(sa.text("SELECT log_id FROM log"))]
         datasets = conn.execute(
@@ -67,7 +70,8 @@ def _consistent(home: Path) -> dict[str, int]:
 
 
 # --------------------------------------------------------------------------- never a traceback, never a hang
-@pytest.mark.parametrize("after", [0.3, 2.5, 6.0])  # importing, ingesting / finding experiments, tuning
+# importing, ingesting / finding experiments, tuning (a whole tune takes ≈ 2.6 s on a quiet machine)
+@pytest.mark.parametrize("after", [0.3, 1.0, 1.9])
 def test_ctrl_c_stops_tune_at_once_with_one_line_and_a_rerun_finishes(flights, tmp_path, after):
     home = tmp_path / "home"
     log = flights / "torque" / "inflight-torque.ulg"
