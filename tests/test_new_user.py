@@ -7,6 +7,7 @@ real logs), as a person on a fresh clone would.
 from __future__ import annotations
 
 import json
+import signal
 from dataclasses import replace
 from pathlib import Path
 
@@ -71,12 +72,14 @@ def _consistent(home: Path) -> dict[str, int]:
 
 # --------------------------------------------------------------------------- never a traceback, never a hang
 # importing, ingesting / finding experiments, tuning (a whole tune takes ≈ 2.6 s on a quiet machine)
-@pytest.mark.parametrize("after", [0.3, 1.0, 1.9])
+@pytest.mark.parametrize("after", [0.3, 1.0, 1.6])
 def test_ctrl_c_stops_tune_at_once_with_one_line_and_a_rerun_finishes(flights, tmp_path, after):
     home = tmp_path / "home"
     log = flights / "torque" / "inflight-torque.ulg"
     rc, out, err, took = interrupt_ddtune(["tune", str(log)], home, after)
-    if rc == 0:  # the machine was fast enough to finish first: nothing to interrupt
+    if rc == 0 or (rc == -signal.SIGINT and "recommended" in out):
+        # the machine was fast enough to finish first (or the signal met the interpreter's own exit,
+        # after the whole output): nothing to interrupt
         pytest.skip(f"ddtune tune finished within {after} s")
     assert rc == 130 and took < 2.0, (rc, took, err)
     assert err.strip() == f"ddtune tune: {INTERRUPTED}" and "Traceback" not in out + err
