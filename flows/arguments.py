@@ -15,6 +15,7 @@ AVAILABLE: dict[str, str] = {
     "demo": "simulate a small fleet, ingest, tune, certify and store every loop pair, export the .params files",
     "ingest": "ingest PX4 ULogs, ROS 2 MCAP pose bags and Motive/Vicon CSV takes into the lake and the store",
     "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
+    "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "runs": "every tuning run with its status and reason (rejected, uncertified and failed included)",
@@ -132,6 +133,16 @@ def parser() -> argparse.ArgumentParser:
     tune.add_argument("--spec", help="spec TOML (default <log>.ddtune.toml, else the nearest ddtune.toml)")
     tune.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     tune.add_argument("--flow", action="store_true", help="run as a Prefect flow (recorded by Prefect)")
+    backfill = sub.add_parser("backfill", help=AVAILABLE["backfill"], parents=[common])
+    backfill.add_argument("root", metavar="DIR", help="the fleet's log folder")
+    backfill.add_argument("--glob", default="**/*.ulg", help="which files under DIR (default **/*.ulg; mocap beside)")
+    backfill.add_argument("--spec", help="spec TOML for every log (default each log's nearest ddtune.toml)")
+    backfill.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
+    engine = backfill.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, help="threads running tasks (default one per core)")
+    engine.add_argument("--processes", type=int, metavar="N", help="N processes instead of threads")
+    engine.add_argument("--dask-address", metavar="HOST:PORT", help="run the tasks on this Dask cluster")
+    engine.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N")
     demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])
     demo.add_argument("--out", help="folder for the simulated flights and .params files (default <home>/demo)")
     for name, text in PLANNED_COMMANDS.items():

@@ -16,6 +16,7 @@ from .arguments import AVAILABLE, PLANNED_COMMANDS, parser, version
 
 __all__ = ["PLANNED_COMMANDS", "main"]
 
+
 class UsageError(Exception):
     """A mistake in what the user asked for: one line naming it, exit 2."""
 
@@ -225,8 +226,10 @@ def _export(args: argparse.Namespace, settings) -> int:
         )
     elif args.out:
         changed = export.changed_gains(engine, args.run_id)
-        print(f"wrote {args.out}: run {args.run_id}, {len(changed)} parameters ({args.format}): "
-              + ", ".join(f"{p} {export.float32_text(v)}" for p, v in changed))
+        print(
+            f"wrote {args.out}: run {args.run_id}, {len(changed)} parameters ({args.format}): "
+            + ", ".join(f"{p} {export.float32_text(v)}" for p, v in changed)
+        )
     else:
         sys.stdout.write(text)
     return 0
@@ -284,12 +287,46 @@ def _tune(args: argparse.Namespace, settings) -> int:
             from flows.tune_flow import tune_flow
 
             result = tune_flow(
-                [str(x) for x in args.logs], str(settings.home), str(settings.lake), settings.store_url, args.spec,
+                [str(x) for x in args.logs],
+                str(settings.home),
+                str(settings.lake),
+                settings.store_url,
+                args.spec,
                 args.aircraft,
             )
         else:
             result = work.tune_paths(args.logs, settings, spec=args.spec, aircraft_id=args.aircraft)
     _print_runs(result, args.json)
+    return 1 if result["failed"] else 0
+
+
+def _backfill(args: argparse.Namespace, settings) -> int:
+    """Exit 0 when every file was ingested or known and every log tuned or explained, 1 when some failed."""
+    from flows.runners import RunnerError, task_runner
+
+    root = Path(args.root)
+    if not root.is_dir():
+        raise UsageError(f"{root}: not a folder (backfill takes the fleet's log folder; ddtune tune takes files)")
+    try:
+        processes = args.processes is not None
+        workers = args.processes if processes else args.workers
+        runner = task_runner(workers, processes, args.dask_address, args.dask_local)
+    except RunnerError as exc:
+        raise UsageError(str(exc)) from None
+    from flows.backfill_flow import backfill_flow
+
+    with progress.on_terminal(not args.json):
+        server = os.environ.get("PREFECT_API_URL")
+        progress.report("starting Prefect", 0, 1, f"the server at {server}" if server else "a local API, no server")
+        result = backfill_flow.with_options(task_runner=runner)(
+            str(root.absolute()), str(settings.home), str(settings.lake), settings.store_url, args.glob, args.spec,
+            args.aircraft,
+        )  # fmt: skip
+    if args.json:
+        print(json.dumps(result, default=str))
+    else:
+        sys.stdout.write(render.backfill_text(str(root), result))
+        sys.stderr.write(render.failures_text(result["failed"]))
     return 1 if result["failed"] else 0
 
 
@@ -425,6 +462,7 @@ _COMMANDS = {
     "export": _export,
     "ingest": _ingest,
     "tune": _tune,
+    "backfill": _backfill,
     "demo": _demo,
     "simulate": _simulate,
 }

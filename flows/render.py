@@ -12,6 +12,7 @@ import io
 __all__ = [
     "RUNS_LEGEND",
     "aircraft_label",
+    "backfill_text",
     "csv_text",
     "describe_run",
     "failures_text",
@@ -73,6 +74,18 @@ def failures_text(failed: list[dict]) -> str:
     return "".join(f"{line}\n" for line in lines)
 
 
+def backfill_text(root: str, result: dict) -> str:
+    """A backfill's summary line, its duplicates, and the runs table (``ddtune backfill``)."""
+    counts = {k: len(result[k]) for k in ("ingested", "skipped", "duplicates", "failed")}
+    lines = [
+        f"backfill {root}: {counts['ingested']} ingested, {counts['skipped']} already in the lake, "
+        f"{counts['duplicates']} duplicates, {counts['failed']} failed; {len(result['runs'])} runs"
+    ]
+    lines += [f"  duplicate: {d['path']} has the bytes of {d['same_as']}" for d in result["duplicates"]]
+    text = "".join(f"{line}\n" for line in lines)
+    return text + ("\n" + tune_runs_text(result["runs"]) if result["runs"] else "")
+
+
 def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:
     """The aircraft's name, else its id, fitted to ``width``: a long id keeps its distinguishing end.
 
@@ -82,7 +95,7 @@ def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:
     'bravo'
     """
     text = name or aircraft_id
-    return text if len(text) <= width else "…" + text[-(width - 1):]
+    return text if len(text) <= width else "…" + text[-(width - 1) :]
 
 
 def run_rows_text(rows: list[dict]) -> str:

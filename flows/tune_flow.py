@@ -11,7 +11,7 @@ from ._prefect import flow
 from .ingest_flow import ingest_flow
 from .tasks import experiments_task, spec_document, tune_task
 
-__all__ = ["tune_flow"]
+__all__ = ["tune_flow", "tune_logs"]
 
 
 @flow(name="ddtune-tune")
@@ -32,6 +32,18 @@ def tune_flow(
         failed += ingested["failed"]
         flights = [d for d in ingested["ingested"] if d["format"] == "ulog"]
         targets = [(d["log_id"], work.spec_path_for(d["path"], spec)) for d in flights] + targets
+    runs, bad = tune_logs(targets, lake, home, store_url)
+    return work.with_names(store_url, home, runs, failed + bad)
+
+
+def tune_logs(targets: list[tuple[str, str | None]], lake: str, home: str, store_url: str) -> tuple[list, list]:
+    """(runs, failures) of the logs in the lake ``targets`` names, with their spec files: one task per log and dataset.
+
+    Called inside a flow (the tune flow's and the backfill's second half): a survey task per log,
+    then a tune task per experiment found; a dataset tuned before with the same spec and code
+    returns its stored run.
+    """
+    failed: list[dict] = []
     found = [(log_id, experiments_task.submit(log_id, lake, spec_document(path))) for log_id, path in targets]
     jobs = []
     for log_id, future in found:
@@ -39,24 +51,13 @@ def tune_flow(
         if not result["experiments"]:
             failed.append(work.nothing_to_tune(log_id, result))
         sha = read_log_meta(lake, log_id).sha256
-        jobs += [
-            tune_task.submit(
-                log_id,
-                sha,
-                e,
-                home,
-                lake,
-                store_url,
-                result["chosen"].get(e["loop"]),
-                result["detected"].get(e["loop"]),
-            )
-            for e in result["experiments"]
-        ]
+        for e in result["experiments"]:
+            where = (result["chosen"].get(e["loop"]), result["detected"].get(e["loop"]))
+            jobs.append(tune_task.submit(log_id, sha, e, home, lake, store_url, *where))
     results = []
     for number, job in enumerate(jobs):
         progress.report("tuning", number, len(jobs), "datasets: tune, certify, store")
         results.append(job.result())
     progress.report("tuning", len(jobs), len(jobs))
     runs, bad = work.outcomes(results)
-    failed += bad
-    return work.with_names(store_url, home, runs, failed)
+    return runs, failed + bad

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
@@ -10,7 +11,15 @@ from pathlib import Path
 from .pipeline import IngestResult, ingest_mcap, ingest_mocap_csv, ingest_ulog
 from .ulog import IngestError
 
-__all__ = ["FLIGHT_SUFFIXES", "LOG_SUFFIXES", "MOCAP_SUFFIXES", "discover", "ingest_file", "same_stem_flight_log"]
+__all__ = [
+    "FLIGHT_SUFFIXES",
+    "LOG_SUFFIXES",
+    "MOCAP_SUFFIXES",
+    "discover",
+    "distinct_files",
+    "ingest_file",
+    "same_stem_flight_log",
+]
 
 FLIGHT_SUFFIXES = (".ulg",)
 MOCAP_SUFFIXES = (".mcap", ".csv")
@@ -49,6 +58,39 @@ def discover(paths: Iterable[str | os.PathLike]) -> tuple[list[Path], list[tuple
             found.append(p)
     unique = sorted(set(found), key=lambda q: (q.suffix.lower() not in FLIGHT_SUFFIXES, str(q)))
     return unique, refused
+
+
+def distinct_files(paths: Iterable[Path]) -> tuple[list[Path], list[tuple[Path, Path]]]:
+    """(the first path of each distinct content, [(a later path, the first path with its bytes)]).
+
+    Only files whose size another file shares are hashed (identical bytes have identical sizes),
+    so a fleet's folder of distinct logs costs one ``stat`` each, not a read.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> root = pathlib.Path(tempfile.mkdtemp())
+    >>> for name, data in (("a.ulg", b"one"), ("b.ulg", b"two"), ("copy/a.ulg", b"one")):
+    ...     (root / name).parent.mkdir(exist_ok=True)
+    ...     _ = (root / name).write_bytes(data)
+    >>> unique, again = distinct_files(sorted(root.rglob("*.ulg")))
+    >>> [p.name for p in unique], [(str(p.relative_to(root)), q.name) for p, q in again]
+    (['a.ulg', 'b.ulg'], [('copy/a.ulg', 'a.ulg')])
+    """
+    from .ulog import file_sha256
+
+    size = {p: p.stat().st_size for p in paths}
+    shared = Counter(size.values())
+    first: dict[tuple[int, str], Path] = {}
+    unique, again = [], []
+    for p in size:
+        key = (size[p], file_sha256(p) if shared[size[p]] > 1 else "")
+        if key in first:
+            again.append((p, first[key]))
+        else:
+            first[key] = p
+            unique.append(p)
+    return unique, again
 
 
 def same_stem_flight_log(path: Path, candidates: Iterable[Path] = ()) -> Path | None:

@@ -173,3 +173,32 @@ def interrupt_ddtune(args: list[str], home, after: float) -> tuple[int, str, str
     with pytest.raises(ProcessLookupError):  # nothing of the command left (Prefect's server included)
         os.killpg(proc.pid, 0)
     return proc.returncode, out, err, took
+
+
+def home_store(home):
+    import sqlalchemy as sa
+
+    return sa.create_engine(f"sqlite:///{home / 'store.db'}")
+
+
+def consistent(home) -> dict[str, int]:
+    """The lake and the store agree: every stored log is in the lake, no dataset or run twice."""
+    import sqlalchemy as sa
+
+    engine = home_store(home)
+    if not sa.inspect(engine).has_table("log"):  # stopped while the store was being made: nothing stored
+        engine.dispose()
+        return {"logs": 0, "dataset": 0, "tuning_run": 0}
+    with engine.connect() as conn:
+        logs = [r[0] for r in conn.execute(sa.text("SELECT log_id FROM log"))]
+        datasets = conn.execute(
+            sa.text("SELECT count(*) FROM (SELECT DISTINCT log_id, loop, kind, window_start, window_end FROM dataset)")
+        ).scalar_one()
+        counts = {t: conn.execute(sa.text(f"SELECT count(*) FROM {t}")).scalar_one() for t in ("dataset", "tuning_run")}
+        runs = conn.execute(sa.text("SELECT count(DISTINCT dataset_id || spec_hash || code_version) FROM tuning_run"))
+        distinct_runs = runs.scalar_one()
+    engine.dispose()
+    for log_id in logs:
+        assert (home / "lake" / "logs" / log_id / "meta.json").is_file(), f"store log {log_id} missing in the lake"
+    assert counts["dataset"] == datasets and counts["tuning_run"] == distinct_runs
+    return {"logs": len(logs), **counts}

@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import sqlalchemy as sa
-from conftest import INTERRUPTED, ddtune, interrupt_ddtune, shared_data
+from conftest import INTERRUPTED, consistent, ddtune, home_store, interrupt_ddtune, shared_data
 
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
@@ -45,31 +45,6 @@ def flights(tmp_path_factory) -> Path:
     return root
 
 
-def _store(home: Path) -> sa.Engine:
-    return sa.create_engine(f"sqlite:///{home / 'store.db'}")
-
-
-def _consistent(home: Path) -> dict[str, int]:
-    """The lake and the store agree: every stored log is in the lake, no dataset or run twice."""
-    engine = _store(home)
-    if not sa.inspect(engine).has_table("log"):  # stopped while the store was being made: nothing stored
-        engine.dispose()
-        return {"logs": 0, "dataset": 0, "tuning_run": 0}
-    with engine.connect() as conn:
-        logs = [r[0] for r in conn.execute(sa.text("SELECT log_id FROM log"))]
-        datasets = conn.execute(
-            sa.text("SELECT count(*) FROM (SELECT DISTINCT log_id, loop, kind, window_start, window_end FROM dataset)")
-        ).scalar_one()
-        counts = {t: conn.execute(sa.text(f"SELECT count(*) FROM {t}")).scalar_one() for t in ("dataset", "tuning_run")}
-        runs = conn.execute(sa.text("SELECT count(DISTINCT dataset_id || spec_hash || code_version) FROM tuning_run"))
-        distinct_runs = runs.scalar_one()
-    engine.dispose()
-    for log_id in logs:
-        assert (home / "lake" / "logs" / log_id / "meta.json").is_file(), f"store log {log_id} missing in the lake"
-    assert counts["dataset"] == datasets and counts["tuning_run"] == distinct_runs
-    return {"logs": len(logs), **counts}
-
-
 # --------------------------------------------------------------------------- never a traceback, never a hang
 # importing, ingesting / finding experiments, tuning (a whole tune takes ≈ 2.6 s on a quiet machine)
 @pytest.mark.parametrize("after", [0.3, 1.0, 1.6])
@@ -84,11 +59,11 @@ def test_ctrl_c_stops_tune_at_once_with_one_line_and_a_rerun_finishes(flights, t
     assert rc == 130 and took < 2.0, (rc, took, err)
     assert err.strip() == f"ddtune tune: {INTERRUPTED}" and "Traceback" not in out + err
     if home.exists() and (home / "store.db").exists():
-        _consistent(home)
+        consistent(home)
     again = ddtune("tune", log, "--json", home=home)
     assert again.returncode == 0, again.stderr
     assert [r["status"] for r in json.loads(again.stdout)["runs"]] == ["recommended"]
-    assert _consistent(home)["tuning_run"] == 1
+    assert consistent(home)["tuning_run"] == 1
 
 
 def test_an_uncertified_run_prints_in_the_table(flights, tmp_path):
@@ -142,7 +117,7 @@ def test_spec_attributes_apply_to_a_log_already_in_the_lake(flights, tmp_path):
     assert ddtune("ingest", log, "--json", home=home).returncode == 0
     tuned = ddtune("tune", log, "--spec", spec, "--json", home=home)
     assert tuned.returncode == 0, tuned.stderr
-    engine = _store(home)
+    engine = home_store(home)
     with engine.connect() as conn:
         rows = conn.execute(
             sa.text("SELECT c.attributes FROM log l JOIN configuration c ON c.id = l.configuration_id")
@@ -287,7 +262,7 @@ def test_an_unchanged_log_returns_its_stored_runs_without_tuning_again(flights, 
     found_at = survey.stat().st_mtime_ns
     second = json.loads(ddtune("tune", log, "--json", home=home).stdout)
     assert second == first  # the same runs, read back from the store (benchmarks/cli_startup.py times it)
-    assert survey.stat().st_mtime_ns == found_at and _consistent(home)["tuning_run"] == 1
+    assert survey.stat().st_mtime_ns == found_at and consistent(home)["tuning_run"] == 1
 
 
 # --------------------------------------------------------------------------- ddtune sql

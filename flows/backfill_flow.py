@@ -1,0 +1,75 @@
+"""Backfill flow: a fleet's folder of logs into the lake and the store, tuned — once each, resumable."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ingest.discover import distinct_files
+from ingest.meta import read_log_meta
+
+from . import progress, work
+from ._prefect import flow
+from .ingest_flow import ingest_flow
+from .tune_flow import tune_logs
+
+__all__ = ["backfill_flow", "fleet_files"]
+
+
+def fleet_files(root: Path, pattern: str) -> list[Path]:
+    """The files under ``root`` matching ``pattern`` (a glob relative to it, ``**`` for any depth), sorted."""
+    return sorted(p for p in root.glob(pattern) if p.is_file())
+
+
+@flow(name="ddtune-backfill")
+def backfill_flow(
+    root: str,
+    home: str,
+    lake: str,
+    store_url: str,
+    pattern: str = "**/*.ulg",
+    spec: str | None = None,
+    aircraft_id: str | None = None,
+) -> dict:
+    """{"ingested", "skipped", "duplicates", "failed", "runs"}: the JSON of ``ddtune backfill``.
+
+    Every distinct file is ingested once (a file whose bytes the lake has is ``skipped``; the same
+    bytes met again under another path, in this run or an earlier one, are a ``duplicate`` and
+    not read again) and every flight log's experiments are tuned — a log or dataset finished by
+    an earlier, interrupted backfill returns what was stored. A file that cannot be ingested is
+    quarantined in the store with its reason and listed under ``failed``; nothing stops the
+    flow. The ingest tasks run on the flow's own task runner too (``backfill_flow.with_options(
+    task_runner=...)``: threads, processes or a Dask cluster).
+    """
+    progress.report("finding logs", 0, 1, str(root))
+    files = fleet_files(Path(root), pattern)
+    unique, again = distinct_files(files)
+    duplicates = [{"path": str(p), "same_as": str(q)} for p, q in again]
+    from prefect.context import FlowRunContext  # after ._prefect configured Prefect
+
+    ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
+    options = {"aircraft_id": aircraft_id, "spec": spec}
+    done = {"ingested": [], "failed": []}
+    if unique:
+        done = ingest([str(p) for p in unique], home, lake, store_url, options)
+    ingested, skipped = [], []
+    for report in done["ingested"]:
+        if not report["already_ingested"]:
+            ingested.append(report)
+            continue
+        first = read_log_meta(lake, report["log_id"]).source_path
+        entry = {"path": report["path"], "log_id": report["log_id"]}
+        if Path(first).resolve() == Path(report["path"]).resolve():
+            skipped.append(entry)
+        else:  # read once before under another path: the lake keeps that one
+            duplicates.append({**entry, "same_as": first})
+    by_path = {d["path"]: d["log_id"] for d in done["ingested"]}
+    for d in duplicates:
+        d.setdefault("log_id", by_path.get(d["same_as"]))
+    flights = [
+        (d["log_id"], work.spec_path_for(d["path"], spec))
+        for d in done["ingested"]
+        if d["format"] == "ulog" and not any(x["path"] == d["path"] for x in duplicates)
+    ]
+    runs, failed = tune_logs(flights, lake, home, store_url)
+    named = work.with_names(store_url, home, runs, done["failed"] + failed)
+    return {"ingested": ingested, "skipped": skipped, "duplicates": duplicates, **named}

@@ -1,0 +1,116 @@
+"""`ddtune backfill` through the installed command: each file once, duplicates and bad files listed, resumable."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+import sqlalchemy as sa
+from conftest import DDTUNE, consistent, ddtune, home_store
+
+from simulate.logs import write_scenario
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory) -> Path:
+    """Two aircraft's input-excited flights, one copied under another name, a cut-off log, a file that is no log."""
+    root = tmp_path_factory.mktemp("fleet")
+    write_scenario("inflight-torque", root / "alpha" / "2026-06-01", seed=21, duration=30.0, sys_uuid="a1" * 12)
+    write_scenario("inflight-torque", root / "bravo" / "2026-06-02", seed=22, duration=30.0, sys_uuid="b2" * 12)
+    first = root / "alpha" / "2026-06-01" / "inflight-torque.ulg"
+    (root / "alpha" / "again").mkdir()
+    shutil.copy(first, root / "alpha" / "again" / "same-bytes.ulg")
+    (root / "bravo" / "cut.ulg").write_bytes(first.read_bytes()[:6000])  # a battery died: the header and no data
+    (root / "bravo" / "junk.ulg").write_bytes(b"not a log at all")
+    return root
+
+
+def _backfill(fleet: Path, home: Path, *options: str) -> tuple[int, dict]:
+    out = ddtune("backfill", fleet, "--json", *options, home=home)
+    assert "Traceback" not in out.stderr, out.stderr
+    return out.returncode, json.loads(out.stdout)
+
+
+def test_a_fleet_folder_is_ingested_once_tuned_and_a_second_run_does_nothing_new(fleet, tmp_path):
+    home = tmp_path / "home"
+    rc, first = _backfill(fleet, home)
+    assert rc == 1  # some files failed: the exit code says so, the flow went on
+    assert sorted(Path(d["path"]).relative_to(fleet).as_posix() for d in first["ingested"]) == [
+        "alpha/2026-06-01/inflight-torque.ulg",
+        "bravo/2026-06-02/inflight-torque.ulg",
+        "bravo/cut.ulg",
+    ]
+    assert first["duplicates"] == [
+        {
+            "path": str(fleet / "alpha" / "again" / "same-bytes.ulg"),
+            "same_as": str(fleet / "alpha" / "2026-06-01" / "inflight-torque.ulg"),
+            "log_id": first["ingested"][0]["log_id"],
+        }
+    ]
+    reasons = {Path(f.get("path") or f["log_id"]).name: f["reason"] for f in first["failed"]}
+    assert "not a ULog file" in reasons["junk.ulg"]
+    cut = next(d["log_id"] for d in first["ingested"] if d["path"].endswith("cut.ulg"))
+    assert reasons[cut].startswith("no experiment found")  # ingested (quality-flagged), nothing to tune
+    assert [r["status"] for r in first["runs"]] == ["recommended", "recommended"]
+    assert {r["aircraft"] for r in first["runs"]} == {"uuid-" + "a1" * 12, "uuid-" + "b2" * 12}
+    engine = home_store(home)
+    with engine.connect() as conn:  # the bad file is quarantined with its reason
+        quarantined = conn.execute(sa.text("SELECT path, error FROM quarantine")).all()
+    engine.dispose()
+    assert [Path(p).name for p, _ in quarantined] == ["junk.ulg"] and "not a ULog" in quarantined[0][1]
+    assert consistent(home) == {"logs": 3, "dataset": 2, "tuning_run": 2}
+
+    rc, second = _backfill(fleet, home, "--workers", "1")
+    assert rc == 1 and second["ingested"] == [] and len(second["skipped"]) == 3
+    assert second["duplicates"] == first["duplicates"]
+    assert [r["run_id"] for r in second["runs"]] == [r["run_id"] for r in first["runs"]]  # the stored runs
+    assert [r["gains"] for r in second["runs"]] == [r["gains"] for r in first["runs"]]
+    assert consistent(home) == {"logs": 3, "dataset": 2, "tuning_run": 2}
+
+
+def test_a_backfill_killed_anywhere_finishes_on_the_next_run_with_nothing_twice(fleet, tmp_path):
+    home = tmp_path / "home"
+    env = {**os.environ, "DDTUNE_HOME": str(home)}
+    env.pop("DDTUNE_STORE_URL", None)
+    for after in (4.0, 9.0):  # Prefect starting or ingesting; tuning
+        proc = subprocess.Popen(
+            [str(DDTUNE), "backfill", str(fleet), "--json", "--processes", "2"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True,
+        )  # fmt: skip
+        time.sleep(after)
+        os.killpg(proc.pid, signal.SIGKILL)  # the machine lost power: no handler runs
+        proc.wait(timeout=30)
+        for part in (home / "lake").rglob("part-*.parquet"):  # a hidden temporary may be left, never half a part
+            pq.read_metadata(part)
+        if (home / "store.db").exists():
+            consistent(home)
+    rc, result = _backfill(fleet, home)
+    assert rc == 1  # the junk file
+    assert len(result["ingested"]) + len(result["skipped"]) == 3 and len(result["duplicates"]) == 1
+    assert [r["status"] for r in result["runs"]] == ["recommended", "recommended"]
+    assert consistent(home) == {"logs": 3, "dataset": 2, "tuning_run": 2}
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (("--workers", "0"), "--workers 0: must be at least 1"),
+        (("--dask-local", "0"), "--dask-local 0: must be at least 1 worker"),
+        (("--workers", "2", "--processes", "2"), "not allowed with argument"),
+    ],
+)
+def test_engine_options_that_cannot_run_say_why(fleet, tmp_path, options, message):
+    out = ddtune("backfill", fleet, *options, home=tmp_path / "home")
+    assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_a_missing_folder_is_one_line(tmp_path):
+    out = ddtune("backfill", tmp_path / "nowhere", home=tmp_path / "home")
+    assert out.returncode == 2 and "nowhere: not a folder" in out.stderr and "Traceback" not in out.stderr
