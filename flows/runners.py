@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 
 __all__ = ["DEFAULT_WORKERS", "RunnerError", "task_runner"]
@@ -34,6 +35,9 @@ def task_runner(
     if dask_address or dask_local:
         from . import _prefect  # noqa: F401  (Prefect configured before prefect_dask imports it)
 
+        if not os.environ.get("DDTUNE_VERBOSE"):  # the scheduler's and workers' INFO lines are not the user's
+            os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+
         try:
             from prefect_dask import DaskTaskRunner
         except ImportError:
@@ -42,7 +46,8 @@ def task_runner(
             ) from None
         if dask_address:
             return DaskTaskRunner(address=dask_address)
-        return DaskTaskRunner(cluster_kwargs={"n_workers": dask_local, "threads_per_worker": 1})
+        quiet = {} if os.environ.get("DDTUNE_VERBOSE") else {"silence_logs": logging.ERROR}
+        return DaskTaskRunner(cluster_kwargs={"n_workers": dask_local, "threads_per_worker": 1, **quiet})
     from ._prefect import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
     runner = ProcessPoolTaskRunner if processes else ThreadPoolTaskRunner

@@ -114,3 +114,11 @@ def test_engine_options_that_cannot_run_say_why(fleet, tmp_path, options, messag
 def test_a_missing_folder_is_one_line(tmp_path):
     out = ddtune("backfill", tmp_path / "nowhere", home=tmp_path / "home")
     assert out.returncode == 2 and "nowhere: not a folder" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_tasks_run_on_a_local_dask_cluster_with_the_same_result(fleet, tmp_path):
+    pytest.importorskip("prefect_dask", reason="the Dask path needs ddtune[dask] (the test extras install it)")
+    rc, result = _backfill(fleet, tmp_path / "home", "--dask-local", "2")
+    assert rc == 1 and len(result["ingested"]) == 3 and len(result["duplicates"]) == 1
+    assert [r["status"] for r in result["runs"]] == ["recommended", "recommended"]
+    assert consistent(tmp_path / "home") == {"logs": 3, "dataset": 2, "tuning_run": 2}
