@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+from pathlib import Path
 
 __all__ = [
     "RUNS_LEGEND",
@@ -81,7 +82,11 @@ def backfill_text(root: str, result: dict) -> str:
         f"backfill {root}: {counts['ingested']} ingested, {counts['skipped']} already in the lake, "
         f"{counts['duplicates']} duplicates, {counts['failed']} failed; {len(result['runs'])} runs"
     ]
-    lines += [f"  duplicate: {d['path']} has the bytes of {d['same_as']}" for d in result["duplicates"]]
+    def shown(path: str) -> str:  # a path under DIR as the user sees it, relative to DIR
+        p, base = Path(path), Path(root).absolute()
+        return str(p.relative_to(base)) if p.is_relative_to(base) else path
+
+    lines += [f"  duplicate: {shown(d['path'])} has the bytes of {shown(d['same_as'])}" for d in result["duplicates"]]
     text = "".join(f"{line}\n" for line in lines)
     return text + ("\n" + tune_runs_text(result["runs"]) if result["runs"] else "")
 

@@ -73,6 +73,13 @@ def test_a_fleet_folder_is_ingested_once_tuned_and_a_second_run_does_nothing_new
     assert [r["run_id"] for r in second["runs"]] == [r["run_id"] for r in first["runs"]]  # the stored runs
     assert [r["gains"] for r in second["runs"]] == [r["gains"] for r in first["runs"]]
     assert consistent(home) == {"logs": 3, "dataset": 2, "tuning_run": 2}
+    text = ddtune("backfill", fleet, home=home)  # what the README shows
+    assert text.stdout.splitlines()[:2] == [
+        f"backfill {fleet}: 0 ingested, 3 already in the lake, 1 duplicates, 2 failed; 2 runs",
+        "  duplicate: alpha/again/same-bytes.ulg has the bytes of alpha/2026-06-01/inflight-torque.ulg",
+    ]
+    assert "junk.ulg: not tuned: not a ULog file" in text.stderr and "Traceback" not in text.stderr
+    assert "INFO" not in text.stderr and "prefect" not in text.stderr.lower()  # Prefect and Dask kept quiet
 
 
 def test_a_backfill_killed_anywhere_finishes_on_the_next_run_with_nothing_twice(fleet, tmp_path):
