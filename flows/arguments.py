@@ -16,6 +16,7 @@ AVAILABLE: dict[str, str] = {
     "ingest": "ingest PX4 ULogs, ROS 2 MCAP pose bags and Motive/Vicon CSV takes into the lake and the store",
     "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
     "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",
+    "retune": "the logs that arrived since each aircraft's last retune: tune, compare with the last gains (drift)",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "runs": "every tuning run with its status and reason (rejected, uncertified and failed included)",
@@ -53,6 +54,15 @@ def _common(suppress: bool) -> argparse.ArgumentParser:
     common.add_argument("--store", help="store URL (default $DDTUNE_STORE_URL or sqlite:///<home>/store.db)", **kw)
     common.add_argument("--lake", help="lake folder (default <home>/lake)", **kw)
     return common
+
+
+def _engines(command: argparse.ArgumentParser) -> None:
+    """A fleet command's task runner: threads, processes or a Dask cluster (``flows.runners``)."""
+    engine = command.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, help="threads running tasks (default one per core)")
+    engine.add_argument("--processes", type=int, metavar="N", help="N processes instead of threads")
+    engine.add_argument("--dask-address", metavar="HOST:PORT", help="run the tasks on this Dask cluster")
+    engine.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -138,11 +148,15 @@ def parser() -> argparse.ArgumentParser:
     backfill.add_argument("--glob", default="**/*.ulg", help="which files under DIR (default **/*.ulg; mocap beside)")
     backfill.add_argument("--spec", help="spec TOML for every log (default each log's nearest ddtune.toml)")
     backfill.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
-    engine = backfill.add_mutually_exclusive_group()
-    engine.add_argument("--workers", type=int, help="threads running tasks (default one per core)")
-    engine.add_argument("--processes", type=int, metavar="N", help="N processes instead of threads")
-    engine.add_argument("--dask-address", metavar="HOST:PORT", help="run the tasks on this Dask cluster")
-    engine.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N")
+    _engines(backfill)
+    retune = sub.add_parser("retune", help=AVAILABLE["retune"], parents=[common])
+    retune.add_argument("--from", dest="source", metavar="DIR", help="the fleet's incoming folder "
+                        "(default [retune] source in <home>/ddtune.toml)")  # fmt: skip
+    retune.add_argument("--aircraft", help="only this aircraft (id or name)")
+    retune.add_argument("--since", help="only logs that started at or after this date (YYYY-MM-DD or ISO 8601)")
+    retune.add_argument("--drift-threshold", type=float, metavar="X",
+                        help="flag a gain that moved by more than X since its last tuning (default 0.25)")  # fmt: skip
+    _engines(retune)
     demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])
     demo.add_argument("--out", help="folder for the simulated flights and .params files (default <home>/demo)")
     for name, text in PLANNED_COMMANDS.items():

@@ -11,14 +11,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import progress, render
+from . import fleet_commands, progress, render
 from .arguments import AVAILABLE, PLANNED_COMMANDS, parser, version
+from .usage import UsageError, output_file, output_folder, write_text
 
 __all__ = ["PLANNED_COMMANDS", "main"]
-
-
-class UsageError(Exception):
-    """A mistake in what the user asked for: one line naming it, exit 2."""
 
 
 INTERRUPTED = "interrupted; nothing half-written, run it again to finish"
@@ -96,41 +93,6 @@ def _stop_prefect_server() -> None:
                 pass
 
 
-def _output_file(path: str, flag: str = "--out") -> Path:
-    """``path`` as a file this command may write: its folder exists, and it is not a folder itself."""
-    out = Path(path)
-    if out.is_dir():
-        raise UsageError(f"{flag} {path}: is a folder; give a file name, e.g. {out / 'out.csv'}")
-    if not out.parent.is_dir():
-        raise UsageError(f"{flag} {path}: the folder {out.parent} does not exist; create it first")
-    if not os.access(out.parent, os.W_OK):
-        raise UsageError(f"{flag} {path}: the folder {out.parent} is not writable")
-    return out
-
-
-def _output_folder(path: Path, flag: str = "--out") -> Path:
-    """``path`` as a folder this command may create and write into."""
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{flag} {path}: exists and is not a folder; give a folder instead")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".ddtune-write-check"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise UsageError(f"{flag} {path}: cannot write there ({exc.strerror or exc}); give another folder") from None
-    return path
-
-
-def _write_text(path: str, text: str, flag: str = "--out") -> Path:
-    out = _output_file(path, flag)
-    try:
-        out.write_text(text)
-    except OSError as exc:
-        raise UsageError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
-    return out
-
-
 def _run(args: argparse.Namespace) -> int:
     from flows.config import Settings
 
@@ -178,7 +140,7 @@ def _runs(args: argparse.Namespace, settings) -> int:
         return _emit(rows, queries.RUN_COLUMNS, args)
     text = render.run_rows_text(rows)
     if args.out:
-        _write_text(args.out, text)
+        write_text(args.out, text)
     else:
         sys.stdout.write(text)
     return 0
@@ -208,11 +170,11 @@ def _export(args: argparse.Namespace, settings) -> int:
     from store import export
 
     if args.out:
-        _output_file(args.out)
+        output_file(args.out)
     engine = settings.engine()
     text = export.export_run(engine, args.run_id, args.format, vehicle_id=args.vehicle_id, force=args.force)
     if args.out:
-        _write_text(args.out, text)
+        write_text(args.out, text)
     if args.json:
         print(
             json.dumps(
@@ -300,40 +262,10 @@ def _tune(args: argparse.Namespace, settings) -> int:
     return 1 if result["failed"] else 0
 
 
-def _backfill(args: argparse.Namespace, settings) -> int:
-    """Exit 0 when every file was ingested or known and every log tuned or explained, 1 when some failed."""
-    from flows.runners import RunnerError, task_runner
-
-    root = Path(args.root)
-    if not root.is_dir():
-        raise UsageError(f"{root}: not a folder (backfill takes the fleet's log folder; ddtune tune takes files)")
-    try:
-        processes = args.processes is not None
-        workers = args.processes if processes else args.workers
-        runner = task_runner(workers, processes, args.dask_address, args.dask_local)
-    except RunnerError as exc:
-        raise UsageError(str(exc)) from None
-    from flows.backfill_flow import backfill_flow
-
-    with progress.on_terminal(not args.json):
-        server = os.environ.get("PREFECT_API_URL")
-        progress.report("starting Prefect", 0, 1, f"the server at {server}" if server else "a local API, no server")
-        result = backfill_flow.with_options(task_runner=runner)(
-            str(root.absolute()), str(settings.home), str(settings.lake), settings.store_url, args.glob, args.spec,
-            args.aircraft,
-        )  # fmt: skip
-    if args.json:
-        print(json.dumps(result, default=str))
-    else:
-        sys.stdout.write(render.backfill_text(str(root), result))
-        sys.stderr.write(render.failures_text(result["failed"]))
-    return 1 if result["failed"] else 0
-
-
 def _demo(args: argparse.Namespace, settings) -> int:
     from flows.demo_flow import demo_flow
 
-    out = _output_folder(Path(args.out).absolute() if args.out else settings.home / "demo")
+    out = output_folder(Path(args.out).absolute() if args.out else settings.home / "demo")
     with progress.on_terminal(not args.json):
         progress.report("starting Prefect", 0, 1, "a local API, no server")
         result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)
@@ -360,7 +292,7 @@ def _simulate(args: argparse.Namespace, settings) -> int:
             f"ddtune simulate: --duration {args.duration:g}: at most {MAX_SIMULATED_SECONDS:g} s (an hour of 250 Hz"
             " logging); a longer flight is a series of logs",
         )
-    _output_folder(Path(args.out))
+    output_folder(Path(args.out))
     logs = write_scenario(
         args.scenario,
         args.out,
@@ -400,11 +332,11 @@ def _emit(rows: list[dict], columns: list[str], args: argparse.Namespace) -> int
             return _fail(False, f"ddtune {args.command}: --format parquet needs --out FILE")
         import pandas as pd
 
-        pd.DataFrame(rows, columns=columns).to_parquet(_output_file(args.out), index=False)
+        pd.DataFrame(rows, columns=columns).to_parquet(output_file(args.out), index=False)
         return 0
     text = render.csv_text(rows, columns) if args.format == "csv" else render.table_text(rows, columns)
     if args.out:
-        _write_text(args.out, text)
+        write_text(args.out, text)
     else:
         sys.stdout.write(text)
     return 0
@@ -462,7 +394,8 @@ _COMMANDS = {
     "export": _export,
     "ingest": _ingest,
     "tune": _tune,
-    "backfill": _backfill,
+    "backfill": fleet_commands.backfill,
+    "retune": fleet_commands.retune,
     "demo": _demo,
     "simulate": _simulate,
 }

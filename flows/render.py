@@ -91,6 +91,24 @@ def backfill_text(root: str, result: dict) -> str:
     return text + ("\n" + tune_runs_text(result["runs"]) if result["runs"] else "")
 
 
+def retune_text(source: str, result: dict) -> str:
+    """A retune's summary line, the gains that drifted, the watermarks and the runs table (``ddtune retune``)."""
+    tuned = {r["log_id"] for r in result["runs"]}
+    lines = [
+        f"retune {source}: {len(result['ingested'])} new files, {len(tuned)} logs tuned, "
+        f"{len(result['left'])} left (not after the watermark, before --since, or no start time), "
+        f"{len(result['drift'])} gains drifted"
+    ]
+    lines += [
+        f"  drift: run {d['run_id']} {aircraft_label(d['aircraft'], None)} {d['parameter']} {d['previous']:.4g} → "
+        f"{d['new']:.4g} ({d['change']:+.0%} since run {d['previous_run']})"
+        for d in result["drift"]
+    ]
+    lines += [f"  watermark: {aircraft_label(a, None)} {t}" for a, t in result["watermarks"].items()]
+    text = "".join(f"{line}\n" for line in lines)
+    return text + ("\n" + tune_runs_text(result["runs"]) if result["runs"] else "")
+
+
 def aircraft_label(aircraft_id: str, name: str | None, width: int = 14) -> str:
     """The aircraft's name, else its id, fitted to ``width``: a long id keeps its distinguishing end.
 

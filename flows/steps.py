@@ -39,6 +39,7 @@ __all__ = [
     "TunedRun",
     "cascade_options",
     "code_version",
+    "gain_drift",
     "ingest_and_register",
     "log_record",
     "record_tuned_run",
@@ -273,3 +274,24 @@ def record_tuned_run(engine, run: TunedRun) -> int:
             artefacts={**run.artefacts, "method": run.method, "certificate": run.certificate},
         ),
     )
+
+
+# --------------------------------------------------------------------------- retune
+def gain_drift(previous: dict[str, float], new: dict[str, float], threshold: float) -> list[dict]:
+    """Each gain of ``new`` with a previous value: {parameter, previous, new, change, drifted}.
+
+    ``change`` is relative, (new − previous) / |previous|; ``drifted`` when its size exceeds
+    ``threshold`` (0.25: a quarter). From a previous value of 0 ``change`` is None and any move drifts.
+
+    >>> [d["drifted"] for d in gain_drift({"P": 0.1, "I": 0.2}, {"P": 0.13, "I": 0.21, "D": 1.0}, 0.25)]
+    [True, False]
+    """
+    out = []
+    for name, value in new.items():
+        if name not in previous:
+            continue
+        before = previous[name]
+        change = (value - before) / abs(before) if before else None  # None: from zero, no relative change
+        drifted = value != before if change is None else abs(change) > threshold
+        out.append({"parameter": name, "previous": before, "new": value, "change": change, "drifted": drifted})
+    return out

@@ -12,7 +12,7 @@ from .errors import StoreQueryError
 
 if TYPE_CHECKING:  # pandas costs ≈ 0.5 s to import: only the functions that build frames load it
     import pandas as pd
-from .schema import RUN_STATUSES, dataset, gain, log, metric, run_artefact, tuning_run
+from .schema import RUN_STATUSES, dataset, gain, log, metric, run_artefact, tuning_run, watermark
 from .schema import aircraft as aircraft_table
 from .schema import configuration as configuration_table
 
@@ -28,9 +28,11 @@ __all__ = [
     "gains_over_time",
     "latest_recommended",
     "parse_since",
+    "previous_recommended",
     "run_details",
     "run_rows",
     "runs",
+    "watermarks",
 ]
 
 GAIN_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
@@ -407,3 +409,41 @@ def _as_object(document) -> dict:
     if isinstance(document, str | bytes):
         document = json.loads(document)
     return dict(document or {})
+
+
+def watermarks(engine: sa.Engine) -> dict[str, datetime]:
+    """Each aircraft's retune watermark: the start time (UTC) of the latest log a retune tuned."""
+    with engine.connect() as conn:
+        rows = conn.execute(sa.select(watermark.c.aircraft_id, watermark.c.last_log_start_utc)).all()
+    return {aircraft_id: _utc(last) for aircraft_id, last in rows}
+
+
+def previous_recommended(engine: sa.Engine, run_id: int) -> dict[str, tuple[float, int]]:
+    """{parameter: (value, run)} of the latest earlier recommended gain of each of this run's parameters.
+
+    Earlier: a log of the same aircraft and the same configuration that started before this
+    run's log (a configuration change starts a new baseline: the earlier configuration's gains
+    are not compared). Empty when there is none, or the run's log has no start time.
+    """
+    with engine.connect() as conn:
+        this = conn.execute(
+            _base()
+            .where(tuning_run.c.id == run_id)
+            .with_only_columns(log.c.aircraft_id, log.c.configuration_id, log.c.start_utc, gain.c.parameter)
+        ).all()
+        if not this or this[0].start_utc is None or this[0].configuration_id is None:
+            return {}
+        aircraft_id, configuration_id, start = this[0].aircraft_id, this[0].configuration_id, this[0].start_utc
+        rows = conn.execute(
+            _base()
+            .where(
+                log.c.aircraft_id == aircraft_id,
+                log.c.configuration_id == configuration_id,
+                log.c.start_utc < start,
+                tuning_run.c.status == "recommended",
+                gain.c.parameter.in_([r.parameter for r in this]),
+            )
+            .order_by(log.c.start_utc, tuning_run.c.id)
+        ).all()
+    return {r.parameter: (r.value, r.run) for r in rows}  # ordered: the latest of each wins
+

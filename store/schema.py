@@ -1,5 +1,5 @@
 """The results store's tables (SQLAlchemy Core): aircraft, configurations, logs, datasets, runs, gains, metrics,
-run artefacts, quarantine."""
+run artefacts, quarantine, retune watermarks."""
 
 from __future__ import annotations
 
@@ -133,6 +133,16 @@ run_artefact = sa.Table(
         nullable=False,
         comment="warnings, certificates (status, reason, assumptions, |Δ| curve), models, search trace",
     ),
+)
+
+watermark = sa.Table(
+    "watermark",
+    metadata,
+    sa.Column("aircraft_id", sa.String(64), sa.ForeignKey("aircraft.id"), primary_key=True),
+    sa.Column(
+        "last_log_start_utc", sa.DateTime(timezone=True), nullable=False, comment="the latest log a retune tuned"
+    ),
+    sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
 )
 
 tables = {t.name: t for t in metadata.sorted_tables}

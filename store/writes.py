@@ -23,6 +23,7 @@ from .schema import (
     quarantine,
     run_artefact,
     tuning_run,
+    watermark,
 )
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "record_log",
     "record_logs",
     "record_quarantine",
+    "record_retune",
     "record_run",
     "record_runs",
     "refresh_statistics",
@@ -419,3 +421,32 @@ def resolve_quarantine(engine: sa.Engine, sha256: str) -> bool:
             return bool(done.rowcount)
 
     return retrying(work)
+
+
+def record_retune(
+    engine: sa.Engine, watermarks: Mapping[str, datetime], run_metrics: Mapping[int, Mapping[str, float]]
+) -> None:
+    """A retune's closing write, one transaction: each aircraft's watermark and the runs' drift metrics.
+
+    A watermark only moves forward (a retune of older logs leaves it); a metric already stored
+    for a run is kept (a re-run writes nothing new).
+    """
+
+    def work() -> None:
+        now = _now()
+        with engine.begin() as conn:
+            for run_id, metrics in run_metrics.items():
+                for name, value in metrics.items():
+                    _insert_ignore(conn, metric, {"run_id": run_id, "name": name, "value": value}, ["run_id", "name"])
+            for aircraft_id, last in watermarks.items():
+                row = {"aircraft_id": aircraft_id, "last_log_start_utc": last, "updated_at": now}
+                stmt = _insert(conn)(watermark).values(**row)
+                new, old = stmt.excluded.last_log_start_utc, watermark.c.last_log_start_utc
+                forward = sa.case((new > old, new), else_=old)
+                conn.execute(
+                    stmt.on_conflict_do_update(
+                        index_elements=["aircraft_id"], set_={"last_log_start_utc": forward, "updated_at": now}
+                    )
+                )
+
+    retrying(work)

@@ -11,7 +11,7 @@ def test_upgrade_from_empty_creates_every_table(store_url):
     engine = sa.create_engine(store_url)
     assert migrate.current(engine) is None
     migrate.upgrade(engine)
-    assert migrate.current(engine) == migrate.head() == "0004"
+    assert migrate.current(engine) == migrate.head() == "0005"
     names = set(sa.inspect(engine).get_table_names())
     assert {t.name for t in metadata.sorted_tables} <= names
     engine.dispose()
@@ -24,7 +24,7 @@ def test_first_migration_round_trip(store_url):
     assert migrate.current(engine) is None
     assert not {t.name for t in metadata.sorted_tables} & set(sa.inspect(engine).get_table_names())
     migrate.upgrade(engine)
-    assert migrate.current(engine) == "0004"
+    assert migrate.current(engine) == "0005"
     engine.dispose()
 
 
@@ -50,7 +50,7 @@ def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_u
     """A store at 0001 with a log: the upgrade adds log.log_id = the sha256's first 16 hex digits."""
     engine = _store_with_a_log_at(store_url, "0001", sha256="ab" * 32)
     engine.dispose()
-    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0004: run `ddtune store upgrade`"):
+    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0005: run `ddtune store upgrade`"):
         open_engine(store_url)
     engine = open_engine(store_url, for_upgrade=True)
     migrate.upgrade(engine)

@@ -1,0 +1,97 @@
+"""The fleet commands, ``ddtune backfill`` and ``ddtune retune``: a flow each, on the task runner asked for."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from . import progress, render
+from .usage import UsageError
+
+__all__ = ["backfill", "retune"]
+
+
+def backfill(args: argparse.Namespace, settings) -> int:
+    """Exit 0 when every file was ingested or known and every log tuned or explained, 1 when some failed."""
+
+    root = Path(args.root)
+    if not root.is_dir():
+        raise UsageError(f"{root}: not a folder (backfill takes the fleet's log folder; ddtune tune takes files)")
+    runner = _task_runner(args)
+    from flows.backfill_flow import backfill_flow
+
+    with progress.on_terminal(not args.json):
+        _starting_prefect()
+        result = backfill_flow.with_options(task_runner=runner)(
+            str(root.absolute()), str(settings.home), str(settings.lake), settings.store_url, args.glob, args.spec,
+            args.aircraft,
+        )  # fmt: skip
+    if args.json:
+        print(json.dumps(result, default=str))
+    else:
+        sys.stdout.write(render.backfill_text(str(root), result))
+        sys.stderr.write(render.failures_text(result["failed"]))
+    return 1 if result["failed"] else 0
+
+
+def _task_runner(args: argparse.Namespace):
+    from flows.runners import RunnerError, task_runner
+
+    processes = args.processes is not None
+    try:
+        return task_runner(args.processes if processes else args.workers, processes, args.dask_address, args.dask_local)
+    except RunnerError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _starting_prefect() -> None:
+    server = os.environ.get("PREFECT_API_URL")
+    progress.report("starting Prefect", 0, 1, f"the server at {server}" if server else "a local API, no server")
+
+
+def retune(args: argparse.Namespace, settings) -> int:
+    """Exit 0 when every new log was tuned or explained, 1 when some input failed."""
+    source = args.source or _home_setting(settings.home, "retune", "source")
+    if source is None:
+        where = settings.home / "ddtune.toml"
+        raise UsageError(f"give the fleet's incoming folder: --from DIR, or [retune] source in {where}")
+    if not Path(source).is_dir():
+        raise UsageError(f"{source}: not a folder (the fleet's incoming logs)")
+    threshold = 0.25 if args.drift_threshold is None else args.drift_threshold
+    if not threshold > 0:
+        raise UsageError(f"--drift-threshold {threshold:g}: must be > 0 (0.25 flags a gain moved by a quarter)")
+    from store.queries import parse_since
+
+    parse_since(args.since)  # a bad date is a usage error here, not a failed flow
+    runner = _task_runner(args)
+    from flows.retune_flow import retune_flow
+
+    with progress.on_terminal(not args.json):
+        _starting_prefect()
+        result = retune_flow.with_options(task_runner=runner)(
+            str(Path(source).absolute()), str(settings.home), str(settings.lake), settings.store_url, args.aircraft,
+            args.since, threshold,
+        )  # fmt: skip
+    if args.json:
+        print(json.dumps(result, default=str))
+    else:
+        sys.stdout.write(render.retune_text(str(source), result))
+        sys.stderr.write(render.failures_text(result["failed"]))
+    return 1 if result["failed"] else 0
+
+
+def _home_setting(home: Path, section: str, key: str) -> str | None:
+    """``[section] key`` of ``<home>/ddtune.toml`` (None when the file or the key is absent)."""
+    import tomllib
+
+    path = home / "ddtune.toml"
+    if not path.is_file():
+        return None
+    try:
+        value = tomllib.loads(path.read_text(encoding="utf-8")).get(section, {}).get(key)
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{path}: not valid TOML ({exc})") from None
+    return None if value is None else str(value)

@@ -1,0 +1,93 @@
+"""Retune flow: the logs that arrived since each aircraft's watermark, tuned, compared with the last gains."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from pathlib import Path
+
+from ingest.discover import distinct_files
+from ingest.meta import read_log_meta
+
+from . import progress, steps, work
+from ._prefect import flow
+from .backfill_flow import fleet_files
+from .config import Settings
+from .ingest_flow import ingest_flow
+from .tune_flow import tune_logs
+
+__all__ = ["DRIFT_THRESHOLD", "retune_flow"]
+
+_NO_TIME = datetime.max.replace(tzinfo=UTC)  # logs without a start time sort last
+DRIFT_THRESHOLD = 0.25  # a gain that moved by more than a quarter since the last recommended tuning is flagged
+
+
+@flow(name="ddtune-retune")
+def retune_flow(
+    source: str,
+    home: str,
+    lake: str,
+    store_url: str,
+    aircraft: str | None = None,
+    since: str | None = None,
+    threshold: float = DRIFT_THRESHOLD,
+    pattern: str = "**/*.ulg",
+) -> dict:
+    """{"runs", "failed", "drift", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
+
+    The files under ``source`` are ingested (those the lake has are not read again); of their
+    flight logs, those that started after their aircraft's watermark (and at or after ``since``)
+    are tuned. Each recommended run's gains are compared with the latest earlier recommended
+    gains of the same aircraft and configuration — a configuration change starts a new baseline —
+    and stored as metrics ``drift_<parameter>`` (the relative change); a change beyond
+    ``threshold`` is listed under ``drift``. The watermarks move to the latest log tuned, in
+    the transaction that stores the drift. ``left`` names the logs not tuned and why.
+    """
+    from prefect.context import FlowRunContext  # after ._prefect configured Prefect
+
+    from store.queries import aircraft_names, parse_since, previous_recommended, watermarks
+    from store.writes import record_retune
+
+    progress.report("finding logs", 0, 1, str(source))
+    unique, _ = distinct_files(fleet_files(Path(source), pattern))
+    done = {"ingested": [], "failed": []}
+    if unique:
+        ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
+        done = ingest([str(p) for p in unique], home, lake, store_url, {})
+    engine = Settings.resolve(home=home, store=store_url).engine()
+    marks, start_from = watermarks(engine), parse_since(since)
+    metas = {d["log_id"]: read_log_meta(lake, d["log_id"]) for d in done["ingested"] if d["format"] == "ulog"}
+    names = aircraft_names(engine, {m.aircraft_id for m in metas.values()})
+    targets, newest, left = [], {}, []
+    for log_id, meta in sorted(metas.items(), key=lambda kv: (kv[1].start_utc or _NO_TIME, kv[0])):
+        if aircraft is not None and aircraft not in (meta.aircraft_id, names.get(meta.aircraft_id)):
+            continue
+        start, mark = meta.start_utc, marks.get(meta.aircraft_id)
+        why = (
+            "no UTC start time: a retune orders logs by time (tune it with ddtune tune)" if start is None
+            else f"started before --since {since}" if start_from and start < start_from
+            else f"not newer than the watermark {mark.isoformat()}" if mark and start <= mark
+            else None
+        )  # fmt: skip
+        if why:
+            left.append({"log_id": log_id, "aircraft": meta.aircraft_id, "reason": why})
+            continue
+        targets.append((log_id, work.spec_path_for(meta.source_path, None)))
+        newest[meta.aircraft_id] = max(newest.get(meta.aircraft_id, start), start)
+    runs, failed = tune_logs(targets, lake, home, store_url)
+    drift, metrics = [], {}
+    for run in runs:
+        if run["status"] != "recommended":
+            continue
+        previous = previous_recommended(engine, run["run_id"])
+        moved = steps.gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], threshold)
+        metrics[run["run_id"]] = {f"drift_{m['parameter']}": m["change"] for m in moved if m["change"] is not None}
+        drift += [
+            {"aircraft": run["aircraft"], "run_id": run["run_id"], "previous_run": previous[m["parameter"]][1], **m}
+            for m in moved
+            if m["drifted"]
+        ]
+    record_retune(engine, newest, metrics)
+    named = work.with_names(store_url, home, runs, done["failed"] + failed)
+    marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
+    new = [d for d in done["ingested"] if not d["already_ingested"]]
+    return {**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}
