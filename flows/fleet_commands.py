@@ -20,19 +20,28 @@ def backfill(args: argparse.Namespace, settings) -> int:
     root = Path(args.root)
     if not root.is_dir():
         raise UsageError(f"{root}: not a folder (backfill takes the fleet's log folder; ddtune tune takes files)")
-    runner = _task_runner(args)
+    runner = _task_runner(args)  # a mistake in the options is told before Prefect is imported
     from flows.backfill_flow import backfill_flow
 
+    where = (str(root.absolute()), str(settings.home), str(settings.lake), settings.store_url)
+    result = _run(args, runner, backfill_flow, (*where, args.glob, args.spec, args.aircraft))
+    return _print(args, result, render.backfill_text(str(root), result))
+
+
+def _run(args: argparse.Namespace, runner, flow, parameters: tuple) -> dict:
+    """``flow(*parameters)`` on ``runner``, with progress on a terminal."""
     with progress.on_terminal(not args.json):
-        _starting_prefect()
-        result = backfill_flow.with_options(task_runner=runner)(
-            str(root.absolute()), str(settings.home), str(settings.lake), settings.store_url, args.glob, args.spec,
-            args.aircraft,
-        )  # fmt: skip
+        server = os.environ.get("PREFECT_API_URL")
+        progress.report("starting Prefect", 0, 1, f"the server at {server}" if server else "a local API, no server")
+        return flow.with_options(task_runner=runner)(*parameters)
+
+
+def _print(args: argparse.Namespace, result: dict, text: str) -> int:
+    """The result as JSON, or its text and the failures; exit 1 when some input failed."""
     if args.json:
         print(json.dumps(result, default=str))
     else:
-        sys.stdout.write(render.backfill_text(str(root), result))
+        sys.stdout.write(text)
         sys.stderr.write(render.failures_text(result["failed"]))
     return 1 if result["failed"] else 0
 
@@ -45,11 +54,6 @@ def _task_runner(args: argparse.Namespace):
         return task_runner(args.processes if processes else args.workers, processes, args.dask_address, args.dask_local)
     except RunnerError as exc:
         raise UsageError(str(exc)) from None
-
-
-def _starting_prefect() -> None:
-    server = os.environ.get("PREFECT_API_URL")
-    progress.report("starting Prefect", 0, 1, f"the server at {server}" if server else "a local API, no server")
 
 
 def retune(args: argparse.Namespace, settings) -> int:
@@ -69,18 +73,9 @@ def retune(args: argparse.Namespace, settings) -> int:
     runner = _task_runner(args)
     from flows.retune_flow import retune_flow
 
-    with progress.on_terminal(not args.json):
-        _starting_prefect()
-        result = retune_flow.with_options(task_runner=runner)(
-            str(Path(source).absolute()), str(settings.home), str(settings.lake), settings.store_url, args.aircraft,
-            args.since, threshold,
-        )  # fmt: skip
-    if args.json:
-        print(json.dumps(result, default=str))
-    else:
-        sys.stdout.write(render.retune_text(str(source), result))
-        sys.stderr.write(render.failures_text(result["failed"]))
-    return 1 if result["failed"] else 0
+    where = (str(Path(source).absolute()), str(settings.home), str(settings.lake), settings.store_url)
+    result = _run(args, runner, retune_flow, (*where, args.aircraft, args.since, threshold))
+    return _print(args, result, render.retune_text(str(source), result))
 
 
 def _home_setting(home: Path, section: str, key: str) -> str | None:

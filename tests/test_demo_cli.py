@@ -11,9 +11,12 @@ import pytest
 from conftest import INTERRUPTED, ddtune, interrupt_ddtune
 
 
-@pytest.mark.parametrize("after", [3.0, 25.0])  # inside Prefect's import; mid-flow with its API running
+# inside Prefect's import; mid-flow with its API running (the whole demo takes ≈ 20 s on a quiet machine)
+@pytest.mark.parametrize("after", [3.0, 11.0])
 def test_ctrl_c_stops_the_demo_within_two_seconds_and_leaves_no_process(tmp_path, after):
     rc, out, err, took = interrupt_ddtune(["demo"], tmp_path / "home", after)
+    if rc == 0:
+        pytest.skip(f"ddtune demo finished within {after} s")
     assert rc == 130 and took < 2.0, (rc, took, err[-2000:])
     assert err.strip() == f"ddtune demo: {INTERRUPTED}", err[-2000:]
     assert "Traceback" not in out + err and "EventsWorker" not in err
