@@ -65,11 +65,12 @@ def backfill_flow(
     by_path = {d["path"]: d["log_id"] for d in done["ingested"]}
     for d in duplicates:
         d.setdefault("log_id", by_path.get(d["same_as"]))
-    flights = [
-        (d["log_id"], work.spec_path_for(d["path"], spec))
-        for d in done["ingested"]
-        if d["format"] == "ulog" and not any(x["path"] == d["path"] for x in duplicates)
-    ]
-    runs, failed = tune_logs(flights, lake, home, store_url)
+    # every distinct flight log once, with the spec of the path it was first met under in this run (a
+    # duplicate of a log an interrupted earlier backfill ingested but never tuned is still tuned)
+    flights: dict[str, str | None] = {}
+    for d in done["ingested"]:
+        if d["format"] == "ulog" and d["log_id"] not in flights:
+            flights[d["log_id"]] = work.spec_path_for(d["path"], spec)
+    runs, failed = tune_logs(list(flights.items()), lake, home, store_url)
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
     return {"ingested": ingested, "skipped": skipped, "duplicates": duplicates, **named}
