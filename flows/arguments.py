@@ -155,7 +155,8 @@ def parser() -> argparse.ArgumentParser:
     retune.add_argument("--aircraft", help="only this aircraft (id or name)")
     retune.add_argument("--since", help="only logs that started at or after this date (YYYY-MM-DD or ISO 8601)")
     retune.add_argument("--drift-threshold", type=float, metavar="X",
-                        help="flag a gain that moved by more than X since its last tuning (default 0.25)")  # fmt: skip
+                        help="flag a gain that moved by more than X since its last tuning "
+                        "(default each log's spec's [drift] threshold, else 0.25)")  # fmt: skip
     _engines(retune)
     demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])
     demo.add_argument("--out", help="folder for the simulated flights and .params files (default <home>/demo)")

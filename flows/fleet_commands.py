@@ -64,8 +64,8 @@ def retune(args: argparse.Namespace, settings) -> int:
         raise UsageError(f"give the fleet's incoming folder: --from DIR, or [retune] source in {where}")
     if not Path(source).is_dir():
         raise UsageError(f"{source}: not a folder (the fleet's incoming logs)")
-    threshold = 0.25 if args.drift_threshold is None else args.drift_threshold
-    if not threshold > 0:
+    threshold = args.drift_threshold  # None: each log's spec's [drift] threshold, else 0.25
+    if threshold is not None and not threshold > 0:
         raise UsageError(f"--drift-threshold {threshold:g}: must be > 0 (0.25 flags a gain moved by a quarter)")
     from store.queries import parse_since
 

@@ -13,12 +13,12 @@ from ._prefect import flow
 from .backfill_flow import fleet_files
 from .config import Settings
 from .ingest_flow import ingest_flow
+from .spec import DRIFT_THRESHOLD
 from .tune_flow import tune_logs
 
-__all__ = ["DRIFT_THRESHOLD", "retune_flow"]
+__all__ = ["retune_flow"]
 
 _NO_TIME = datetime.max.replace(tzinfo=UTC)  # logs without a start time sort last
-DRIFT_THRESHOLD = 0.25  # a gain that moved by more than a quarter since the last recommended tuning is flagged
 
 
 @flow(name="ddtune-retune")
@@ -29,7 +29,7 @@ def retune_flow(
     store_url: str,
     aircraft: str | None = None,
     since: str | None = None,
-    threshold: float = DRIFT_THRESHOLD,
+    threshold: float | None = None,
     pattern: str = "**/*.ulg",
 ) -> dict:
     """{"runs", "failed", "drift", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
@@ -39,8 +39,9 @@ def retune_flow(
     are tuned. Each recommended run's gains are compared with the latest earlier recommended
     gains of the same aircraft and configuration — a configuration change starts a new baseline —
     and stored as metrics ``drift_<parameter>`` (the relative change); a change beyond
-    ``threshold`` is listed under ``drift``. The watermarks move to the latest log tuned, in
-    the transaction that stores the drift. ``left`` names the logs not tuned and why.
+    ``threshold`` (else the log's spec's ``[drift] threshold``, default 0.25) is listed under
+    ``drift``. The watermarks move to the latest log tuned, in the transaction that stores the
+    drift. ``left`` names the logs not tuned and why.
     """
     from prefect.context import FlowRunContext  # after ._prefect configured Prefect
 
@@ -74,12 +75,13 @@ def retune_flow(
         targets.append((log_id, work.spec_path_for(meta.source_path, None)))
         newest[meta.aircraft_id] = max(newest.get(meta.aircraft_id, start), start)
     runs, failed = tune_logs(targets, lake, home, store_url)
+    limits = {log_id: _threshold(path) if threshold is None else threshold for log_id, path in targets}
     drift, metrics = [], {}
     for run in runs:
         if run["status"] != "recommended":
             continue
         previous = previous_recommended(engine, run["run_id"])
-        moved = steps.gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], threshold)
+        moved = steps.gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], limits[run["log_id"]])
         metrics[run["run_id"]] = {f"drift_{m['parameter']}": m["change"] for m in moved if m["change"] is not None}
         drift += [
             {"aircraft": run["aircraft"], "run_id": run["run_id"], "previous_run": previous[m["parameter"]][1], **m}
@@ -91,3 +93,10 @@ def retune_flow(
     marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
     new = [d for d in done["ingested"] if not d["already_ingested"]]
     return {**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}
+
+
+def _threshold(spec_path: str | None) -> float:
+    """The drift threshold of a log's spec (``[drift] threshold``), else :data:`DRIFT_THRESHOLD`."""
+    from .spec import load_spec
+
+    return load_spec(spec_path).drift_threshold if spec_path else DRIFT_THRESHOLD

@@ -17,6 +17,7 @@ from ingest.datasets import ExperimentKind
 from tuning.loops import LOOP_PAIRS, TUNED
 
 __all__ = [
+    "DRIFT_THRESHOLD",
     "KINDS",
     "LOOPS",
     "ExperimentSpec",
@@ -34,6 +35,7 @@ __all__ = [
 ]
 
 LOOPS = TUNED  # the loop pairs ddtune tunes (tuning.loops owns the table)
+DRIFT_THRESHOLD = 0.25  # a gain that moved by more than a quarter since its last recommended tuning is flagged
 KINDS = tuple(kind.value for kind in ExperimentKind)  # the spec's `kind` values
 METHODS = ("vrft", "cbt")
 INSTRUMENTS = ("none", "arx", "oe", "closed-loop")
@@ -113,7 +115,7 @@ class Spec:
     experiments: tuple[ExperimentSpec, ...] = ()
     attributes: dict[str, object] = field(default_factory=dict)
     mocap: tuple[MocapSpec, ...] = ()
-    drift_threshold: float = 0.25
+    drift_threshold: float = DRIFT_THRESHOLD
     path: Path | None = None
     aircraft_name: str | None = None  # [aircraft] name: the store's name for the aircraft (it may change)
 
@@ -230,7 +232,7 @@ y-position", 'experiment[0].tuning.inner.reference.wn: must be > 0 (rad/s) or "a
     mocap = tuple(_mocap(v, raw, i) for i, raw in enumerate(v.list_of_tables(document, "mocap")))
     drift = v.table(document, "drift")
     v.keys(drift, "drift", {"threshold"})
-    threshold = v.number(drift, "threshold", "drift", default=0.25, low=0.0)
+    threshold = v.number(drift, "threshold", "drift", default=DRIFT_THRESHOLD, low=0.0)
     if v.problems:
         raise SpecError(source, v.problems)
     return Spec(experiments, dict(attributes), mocap, float(threshold), path, name)

@@ -45,7 +45,8 @@ def test_each_retune_tunes_only_what_arrived_and_flags_drift_within_one_configur
     assert first["watermarks"] == {AIRCRAFT: "2026-06-01T12:00:00+00:00"}
 
     shutil.copytree(days / "day2", incoming / "day2")
-    rc, second = _retune(home, "--drift-threshold", "0.1")
+    (incoming / "day2" / "ddtune.toml").write_text("[drift]\nthreshold = 0.1\n")  # the spec's, no option given
+    rc, second = _retune(home)
     assert rc == 0 and [r["log_id"] for r in second["runs"]] != [first["runs"][0]["log_id"]]
     assert len(second["runs"]) == 1 and second["watermarks"] == {AIRCRAFT: "2026-06-02T12:00:00+00:00"}
     assert second["left"] == [
