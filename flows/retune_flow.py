@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import re
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -55,13 +57,45 @@ def retune_flow(
         ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
         done = ingest([str(p) for p in unique], home, lake, store_url, {})
     engine = Settings.resolve(home=home, store=store_url).engine()
-    marks, start_from = watermarks(engine), parse_since(since)
     metas = {d["log_id"]: read_log_meta(lake, d["log_id"]) for d in done["ingested"] if d["format"] == "ulog"}
     names = aircraft_names(engine, {m.aircraft_id for m in metas.values()})
+    if aircraft is not None:
+        metas = {k: m for k, m in metas.items() if aircraft in (m.aircraft_id, names.get(m.aircraft_id))}
+    # two retunes of one aircraft never interleave: the second reads the watermark the first moved
+    with one_retune_per_aircraft({m.aircraft_id for m in metas.values()}):
+        targets, newest, left = _after_watermarks(metas, watermarks(engine), parse_since(since), since)
+        runs, failed = tune_logs(targets, lake, home, store_url)
+        limits = {log_id: _threshold(path) if threshold is None else threshold for log_id, path in targets}
+        drift, metrics = [], {}
+        for run in runs:
+            if run["status"] != "recommended":
+                continue
+            previous = previous_recommended(engine, run["run_id"])
+            moved = steps.gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], limits[run["log_id"]])
+            metrics[run["run_id"]] = {f"drift_{m['parameter']}": m["change"] for m in moved if m["change"] is not None}
+            drift += [
+                {"aircraft": run["aircraft"], "run_id": run["run_id"], "previous_run": previous[m["parameter"]][1], **m}
+                for m in moved
+                if m["drifted"]
+            ]
+        record_retune(engine, newest, metrics)
+    named = work.with_names(store_url, home, runs, done["failed"] + failed)
+    marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
+    new = [d for d in done["ingested"] if not d["already_ingested"]]
+    return {**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}
+
+
+def _threshold(spec_path: str | None) -> float:
+    """The drift threshold of a log's spec (``[drift] threshold``), else :data:`DRIFT_THRESHOLD`."""
+    from .spec import load_spec
+
+    return load_spec(spec_path).drift_threshold if spec_path else DRIFT_THRESHOLD
+
+
+def _after_watermarks(metas: dict, marks: dict, start_from, since: str | None) -> tuple[list, dict, list]:
+    """(targets: (log id, spec file), the newest start per aircraft, the logs left with why), oldest first."""
     targets, newest, left = [], {}, []
     for log_id, meta in sorted(metas.items(), key=lambda kv: (kv[1].start_utc or _NO_TIME, kv[0])):
-        if aircraft is not None and aircraft not in (meta.aircraft_id, names.get(meta.aircraft_id)):
-            continue
         start, mark = meta.start_utc, marks.get(meta.aircraft_id)
         why = (
             "no UTC start time: a retune orders logs by time (tune it with ddtune tune)" if start is None
@@ -74,29 +108,27 @@ def retune_flow(
             continue
         targets.append((log_id, work.spec_path_for(meta.source_path, None)))
         newest[meta.aircraft_id] = max(newest.get(meta.aircraft_id, start), start)
-    runs, failed = tune_logs(targets, lake, home, store_url)
-    limits = {log_id: _threshold(path) if threshold is None else threshold for log_id, path in targets}
-    drift, metrics = [], {}
-    for run in runs:
-        if run["status"] != "recommended":
-            continue
-        previous = previous_recommended(engine, run["run_id"])
-        moved = steps.gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], limits[run["log_id"]])
-        metrics[run["run_id"]] = {f"drift_{m['parameter']}": m["change"] for m in moved if m["change"] is not None}
-        drift += [
-            {"aircraft": run["aircraft"], "run_id": run["run_id"], "previous_run": previous[m["parameter"]][1], **m}
-            for m in moved
-            if m["drifted"]
-        ]
-    record_retune(engine, newest, metrics)
-    named = work.with_names(store_url, home, runs, done["failed"] + failed)
-    marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
-    new = [d for d in done["ingested"] if not d["already_ingested"]]
-    return {**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}
+    return targets, newest, left
 
 
-def _threshold(spec_path: str | None) -> float:
-    """The drift threshold of a log's spec (``[drift] threshold``), else :data:`DRIFT_THRESHOLD`."""
-    from .spec import load_spec
+def one_retune_per_aircraft(aircraft_ids: set[str]):
+    """A Prefect global concurrency limit of one per aircraft, held for the block (created when missing).
 
-    return load_spec(spec_path).drift_threshold if spec_path else DRIFT_THRESHOLD
+    Slots live in Prefect's database: retunes on one Prefect server (or one machine's local API)
+    exclude each other per aircraft; retunes of other aircraft run side by side.
+    """
+    from prefect.client.orchestration import get_client
+    from prefect.concurrency.sync import concurrency
+
+    names = [f"ddtune-retune-{re.sub(r'[^A-Za-z0-9_.-]', '_', a)}" for a in sorted(aircraft_ids)]
+    if not names:
+        return contextlib.nullcontext()
+    from prefect.exceptions import ObjectAlreadyExists
+
+    with get_client(sync_client=True) as client:
+        for name in names:
+            try:
+                client.upsert_global_concurrency_limit_by_name(name, 1)
+            except ObjectAlreadyExists:  # another retune of this aircraft created it a moment ago
+                pass
+    return concurrency(names, occupy=1, strict=True)

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
 from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
-from conftest import consistent, ddtune, home_store
+from conftest import DDTUNE, consistent, ddtune, home_store
 
 from simulate.logs import write_scenario
 
@@ -84,3 +86,47 @@ def test_retune_without_a_source_or_with_bad_options_says_what_to_give(tmp_path)
     ):
         out = ddtune("retune", *options, home=home)
         assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def _start(home: Path, *options: str) -> subprocess.Popen:
+    env = {**os.environ, "DDTUNE_HOME": str(home)}
+    env.pop("DDTUNE_STORE_URL", None)
+    return subprocess.Popen(
+        [str(DDTUNE), "retune", "--json", *options], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+
+
+def _finish(proc: subprocess.Popen) -> dict:
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0 and "Traceback" not in err, err[-2000:]
+    return json.loads(out)
+
+
+def test_two_retunes_of_one_aircraft_run_one_after_the_other(days, tmp_path):
+    home, incoming = tmp_path / "home", tmp_path / "incoming"
+    for day in ("day1", "day2"):
+        shutil.copytree(days / day, incoming / day)
+    ddtune("ingest", incoming, home=home)  # both start from the same lake: only the tuning could interleave
+    first, second = (_start(home, "--from", str(incoming)) for _ in range(2))
+    results = [_finish(first), _finish(second)]
+    # the one that waited read the watermark the other moved: it tunes nothing again
+    assert sorted(len(r["runs"]) for r in results) == [0, 2]
+    waited = next(r for r in results if not r["runs"])
+    assert [x["reason"] for x in waited["left"]] == ["not newer than the watermark 2026-06-02T12:00:00+00:00"] * 2
+    assert consistent(home) == {"logs": 2, "dataset": 2, "tuning_run": 2}
+
+
+def test_retunes_of_two_aircraft_both_tune(days, tmp_path):
+    home, incoming = tmp_path / "home", tmp_path / "incoming"
+    shutil.copytree(days / "day1", incoming / "day1")
+    other = {"seed": 41, "duration": 30.0, "sys_uuid": "d4" * 12, "start_utc": datetime(2026, 6, 1, 13, tzinfo=UTC)}
+    write_scenario("inflight-torque", incoming / "other", **other)
+    ddtune("ingest", incoming, home=home)
+    procs = [_start(home, "--from", str(incoming), "--aircraft", a) for a in (AIRCRAFT, "uuid-" + "d4" * 12)]
+    results = [_finish(p) for p in procs]
+    assert [len(r["runs"]) for r in results] == [1, 1]
+    engine = home_store(home)
+    with engine.connect() as conn:
+        marks = dict(conn.execute(sa.text("SELECT aircraft_id, last_log_start_utc FROM watermark")).all())
+    engine.dispose()
+    assert sorted(marks) == [AIRCRAFT, "uuid-" + "d4" * 12]  # each retune moved its own aircraft's
