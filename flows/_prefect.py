@@ -7,7 +7,7 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["ProcessPoolTaskRunner", "ThreadPoolTaskRunner", "configure", "flow", "task"]
+__all__ = ["ProcessPoolTaskRunner", "ThreadPoolTaskRunner", "configure", "flow", "serve", "task"]
 
 # Measured on the 2-core machine: a first ephemeral run on a fresh Prefect home needs 15–18 s to
 # start its API (20 s is Prefect's default limit); analytics off, nothing sent anywhere.
@@ -37,5 +37,5 @@ def configure(verbose: bool | None = None) -> None:
 
 configure()
 
-from prefect import flow, task  # noqa: E402
+from prefect import flow, serve, task  # noqa: E402
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner  # noqa: E402

@@ -17,6 +17,7 @@ AVAILABLE: dict[str, str] = {
     "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
     "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",
     "retune": "the logs that arrived since each aircraft's last retune: tune, compare with the last gains (drift)",
+    "serve": "serve retune on a cron schedule and backfill on demand (Prefect deployments; a local server if none)",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "runs": "every tuning run with its status and reason (rejected, uncertified and failed included)",
@@ -158,6 +159,10 @@ def parser() -> argparse.ArgumentParser:
                         help="flag a gain that moved by more than X since its last tuning "
                         "(default each log's spec's [drift] threshold, else 0.25)")  # fmt: skip
     _engines(retune)
+    serve = sub.add_parser("serve", help=AVAILABLE["serve"], parents=[common])
+    serve.add_argument("--from", dest="source", metavar="DIR", help="the fleet's incoming folder "
+                       "(default [retune] source in <home>/ddtune.toml)")  # fmt: skip
+    serve.add_argument("--cron", default="0 3 * * *", help="when retune runs (default every night at 03:00 UTC)")
     demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])
     demo.add_argument("--out", help="folder for the simulated flights and .params files (default <home>/demo)")
     for name, text in PLANNED_COMMANDS.items():

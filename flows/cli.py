@@ -82,6 +82,9 @@ def _stop_prefect_server() -> None:
     """Kill the local Prefect API server a flow started (a child process that outlives an os._exit)."""
     import subprocess
 
+    if "flows.server" in sys.modules:  # the server `ddtune serve` started
+        sys.modules["flows.server"].stop_children()
+
     server = sys.modules.get("prefect.server.api.server")
     for instance in list(getattr(getattr(server, "SubprocessASGIServer", None), "_instances", {}).values()):
         process = getattr(instance, "server_process", None)
@@ -396,6 +399,7 @@ _COMMANDS = {
     "tune": _tune,
     "backfill": fleet_commands.backfill,
     "retune": fleet_commands.retune,
+    "serve": fleet_commands.serve,
     "demo": _demo,
     "simulate": _simulate,
 }

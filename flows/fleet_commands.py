@@ -1,4 +1,5 @@
-"""The fleet commands, ``ddtune backfill`` and ``ddtune retune``: a flow each, on the task runner asked for."""
+"""The fleet commands: ``ddtune backfill`` and ``ddtune retune`` (a flow each, on the task runner asked for) and
+``ddtune serve`` (both as Prefect deployments)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 from . import progress, render
 from .usage import UsageError
 
-__all__ = ["backfill", "retune"]
+__all__ = ["backfill", "retune", "serve"]
 
 
 def backfill(args: argparse.Namespace, settings) -> int:
@@ -58,12 +59,7 @@ def _task_runner(args: argparse.Namespace):
 
 def retune(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every new log was tuned or explained, 1 when some input failed."""
-    source = args.source or _home_setting(settings.home, "retune", "source")
-    if source is None:
-        where = settings.home / "ddtune.toml"
-        raise UsageError(f"give the fleet's incoming folder: --from DIR, or [retune] source in {where}")
-    if not Path(source).is_dir():
-        raise UsageError(f"{source}: not a folder (the fleet's incoming logs)")
+    source = _retune_source(args, settings)
     threshold = args.drift_threshold  # None: each log's spec's [drift] threshold, else 0.25
     if threshold is not None and not threshold > 0:
         raise UsageError(f"--drift-threshold {threshold:g}: must be > 0 (0.25 flags a gain moved by a quarter)")
@@ -76,6 +72,50 @@ def retune(args: argparse.Namespace, settings) -> int:
     where = (str(Path(source).absolute()), str(settings.home), str(settings.lake), settings.store_url)
     result = _run(args, runner, retune_flow, (*where, args.aircraft, args.since, threshold))
     return _print(args, result, render.retune_text(str(source), result))
+
+
+def serve(args: argparse.Namespace, settings) -> int:
+    """Serve ``retune`` on a cron schedule and ``backfill`` on demand until stopped (Prefect's ``serve``)."""
+    source = _retune_source(args, settings)
+    started = None
+    if not os.environ.get("PREFECT_API_URL"):
+        from flows.server import ServerError, start_local_server, stop_children
+
+        print("serve: no PREFECT_API_URL: starting a local Prefect server (it stops with this command)", flush=True)
+        try:
+            started = start_local_server()
+        except ServerError as exc:
+            raise UsageError(f"{exc}; start one yourself (prefect server start) and set PREFECT_API_URL") from None
+        os.environ["PREFECT_API_URL"] = started  # before Prefect is first imported: its settings are read then
+    from flows._prefect import serve as prefect_serve  # Prefect configured (quiet, no analytics) first
+    from flows.backfill_flow import backfill_flow
+    from flows.retune_flow import retune_flow
+
+    where = {"home": str(settings.home), "lake": str(settings.lake), "store_url": settings.store_url}
+    retune = retune_flow.to_deployment(name="retune", cron=args.cron, parameters={"source": source, **where})
+    backfill_deployment = backfill_flow.to_deployment(name="backfill", parameters={"root": source, **where})
+    print(
+        f"serve: retune of {source} on '{args.cron}' and backfill on demand, at {os.environ['PREFECT_API_URL']}\n"
+        "  trigger a backfill: prefect deployment run ddtune-backfill/backfill [--param root=DIR]\n"
+        "  watch it:           prefect flow-run ls   (or the Prefect UI)",
+        flush=True,
+    )
+    try:
+        prefect_serve(retune, backfill_deployment, print_starting_message=False)
+    finally:
+        if started:
+            stop_children()
+    return 0
+
+
+def _retune_source(args: argparse.Namespace, settings) -> str:
+    source = args.source or _home_setting(settings.home, "retune", "source")
+    if source is None:
+        where = settings.home / "ddtune.toml"
+        raise UsageError(f"give the fleet's incoming folder: --from DIR, or [retune] source in {where}")
+    if not Path(source).is_dir():
+        raise UsageError(f"{source}: not a folder (the fleet's incoming logs)")
+    return str(Path(source).absolute())
 
 
 def _home_setting(home: Path, section: str, key: str) -> str | None:
