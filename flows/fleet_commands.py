@@ -94,6 +94,8 @@ def serve(args: argparse.Namespace, settings) -> int:
     where = {"home": str(settings.home), "lake": str(settings.lake), "store_url": settings.store_url}
     retune = retune_flow.to_deployment(name="retune", cron=args.cron, parameters={"source": source, **where})
     backfill_deployment = backfill_flow.to_deployment(name="backfill", parameters={"root": source, **where})
+    for deployment in (retune, backfill_deployment):
+        deployment.apply()  # registered before the line below says they are there (serve registers them again)
     print(
         f"serve: retune of {source} on '{args.cron}' and backfill on demand, at {os.environ['PREFECT_API_URL']}\n"
         "  trigger a backfill: prefect deployment run ddtune-backfill/backfill [--param root=DIR]\n"

@@ -25,15 +25,18 @@ class ServerError(RuntimeError):
     """The local Prefect server did not start; the message says what it printed."""
 
 
-def start_local_server(timeout: float = 120.0) -> str:
-    """Start ``prefect server start`` on a free local port; its API URL once it answers ``/api/health``."""
+def start_local_server(timeout: float = 120.0, env: dict[str, str] | None = None) -> str:
+    """Start ``prefect server start`` on a free local port; its API URL once it answers ``/api/health``.
+
+    ``env``: the server's environment (default this process's; ``PREFECT_HOME`` chooses its database).
+    """
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     prefect = Path(sys.executable).with_name("prefect")
     process = subprocess.Popen(
         [str(prefect), "server", "start", "--host", "127.0.0.1", "--port", str(port), "--no-ui", "--analytics-off"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=env,
     )  # fmt: skip
     CHILDREN.append(process)
     url = f"http://127.0.0.1:{port}/api"

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import time
 import urllib.request
+from pathlib import Path
 
 import pytest
 from conftest import DDTUNE, consistent
@@ -69,3 +70,28 @@ def test_serve_without_a_source_says_what_to_give(tmp_path):
         env={**os.environ, "DDTUNE_HOME": str(tmp_path / "home")},
     )  # fmt: skip
     assert out.returncode == 2 and "--from DIR, or [retune] source in" in out.stderr
+
+
+def test_the_prefect_yaml_deploys_both_flows_to_a_work_pool(tmp_path):
+    from flows.server import start_local_server, stop_children
+
+    repo = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "DDTUNE_CHECKOUT": str(repo),
+           "DDTUNE_FLEET_DIR": str(tmp_path / "incoming"), "DDTUNE_HOME": str(tmp_path / "home"),
+           "DDTUNE_STORE_URL": f"sqlite:///{tmp_path / 'home' / 'store.db'}"}  # fmt: skip
+    env["PREFECT_API_URL"] = start_local_server(env=env)  # its database under this test's PREFECT_HOME
+    try:
+        def prefect(*args: str) -> subprocess.CompletedProcess:
+            return subprocess.run([str(PREFECT), "--no-prompt", *args], capture_output=True, text=True, env=env,
+                                  cwd=repo, timeout=180)  # fmt: skip
+
+        assert prefect("work-pool", "create", "ddtune", "--type", "process").returncode == 0
+        deployed = prefect("deploy", "--all", "--prefect-file", str(repo / "prefect.yaml"))
+        assert deployed.returncode == 0, deployed.stdout[-3000:] + deployed.stderr[-3000:]
+        inspect = prefect("deployment", "inspect", "ddtune-retune/retune", "--output", "json")
+        retune = json.loads(inspect.stdout)
+        assert retune["work_pool_name"] == "ddtune" and retune["parameters"]["source"] == str(tmp_path / "incoming")
+        assert [s["schedule"]["cron"] for s in retune["schedules"]] == ["0 3 * * *"]
+        assert "ddtune-backfill/backfill" in prefect("deployment", "ls").stdout
+    finally:
+        stop_children()
