@@ -2,8 +2,8 @@
 # (README: "Scheduled: ddtune serve"; without a work pool, `ddtune serve` does the same in one process).
 #
 #   prefect work-pool create ddtune --type process
-#   DDTUNE_FLEET_DIR=/fleet/incoming DDTUNE_HOME=/srv/ddtune DDTUNE_STORE_URL=postgresql+psycopg://db/fleet \
-#     prefect --no-prompt deploy --all
+#   DDTUNE_CHECKOUT=$(pwd) DDTUNE_FLEET_DIR=/fleet/incoming DDTUNE_HOME=/srv/ddtune \
+#     DDTUNE_STORE_URL=postgresql+psycopg://db/fleet prefect --no-prompt deploy --all
 #   prefect worker start --pool ddtune      # on each machine that runs flows (ddtune installed there)
 #
 # Every machine sees the lake folder and the store at the same path and URL.
