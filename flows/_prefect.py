@@ -7,7 +7,7 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["ProcessPoolTaskRunner", "ThreadPoolTaskRunner", "configure", "flow", "serve", "task"]
+__all__ = ["ProcessPoolTaskRunner", "ThreadPoolTaskRunner", "configure", "exponential_backoff", "flow", "serve", "task"]
 
 # Measured on the 2-core machine: a first ephemeral run on a fresh Prefect home needs 15–18 s to
 # start its API (20 s is Prefect's default limit); analytics off, nothing sent anywhere.
@@ -39,3 +39,4 @@ configure()
 
 from prefect import flow, serve, task  # noqa: E402
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner  # noqa: E402
+from prefect.tasks import exponential_backoff  # noqa: E402

@@ -1,6 +1,7 @@
 """Prefect tasks: each wraps one plain function of ``flows.steps`` or ``flows.work`` (one task per log or dataset).
 
-Retries are for transient errors only (a locked or unreachable store, a dropped connection);
+Retries are for transient errors only (a locked or unreachable store, a dropped connection), with
+a growing delay (:data:`RETRY_TRANSIENT`);
 results are JSON (ids, paths, numbers: never pickled); cache keys come from content — the log's
 sha256, the experiment spec's hash, ddtune's version and the store and lake they were written
 to — so a re-run of the same log with the same spec and code returns the stored run.
@@ -12,11 +13,11 @@ from functools import lru_cache
 from pathlib import Path
 
 from . import experiments, steps, work
-from ._prefect import task
+from ._prefect import exponential_backoff, task
 from .config import Settings
 from .spec import experiment_from_dict, load_spec, parse_spec
 
-__all__ = ["experiments_task", "export_task", "ingest_task", "simulate_task", "tune_task"]
+__all__ = ["RETRY_TRANSIENT", "experiments_task", "export_task", "ingest_task", "simulate_task", "tune_task"]
 
 
 def _transient(task, task_run, state) -> bool:
@@ -27,6 +28,16 @@ def _transient(task, task_run, state) -> bool:
         text = f"{type(exc).__name__}: {exc}".lower()
         return any(word in text for word in ("locked", "busy", "timeout", "connection", "serializ", "deadlock"))
     return False
+
+
+# Transient failures are retried three times after 1, 2 and 4 s (± half, so that a fleet's tasks that
+# met the same locked store do not all come back at once); deterministic ones fail at once.
+RETRY_TRANSIENT = {
+    "retries": 3,
+    "retry_delay_seconds": exponential_backoff(backoff_factor=1),
+    "retry_jitter_factor": 0.5,
+    "retry_condition_fn": _transient,
+}
 
 
 @lru_cache(maxsize=8)
@@ -78,7 +89,7 @@ def simulate_task(scenario: str, out_dir: str, seed: int, options: dict) -> dict
     return {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
 
 
-@task(name="ingest log", result_serializer="json", retries=2, retry_delay_seconds=1, retry_condition_fn=_transient)
+@task(name="ingest log", result_serializer="json", **RETRY_TRANSIENT)
 def ingest_task(path: str, home: str, lake: str, store_url: str, options: dict, pair_with: str | None = None) -> dict:
     """One file through ``flows.work.ingest_paths``: {"ingested": [...], "failed": [...]}."""
     s = _settings(home, lake, store_url)
@@ -87,7 +98,7 @@ def ingest_task(path: str, home: str, lake: str, store_url: str, options: dict, 
     return {"ingested": done, "failed": failed}
 
 
-@task(name="find experiments", result_serializer="json", retries=2, retry_condition_fn=_transient)
+@task(name="find experiments", result_serializer="json", **RETRY_TRANSIENT)
 def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     """The log's experiments (``flows.experiments.survey``), as spec dicts the tune tasks take."""
     loaded = parse_spec(spec) if spec is not None else None
@@ -99,8 +110,7 @@ def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     result_serializer="json",
     persist_result=True,
     cache_key_fn=_tune_key,
-    retries=2,
-    retry_condition_fn=_transient,
+    **RETRY_TRANSIENT,
 )
 def tune_task(
     log_id: str,
@@ -125,7 +135,7 @@ def tune_task(
     return work.tune_experiment(s.lake, engine, meta, experiment_from_dict(experiment), chosen, found)
 
 
-@task(name="export params", result_serializer="json", retries=2, retry_condition_fn=_transient)
+@task(name="export params", result_serializer="json", **RETRY_TRANSIENT)
 def export_task(run_id: int, out: str, home: str, lake: str, store_url: str) -> str:
     """A recommended run's QGroundControl .params file (``store.export``); its path."""
     from store import export

@@ -93,3 +93,40 @@ def test_tuning_the_same_logs_again_writes_no_new_run(flowed):
     with settings.engine().connect() as conn:
         artefacts = conn.execute(sa.text("SELECT count(*) FROM run_artefact")).scalar_one()
     assert artefacts == runs_after_first
+
+
+def test_a_transient_failure_is_retried_with_a_growing_delay_and_a_deterministic_one_is_not(prefect_harness):
+    import time
+
+    from flows._prefect import flow, task
+    from flows.tasks import RETRY_TRANSIENT
+
+    assert RETRY_TRANSIENT["retries"] == 3 and RETRY_TRANSIENT["retry_delay_seconds"](3) == [1, 2, 4]  # seconds
+    calls: dict[str, list[float]] = {"locked": [], "corrupt": []}
+
+    # the real options, delays shortened so the test takes under a second
+    fast = {**RETRY_TRANSIENT, "retry_delay_seconds": [0.1, 0.2, 0.4], "retry_jitter_factor": None}
+
+    @task(**fast)
+    def store_locked_twice() -> str:
+        calls["locked"].append(time.monotonic())
+        if len(calls["locked"]) < 3:
+            raise sa.exc.OperationalError("INSERT …", {}, Exception("database is locked"))
+        return "stored"
+
+    @task(**fast)
+    def corrupt_file() -> None:
+        calls["corrupt"].append(time.monotonic())
+        raise ValueError("broken.ulg: not a ULog file")
+
+    @flow
+    def both() -> tuple[str, str]:
+        first = store_locked_twice.submit().result()
+        second = corrupt_file.submit()
+        second.wait()
+        return first, second.state.type.value
+
+    assert both() == ("stored", "FAILED")
+    gaps = [b - a for a, b in zip(calls["locked"], calls["locked"][1:], strict=False)]
+    assert len(calls["locked"]) == 3 and gaps[1] > gaps[0] >= 0.1  # retried, and waited longer the second time
+    assert len(calls["corrupt"]) == 1  # a corrupt file is the same file the next time: no retry
