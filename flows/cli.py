@@ -249,7 +249,10 @@ def _tune(args: argparse.Namespace, settings) -> int:
 
     with progress.on_terminal(not args.json):
         if args.flow:
+            from flows._prefect import quiet_local_server
             from flows.tune_flow import tune_flow
+
+            quiet_local_server()
 
             result = tune_flow(
                 [str(x) for x in args.logs],
@@ -266,11 +269,13 @@ def _tune(args: argparse.Namespace, settings) -> int:
 
 
 def _demo(args: argparse.Namespace, settings) -> int:
+    from flows._prefect import quiet_local_server
     from flows.demo_flow import demo_flow
 
     out = output_folder(Path(args.out).absolute() if args.out else settings.home / "demo")
     with progress.on_terminal(not args.json):
         progress.report("starting Prefect", 0, 1, "a local API, no server")
+        quiet_local_server()
         result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)
     _print_runs(result, args.json)
     if not args.json and result.get("exports"):

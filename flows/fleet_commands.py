@@ -31,9 +31,12 @@ def backfill(args: argparse.Namespace, settings) -> int:
 
 def _run(args: argparse.Namespace, runner, flow, parameters: tuple) -> dict:
     """``flow(*parameters)`` on ``runner``, with progress on a terminal."""
+    from flows._prefect import quiet_local_server
+
     with progress.on_terminal(not args.json):
         server = os.environ.get("PREFECT_API_URL")
         progress.report("starting Prefect", 0, 1, f"the server at {server}" if server else "a local API, no server")
+        quiet_local_server()
         return flow.with_options(task_runner=runner)(*parameters)
 
 

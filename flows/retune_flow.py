@@ -47,7 +47,7 @@ def retune_flow(
     """
     from prefect.context import FlowRunContext  # after ._prefect configured Prefect
 
-    from store.queries import aircraft_names, parse_since, previous_recommended, watermarks
+    from store.queries import aircraft_names, parse_since, watermarks
     from store.writes import record_retune
 
     progress.report("finding logs", 0, 1, str(source))
@@ -66,18 +66,7 @@ def retune_flow(
         targets, newest, left = _after_watermarks(metas, watermarks(engine), parse_since(since), since)
         runs, failed = tune_logs(targets, lake, home, store_url)
         limits = {log_id: _threshold(path) if threshold is None else threshold for log_id, path in targets}
-        drift, metrics = [], {}
-        for run in runs:
-            if run["status"] != "recommended":
-                continue
-            previous = previous_recommended(engine, run["run_id"])
-            moved = steps.gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], limits[run["log_id"]])
-            metrics[run["run_id"]] = {f"drift_{m['parameter']}": m["change"] for m in moved if m["change"] is not None}
-            drift += [
-                {"aircraft": run["aircraft"], "run_id": run["run_id"], "previous_run": previous[m["parameter"]][1], **m}
-                for m in moved
-                if m["drifted"]
-            ]
+        drift, metrics = steps.runs_drift(engine, runs, limits)
         record_retune(engine, newest, metrics)
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
     marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}

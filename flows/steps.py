@@ -43,6 +43,7 @@ __all__ = [
     "ingest_and_register",
     "log_record",
     "record_tuned_run",
+    "runs_drift",
     "stored_run",
     "tune_dataset",
 ]
@@ -295,3 +296,27 @@ def gain_drift(previous: dict[str, float], new: dict[str, float], threshold: flo
         drifted = value != before if change is None else abs(change) > threshold
         out.append({"parameter": name, "previous": before, "new": value, "change": change, "drifted": drifted})
     return out
+
+
+def runs_drift(engine, runs: list[dict], thresholds: dict[str, float]) -> tuple[list[dict], dict[int, dict]]:
+    """(the gains that drifted, each run's ``drift_<parameter>`` metrics) of the recommended ``runs``.
+
+    Each run (a ``ddtune tune --json`` entry) is compared with the latest earlier recommended gains
+    of its aircraft and configuration (``store.queries.previous_recommended``), at the threshold of
+    its log (``thresholds``: log id → relative change).
+    """
+    from store.queries import previous_recommended
+
+    drift, metrics = [], {}
+    for run in runs:
+        if run["status"] != "recommended":
+            continue
+        previous = previous_recommended(engine, run["run_id"])
+        moved = gain_drift({k: v for k, (v, _) in previous.items()}, run["gains"], thresholds[run["log_id"]])
+        metrics[run["run_id"]] = {f"drift_{m['parameter']}": m["change"] for m in moved if m["change"] is not None}
+        drift += [
+            {"aircraft": run["aircraft"], "run_id": run["run_id"], "previous_run": previous[m["parameter"]][1], **m}
+            for m in moved
+            if m["drifted"]
+        ]
+    return drift, metrics
