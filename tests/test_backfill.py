@@ -38,9 +38,36 @@ def _backfill(fleet: Path, home: Path, *options: str) -> tuple[int, dict]:
     return out.returncode, json.loads(out.stdout)
 
 
-def test_a_fleet_folder_is_ingested_once_tuned_and_a_second_run_does_nothing_new(fleet, tmp_path):
-    home = tmp_path / "home"
-    rc, first = _backfill(fleet, home)
+_CONTENTS = {  # the rows that say what a backfill did, without row ids and times: exact contents to compare
+    "log": "SELECT sha256, log_id, aircraft_id, format, start_utc, quality FROM log ORDER BY 1",
+    "dataset": "SELECT l.sha256, d.loop, d.kind, d.window_start, d.window_end, d.sample_time"
+    " FROM dataset d JOIN log l ON d.log_id = l.id ORDER BY 1, 2",
+    "run": "SELECT l.sha256, r.method, r.status, r.reason, r.spec_hash FROM tuning_run r"
+    " JOIN dataset d ON r.dataset_id = d.id JOIN log l ON d.log_id = l.id ORDER BY 1",
+    "gain": "SELECT l.sha256, g.loop, g.parameter, g.value, g.log_value FROM gain g"
+    " JOIN tuning_run r ON g.run_id = r.id JOIN dataset d ON r.dataset_id = d.id JOIN log l ON d.log_id = l.id"
+    " ORDER BY 1, 2, 3",
+    "quarantine": "SELECT path, sha256, error, resolved_at IS NULL FROM quarantine ORDER BY 1",
+}
+
+
+def store_contents(home: Path) -> dict[str, list[tuple]]:
+    engine = home_store(home)
+    with engine.connect() as conn:
+        rows = {name: [tuple(r) for r in conn.execute(sa.text(q))] for name, q in _CONTENTS.items()}
+    engine.dispose()
+    return rows
+
+
+@pytest.fixture(scope="module")
+def threaded(fleet, tmp_path_factory) -> tuple[Path, int, dict]:
+    """The fleet backfilled once on the default engine (threads): (home, exit code, JSON)."""
+    home = tmp_path_factory.mktemp("threaded") / "home"
+    return (home, *_backfill(fleet, home))
+
+
+def test_a_fleet_folder_is_ingested_once_tuned_and_a_second_run_does_nothing_new(fleet, threaded):
+    home, rc, first = threaded
     assert rc == 1  # some files failed: the exit code says so, the flow went on
     assert sorted(Path(d["path"]).relative_to(fleet).as_posix() for d in first["ingested"]) == [
         "alpha/2026-06-01/inflight-torque.ulg",
@@ -66,13 +93,15 @@ def test_a_fleet_folder_is_ingested_once_tuned_and_a_second_run_does_nothing_new
     engine.dispose()
     assert [Path(p).name for p, _ in quarantined] == ["junk.ulg"] and "not a ULog" in quarantined[0][1]
     assert consistent(home) == {"logs": 3, "dataset": 2, "tuning_run": 2}
+    before = store_contents(home)
+    assert len(before["gain"]) == 10 and [row[2] for row in before["run"]] == ["recommended"] * 2
 
     rc, second = _backfill(fleet, home, "--workers", "1")
     assert rc == 1 and second["ingested"] == [] and len(second["skipped"]) == 3
     assert second["duplicates"] == first["duplicates"]
     assert [r["run_id"] for r in second["runs"]] == [r["run_id"] for r in first["runs"]]  # the stored runs
     assert [r["gains"] for r in second["runs"]] == [r["gains"] for r in first["runs"]]
-    assert consistent(home) == {"logs": 3, "dataset": 2, "tuning_run": 2}
+    assert store_contents(home) == before  # nothing new written, nothing changed
     text = ddtune("backfill", fleet, home=home)  # what the README shows
     assert text.stdout.splitlines()[:2] == [
         f"backfill {fleet}: 0 ingested, 3 already in the lake, 1 duplicates, 2 failed; 2 runs",
@@ -86,13 +115,16 @@ def test_a_backfill_killed_anywhere_finishes_on_the_next_run_with_nothing_twice(
     home = tmp_path / "home"
     env = {**os.environ, "DDTUNE_HOME": str(home)}
     env.pop("DDTUNE_STORE_URL", None)
-    for after in (4.0, 9.0):  # Prefect starting or ingesting; tuning
+    for after in (3.0, 6.0):  # Prefect starting or ingesting; tuning (a whole backfill takes ≈ 10 s)
         proc = subprocess.Popen(
             [str(DDTUNE), "backfill", str(fleet), "--json", "--processes", "2"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True,
         )  # fmt: skip
         time.sleep(after)
-        os.killpg(proc.pid, signal.SIGKILL)  # the machine lost power: no handler runs
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the machine lost power: no handler runs
+        except ProcessLookupError:  # it finished first: nothing to interrupt
+            pass
         proc.wait(timeout=30)
         for part in (home / "lake").rglob("part-*.parquet"):  # a hidden temporary may be left, never half a part
             pq.read_metadata(part)
@@ -123,9 +155,13 @@ def test_a_missing_folder_is_one_line(tmp_path):
     assert out.returncode == 2 and "nowhere: not a folder" in out.stderr and "Traceback" not in out.stderr
 
 
-def test_the_tasks_run_on_a_local_dask_cluster_with_the_same_result(fleet, tmp_path):
+def test_the_tasks_run_on_a_local_dask_cluster_with_the_same_store_contents(fleet, threaded, tmp_path):
     pytest.importorskip("prefect_dask", reason="the Dask path needs ddtune[dask] (the test extras install it)")
     rc, result = _backfill(fleet, tmp_path / "home", "--dask-local", "2")
     assert rc == 1 and len(result["ingested"]) == 3 and len(result["duplicates"]) == 1
-    assert [r["status"] for r in result["runs"]] == ["recommended", "recommended"]
-    assert consistent(tmp_path / "home") == {"logs": 3, "dataset": 2, "tuning_run": 2}
+    dask, threads = store_contents(tmp_path / "home"), store_contents(threaded[0])
+    gains = dask.pop("gain"), threads.pop("gain")
+    assert dask == threads  # every log, dataset, run and quarantine row
+    # the gains to 1e-6: BLAS in another process may sum in another order (seen: 1.4e-9 relative apart)
+    assert [g[:3] for g in gains[0]] == [g[:3] for g in gains[1]]
+    assert [g[3:] for g in gains[0]] == [pytest.approx(g[3:], rel=1e-6) for g in gains[1]]
