@@ -12,12 +12,30 @@ from ._prefect import flow
 from .ingest_flow import ingest_flow
 from .tune_flow import tune_logs
 
-__all__ = ["backfill_flow", "fleet_files"]
+__all__ = ["backfill_flow", "fleet_files", "ingest_fleet"]
 
 
 def fleet_files(root: Path, pattern: str) -> list[Path]:
     """The files under ``root`` matching ``pattern`` (a glob relative to it, ``**`` for any depth), sorted."""
     return sorted(p for p in root.glob(pattern) if p.is_file())
+
+
+def ingest_fleet(
+    root: str, pattern: str, home: str, lake: str, store_url: str, options: dict
+) -> tuple[dict, list[tuple[Path, Path]]]:
+    """(the ingest flow's {"ingested", "failed"}, [(a later path, the first with its bytes)]) of a fleet folder.
+
+    Called inside a flow: each distinct file through ``ingest_flow``, a subflow on the calling
+    flow's own task runner (threads, processes or a Dask cluster).
+    """
+    from prefect.context import FlowRunContext  # after ._prefect configured Prefect
+
+    progress.report("finding logs", 0, 1, str(root))
+    unique, again = distinct_files(fleet_files(Path(root), pattern))
+    if not unique:
+        return {"ingested": [], "failed": []}, again
+    ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
+    return ingest([str(p) for p in unique], home, lake, store_url, options), again
 
 
 @flow(name="ddtune-backfill")
@@ -40,17 +58,9 @@ def backfill_flow(
     flow. The ingest tasks run on the flow's own task runner too (``backfill_flow.with_options(
     task_runner=...)``: threads, processes or a Dask cluster).
     """
-    progress.report("finding logs", 0, 1, str(root))
-    files = fleet_files(Path(root), pattern)
-    unique, again = distinct_files(files)
-    duplicates = [{"path": str(p), "same_as": str(q)} for p, q in again]
-    from prefect.context import FlowRunContext  # after ._prefect configured Prefect
-
-    ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
     options = {"aircraft_id": aircraft_id, "spec": spec}
-    done = {"ingested": [], "failed": []}
-    if unique:
-        done = ingest([str(p) for p in unique], home, lake, store_url, options)
+    done, again = ingest_fleet(root, pattern, home, lake, store_url, options)
+    duplicates = [{"path": str(p), "same_as": str(q)} for p, q in again]
     ingested, skipped = [], []
     for report in done["ingested"]:
         if not report["already_ingested"]:

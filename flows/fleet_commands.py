@@ -17,7 +17,6 @@ __all__ = ["backfill", "retune", "serve"]
 
 def backfill(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every file was ingested or known and every log tuned or explained, 1 when some failed."""
-
     root = Path(args.root)
     if not root.is_dir():
         raise UsageError(f"{root}: not a folder (backfill takes the fleet's log folder; ddtune tune takes files)")
@@ -72,9 +71,9 @@ def retune(args: argparse.Namespace, settings) -> int:
     runner = _task_runner(args)
     from flows.retune_flow import retune_flow
 
-    where = (str(Path(source).absolute()), str(settings.home), str(settings.lake), settings.store_url)
+    where = (source, str(settings.home), str(settings.lake), settings.store_url)  # source: absolute already
     result = _run(args, runner, retune_flow, (*where, args.aircraft, args.since, threshold))
-    return _print(args, result, render.retune_text(str(source), result))
+    return _print(args, result, render.retune_text(source, result))
 
 
 def serve(args: argparse.Namespace, settings) -> int:

@@ -5,16 +5,13 @@ from __future__ import annotations
 import contextlib
 import re
 from datetime import UTC, datetime
-from pathlib import Path
 
-from ingest.discover import distinct_files
 from ingest.meta import read_log_meta
 
-from . import progress, steps, work
+from . import steps, work
 from ._prefect import flow
-from .backfill_flow import fleet_files
+from .backfill_flow import ingest_fleet
 from .config import Settings
-from .ingest_flow import ingest_flow
 from .spec import DRIFT_THRESHOLD
 from .tune_flow import tune_logs
 
@@ -45,17 +42,10 @@ def retune_flow(
     ``drift``. The watermarks move to the latest log tuned, in the transaction that stores the
     drift. ``left`` names the logs not tuned and why.
     """
-    from prefect.context import FlowRunContext  # after ._prefect configured Prefect
-
-    from store.queries import aircraft_names, parse_since, watermarks
+    from store.queries import aircraft_names, watermarks
     from store.writes import record_retune
 
-    progress.report("finding logs", 0, 1, str(source))
-    unique, _ = distinct_files(fleet_files(Path(source), pattern))
-    done = {"ingested": [], "failed": []}
-    if unique:
-        ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
-        done = ingest([str(p) for p in unique], home, lake, store_url, {})
+    done, _ = ingest_fleet(source, pattern, home, lake, store_url, {})
     engine = Settings.resolve(home=home, store=store_url).engine()
     metas = {d["log_id"]: read_log_meta(lake, d["log_id"]) for d in done["ingested"] if d["format"] == "ulog"}
     names = aircraft_names(engine, {m.aircraft_id for m in metas.values()})
@@ -63,7 +53,7 @@ def retune_flow(
         metas = {k: m for k, m in metas.items() if aircraft in (m.aircraft_id, names.get(m.aircraft_id))}
     # two retunes of one aircraft never interleave: the second reads the watermark the first moved
     with one_retune_per_aircraft({m.aircraft_id for m in metas.values()}):
-        targets, newest, left = _after_watermarks(metas, watermarks(engine), parse_since(since), since)
+        targets, newest, left = _after_watermarks(metas, watermarks(engine), since)
         runs, failed = tune_logs(targets, lake, home, store_url)
         limits = {log_id: _threshold(path) if threshold is None else threshold for log_id, path in targets}
         drift, metrics = steps.runs_drift(engine, runs, limits)
@@ -81,8 +71,11 @@ def _threshold(spec_path: str | None) -> float:
     return load_spec(spec_path).drift_threshold if spec_path else DRIFT_THRESHOLD
 
 
-def _after_watermarks(metas: dict, marks: dict, start_from, since: str | None) -> tuple[list, dict, list]:
+def _after_watermarks(metas: dict, marks: dict, since: str | None) -> tuple[list, dict, list]:
     """(targets: (log id, spec file), the newest start per aircraft, the logs left with why), oldest first."""
+    from store.queries import parse_since
+
+    start_from = parse_since(since)
     targets, newest, left = [], {}, []
     for log_id, meta in sorted(metas.items(), key=lambda kv: (kv[1].start_utc or _NO_TIME, kv[0])):
         start, mark = meta.start_utc, marks.get(meta.aircraft_id)

@@ -238,7 +238,6 @@ def extract(
     signals, gaps, warnings = {}, [], []
     for role, (t, v) in frames.items():
         group, column, nature = channels[role]
-        v = v.astype(float)
         inside = (t >= t0) & (t <= t1)
         back = np.flatnonzero((np.diff(t) < 0) & (inside[:-1] | inside[1:]))
         if inside.sum() < 2 or t.min() > t0 or t.max() < t1 or back.size:
@@ -532,20 +531,19 @@ def _has_values(log: LakeLog, group: str, column: str, nonzero: bool = False) ->
     found = _column(log, group, column)
     if found is None:
         return False
-    values = found.values.astype(float)
-    values = values[np.isfinite(values)]
+    values = found.values[np.isfinite(found.values)]
     return bool(values.size and (np.any(values != 0) if nonzero else True))
 
 
 class _Column(NamedTuple):
-    """One logged signal: its times and values in logged order (times may go backwards)."""
+    """One logged signal: its times and float64 values in logged order (times may go backwards)."""
 
     t: np.ndarray
     values: np.ndarray
 
     def sorted(self) -> tuple[np.ndarray, np.ndarray]:
         order = np.argsort(self.t, kind="stable")
-        return self.t[order], self.values[order].astype(float)
+        return self.t[order], self.values[order]
 
 
 def _column(log: LakeLog, group: str, column: str, raw: bool = False) -> _Column | None:

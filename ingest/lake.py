@@ -200,24 +200,32 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None,
     """A canonical group (or with ``raw`` a raw topic) as a DataFrame (all logs, or one), with the partition columns."""
     import pandas as pd  # here: writing a log into the lake needs no pandas
 
-    root = Path(lake) / ("raw" if raw else "channels") / group
+    root = _group_folder(lake, group, raw)
     if not root.is_dir():
         raise FileNotFoundError(f"the lake at {lake} has no {'raw topic' if raw else 'channel group'} {group!r}")
     if log_id is None:
         return pq.read_table(root, partitioning="hive").to_pandas()
     # one log: read its partition folder only, not the whole group
-    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"))
-    if not folders:
+    parts = _log_parts(root, log_id)
+    if not parts and not any(root.glob(f"aircraft_id=*/log_id={log_id}")):
         raise FileNotFoundError(f"the lake at {lake} has no {group!r} for log {log_id}")
-    frames = []
-    for folder in folders:
-        for part in sorted(folder.glob("part-*.parquet")):
-            frames.append(
-                pq.read_table(part)
-                .to_pandas()
-                .assign(aircraft_id=folder.parent.name.removeprefix("aircraft_id="), log_id=log_id)
-            )
+    frames = [
+        pq.read_table(part)
+        .to_pandas()
+        .assign(aircraft_id=part.parent.parent.name.removeprefix("aircraft_id="), log_id=log_id)
+        for part in parts
+    ]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def _group_folder(lake: str | os.PathLike, group: str, raw: bool) -> Path:
+    return Path(lake) / ("raw" if raw else "channels") / group
+
+
+def _log_parts(root: Path, log_id: str) -> list[Path]:
+    """A log's Parquet parts of one group (its own and those added later, a paired mocap stream's), in order."""
+    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"))
+    return [part for folder in folders for part in sorted(folder.glob("part-*.parquet"))]
 
 
 def read_column(
@@ -229,11 +237,8 @@ def read_column(
     the log has no such group or column. Reads the two columns only, without pandas (what a tune
     needs of the lake costs no DataFrame).
     """
-    root = Path(lake) / ("raw" if raw else "channels") / group
-    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"))
-    parts = [part for folder in folders for part in sorted(folder.glob("part-*.parquet"))]
     t, values = [], []
-    for part in parts:
+    for part in _log_parts(_group_folder(lake, group, raw), log_id):
         with pq.ParquetFile(part) as file:  # not pq.read_table: pyarrow.dataset imports pandas
             if "t" not in file.schema_arrow.names or column not in file.schema_arrow.names:
                 continue
