@@ -23,7 +23,8 @@ def backfill(args: argparse.Namespace, settings) -> int:
     runner = _task_runner(args)  # a mistake in the options is told before Prefect is imported
     from flows.backfill_flow import backfill_flow
 
-    where = (str(root.absolute()), str(settings.home), str(settings.lake), settings.store_url)
+    # abspath, not Path.absolute: ".." folded, so the paths printed and stored read as the user's
+    where = (os.path.abspath(root), str(settings.home), str(settings.lake), settings.store_url)
     result = _run(args, runner, backfill_flow, (*where, args.glob, args.spec, args.aircraft))
     return _print(args, result, render.backfill_text(str(root), result))
 
@@ -119,7 +120,7 @@ def _retune_source(args: argparse.Namespace, settings) -> str:
         raise UsageError(f"give the fleet's incoming folder: --from DIR, or [retune] source in {where}")
     if not Path(source).is_dir():
         raise UsageError(f"{source}: not a folder (the fleet's incoming logs)")
-    return str(Path(source).absolute())
+    return os.path.abspath(source)  # absolute, ".." folded, links kept
 
 
 def _home_setting(home: Path, section: str, key: str) -> str | None:
