@@ -45,6 +45,7 @@ def task_runner(
                 "a Dask cluster needs prefect-dask (and dask.distributed): pip install 'ddtune[dask]'"
             ) from None
         if dask_address:
+            _reachable(dask_address)
             return DaskTaskRunner(address=dask_address)
         quiet = {} if os.environ.get("DDTUNE_VERBOSE") else {"silence_logs": logging.ERROR}
         return DaskTaskRunner(cluster_kwargs={"n_workers": dask_local, "threads_per_worker": 1, **quiet})
@@ -52,3 +53,24 @@ def task_runner(
 
     runner = ProcessPoolTaskRunner if processes else ThreadPoolTaskRunner
     return runner(max_workers=workers or DEFAULT_WORKERS)
+
+
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """Refuse a Dask scheduler address nothing answers at, before a flow starts (Dask would wait 30 s, then fail)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    where = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = where.hostname, where.port
+    except ValueError:
+        host = port = None
+    if not host or not port:
+        raise RunnerError(f"--dask-address {address}: give the scheduler as tcp://HOST:PORT")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise RunnerError(
+            f"--dask-address {address}: no Dask scheduler answers there ({exc.strerror or exc}); "
+            "start one (dask scheduler) or use --dask-local N"
+        ) from None

@@ -143,6 +143,8 @@ def test_a_backfill_killed_anywhere_finishes_on_the_next_run_with_nothing_twice(
         (("--workers", "0"), "--workers 0: must be at least 1"),
         (("--dask-local", "0"), "--dask-local 0: must be at least 1 worker"),
         (("--workers", "2", "--processes", "2"), "not allowed with argument"),
+        (("--dask-address", "tcp://127.0.0.1:1"), "--dask-address tcp://127.0.0.1:1: no Dask scheduler answers"),
+        (("--dask-address", "somewhere"), "--dask-address somewhere: give the scheduler as tcp://HOST:PORT"),
     ],
 )
 def test_engine_options_that_cannot_run_say_why(fleet, tmp_path, options, message):
