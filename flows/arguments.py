@@ -145,13 +145,13 @@ def parser() -> argparse.ArgumentParser:
     tune.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     tune.add_argument("--flow", action="store_true", help="run as a Prefect flow (recorded by Prefect)")
     backfill = sub.add_parser("backfill", help=AVAILABLE["backfill"], parents=[common])
-    backfill.add_argument("root", metavar="DIR", help="the fleet's log folder")
+    backfill.add_argument("root", metavar="DIR", help="the fleet's log folder, or an fsspec URL (s3://bucket/prefix)")
     backfill.add_argument("--glob", default="**/*.ulg", help="which files under DIR (default **/*.ulg; mocap beside)")
     backfill.add_argument("--spec", help="spec TOML for every log (default each log's nearest ddtune.toml)")
     backfill.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     _engines(backfill)
     retune = sub.add_parser("retune", help=AVAILABLE["retune"], parents=[common])
-    retune.add_argument("--from", dest="source", metavar="DIR", help="the fleet's incoming folder "
+    retune.add_argument("--from", dest="source", metavar="DIR", help="the fleet's incoming folder or URL "
                         "(default [retune] source in <home>/ddtune.toml)")  # fmt: skip
     retune.add_argument("--aircraft", help="only this aircraft (id or name)")
     retune.add_argument("--since", help="only logs that started at or after this date (YYYY-MM-DD or ISO 8601)")
@@ -160,7 +160,7 @@ def parser() -> argparse.ArgumentParser:
                         "(default each log's spec's [drift] threshold, else 0.25)")  # fmt: skip
     _engines(retune)
     serve = sub.add_parser("serve", help=AVAILABLE["serve"], parents=[common])
-    serve.add_argument("--from", dest="source", metavar="DIR", help="the fleet's incoming folder "
+    serve.add_argument("--from", dest="source", metavar="DIR", help="the fleet's incoming folder or URL "
                        "(default [retune] source in <home>/ddtune.toml)")  # fmt: skip
     serve.add_argument("--cron", default="0 3 * * *", help="when retune runs (default every night at 03:00 UTC)")
     demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])

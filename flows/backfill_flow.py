@@ -6,13 +6,15 @@ from pathlib import Path
 
 from ingest.discover import distinct_files
 from ingest.meta import read_log_meta
+from ingest.remote import Mirror, is_url
 
 from . import progress, work
 from ._prefect import flow
 from .ingest_flow import ingest_flow
+from .tasks import mirror_task
 from .tune_flow import tune_logs
 
-__all__ = ["backfill_flow", "fleet_files", "ingest_fleet"]
+__all__ = ["backfill_flow", "fleet_files", "ingest_fleet", "named_by_url"]
 
 
 def fleet_files(root: Path, pattern: str) -> list[Path]:
@@ -22,20 +24,40 @@ def fleet_files(root: Path, pattern: str) -> list[Path]:
 
 def ingest_fleet(
     root: str, pattern: str, home: str, lake: str, store_url: str, options: dict
-) -> tuple[dict, list[tuple[Path, Path]]]:
-    """(the ingest flow's {"ingested", "failed"}, [(a later path, the first with its bytes)]) of a fleet folder.
+) -> tuple[dict, list[tuple[Path, Path]], Mirror | None]:
+    """(the ingest flow's {"ingested", "failed"}, [(a later path, the first with its bytes)], the mirror or None).
 
     Called inside a flow: each distinct file through ``ingest_flow``, a subflow on the calling
-    flow's own task runner (threads, processes or a Dask cluster).
+    flow's own task runner (threads, processes or a Dask cluster). A ``root`` that is a URL
+    (``s3://bucket/prefix``) is first mirrored into ``<home>/mirror`` (one task; what is there
+    already is not downloaded again) and the mirror is ingested: the lake and the store name the
+    mirrored files, :func:`named_by_url` gives the flow's result the URLs back.
     """
     from prefect.context import FlowRunContext  # after ._prefect configured Prefect
 
+    mirror = None
+    if is_url(root):
+        progress.report("mirroring", 0, 1, root)
+        copied = mirror_task(root, pattern, home)
+        mirror = Mirror(root, Path(copied["root"]), tuple(copied["fetched"]))
+        root = str(mirror.root)
     progress.report("finding logs", 0, 1, str(root))
     unique, again = distinct_files(fleet_files(Path(root), pattern))
     if not unique:
-        return {"ingested": [], "failed": []}, again
+        return {"ingested": [], "failed": []}, again, mirror
     ingest = ingest_flow.with_options(task_runner=FlowRunContext.get().task_runner.duplicate())
-    return ingest([str(p) for p in unique], home, lake, store_url, options), again
+    return ingest([str(p) for p in unique], home, lake, store_url, options), again, mirror
+
+
+def named_by_url(result: dict, mirror: Mirror | None) -> dict:
+    """A fleet flow's result with every mirrored file's path (``path``, ``same_as``) given as its URL."""
+    if mirror is None:
+        return result
+
+    def renamed(entries: list) -> list:
+        return [{k: mirror.url_of(v) if k in ("path", "same_as") else v for k, v in e.items()} for e in entries]
+
+    return {k: renamed(v) if k in ("ingested", "skipped", "duplicates", "failed") else v for k, v in result.items()}
 
 
 @flow(name="ddtune-backfill")
@@ -50,6 +72,8 @@ def backfill_flow(
 ) -> dict:
     """{"ingested", "skipped", "duplicates", "failed", "runs"}: the JSON of ``ddtune backfill``.
 
+    ``root`` is a folder or an fsspec URL (``s3://bucket/prefix``: mirrored first, see :func:`ingest_fleet`).
+
     Every distinct file is ingested once (a file whose bytes the lake has is ``skipped``; the same
     bytes met again under another path, in this run or an earlier one, are a ``duplicate`` and
     not read again) and every flight log's experiments are tuned — a log or dataset finished by
@@ -59,7 +83,7 @@ def backfill_flow(
     task_runner=...)``: threads, processes or a Dask cluster).
     """
     options = {"aircraft_id": aircraft_id, "spec": spec}
-    done, again = ingest_fleet(root, pattern, home, lake, store_url, options)
+    done, again, mirror = ingest_fleet(root, pattern, home, lake, store_url, options)
     duplicates = [{"path": str(p), "same_as": str(q)} for p, q in again]
     ingested, skipped = [], []
     for report in done["ingested"]:
@@ -83,4 +107,4 @@ def backfill_flow(
             flights[d["log_id"]] = work.spec_path_for(d["path"], spec)
     runs, failed = tune_logs(list(flights.items()), lake, home, store_url)
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
-    return {"ingested": ingested, "skipped": skipped, "duplicates": duplicates, **named}
+    return named_by_url({"ingested": ingested, "skipped": skipped, "duplicates": duplicates, **named}, mirror)

@@ -17,16 +17,30 @@ __all__ = ["backfill", "retune", "serve"]
 
 def backfill(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every file was ingested or known and every log tuned or explained, 1 when some failed."""
-    root = Path(args.root)
-    if not root.is_dir():
-        raise UsageError(f"{root}: not a folder (backfill takes the fleet's log folder; ddtune tune takes files)")
+    root = _fleet_folder(args.root, "backfill takes the fleet's log folder or URL; ddtune tune takes files")
     runner = _task_runner(args)  # a mistake in the options is told before Prefect is imported
     from flows.backfill_flow import backfill_flow
 
-    # abspath, not Path.absolute: ".." folded, so the paths printed and stored read as the user's
-    where = (os.path.abspath(root), str(settings.home), str(settings.lake), settings.store_url)
+    where = (root, str(settings.home), str(settings.lake), settings.store_url)
     result = _run(args, runner, backfill_flow, (*where, args.glob, args.spec, args.aircraft))
-    return _print(args, result, render.backfill_text(str(root), result))
+    return _print(args, result, render.backfill_text(args.root, result))
+
+
+def _fleet_folder(source: str, what: str) -> str:
+    """A fleet folder as the flows take it: a URL that lists (``s3://bucket/prefix``), or an absolute folder."""
+    from ingest import IngestError
+    from ingest.remote import check_folder, is_url
+
+    if is_url(source):
+        try:
+            check_folder(source)
+        except IngestError as exc:
+            raise UsageError(f"{exc} ({what})") from None
+        return source.rstrip("/")
+    if not Path(source).is_dir():
+        raise UsageError(f"{source}: not a folder ({what})")
+    # abspath, not Path.absolute: ".." folded, so the paths printed and stored read as the user's
+    return os.path.abspath(source)
 
 
 def _run(args: argparse.Namespace, runner, flow, parameters: tuple) -> dict:
@@ -117,10 +131,8 @@ def _retune_source(args: argparse.Namespace, settings) -> str:
     source = args.source or _home_setting(settings.home, "retune", "source")
     if source is None:
         where = settings.home / "ddtune.toml"
-        raise UsageError(f"give the fleet's incoming folder: --from DIR, or [retune] source in {where}")
-    if not Path(source).is_dir():
-        raise UsageError(f"{source}: not a folder (the fleet's incoming logs)")
-    return os.path.abspath(source)  # absolute, ".." folded, links kept
+        raise UsageError(f"give the fleet's incoming folder or URL: --from DIR, or [retune] source in {where}")
+    return _fleet_folder(source, "the fleet's incoming logs")
 
 
 def _home_setting(home: Path, section: str, key: str) -> str | None:

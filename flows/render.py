@@ -82,7 +82,9 @@ def backfill_text(root: str, result: dict) -> str:
         f"backfill {root}: {counts['ingested']} ingested, {counts['skipped']} already in the lake, "
         f"{counts['duplicates']} duplicates, {counts['failed']} failed; {len(result['runs'])} runs"
     ]
-    def shown(path: str) -> str:  # a path under DIR as the user sees it, relative to DIR
+    def shown(path: str) -> str:  # a path under DIR (or a URL's prefix) as the user sees it, relative to DIR
+        if "://" in root:
+            return path.removeprefix(root.rstrip("/") + "/")
         p, base = Path(path), Path(root).absolute()
         return str(p.relative_to(base)) if p.is_relative_to(base) else path
 

@@ -10,7 +10,7 @@ from ingest.meta import read_log_meta
 
 from . import steps, work
 from ._prefect import flow
-from .backfill_flow import ingest_fleet
+from .backfill_flow import ingest_fleet, named_by_url
 from .config import Settings
 from .spec import DRIFT_THRESHOLD
 from .tune_flow import tune_logs
@@ -33,7 +33,7 @@ def retune_flow(
 ) -> dict:
     """{"runs", "failed", "drift", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
 
-    The files under ``source`` are ingested (those the lake has are not read again); of their
+    The files under ``source`` (a folder, or an fsspec URL mirrored first) are ingested (those the lake has are not read again); of their
     flight logs, those that started after their aircraft's watermark (and at or after ``since``)
     are tuned. Each recommended run's gains are compared with the latest earlier recommended
     gains of the same aircraft and configuration — a configuration change starts a new baseline —
@@ -45,7 +45,7 @@ def retune_flow(
     from store.queries import aircraft_names, watermarks
     from store.writes import record_retune
 
-    done, _ = ingest_fleet(source, pattern, home, lake, store_url, {})
+    done, _, mirror = ingest_fleet(source, pattern, home, lake, store_url, {})
     engine = Settings.resolve(home=home, store=store_url).engine()
     metas = {d["log_id"]: read_log_meta(lake, d["log_id"]) for d in done["ingested"] if d["format"] == "ulog"}
     names = aircraft_names(engine, {m.aircraft_id for m in metas.values()})
@@ -61,7 +61,7 @@ def retune_flow(
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
     marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
     new = [d for d in done["ingested"] if not d["already_ingested"]]
-    return {**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}
+    return named_by_url({**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}, mirror)
 
 
 def _threshold(spec_path: str | None) -> float:

@@ -17,7 +17,15 @@ from ._prefect import exponential_backoff, task
 from .config import Settings
 from .spec import experiment_from_dict, load_spec, parse_spec
 
-__all__ = ["RETRY_TRANSIENT", "experiments_task", "export_task", "ingest_task", "simulate_task", "tune_task"]
+__all__ = [
+    "RETRY_TRANSIENT",
+    "experiments_task",
+    "export_task",
+    "ingest_task",
+    "mirror_task",
+    "simulate_task",
+    "tune_task",
+]
 
 
 def _transient(task, task_run, state) -> bool:
@@ -87,6 +95,15 @@ def simulate_task(scenario: str, out_dir: str, seed: int, options: dict) -> dict
         options = {**options, "start_utc": datetime.fromisoformat(options["start_utc"])}
     logs = write_scenario(scenario, out_dir, seed=seed, **options)
     return {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
+
+
+@task(name="mirror fleet folder", result_serializer="json", **RETRY_TRANSIENT)
+def mirror_task(url: str, pattern: str, home: str) -> dict:
+    """A remote fleet folder brought to ``<home>/mirror`` (``ingest.remote.mirror_folder``): {"root", "fetched"}."""
+    from ingest.remote import mirror_folder
+
+    mirror = mirror_folder(url, pattern, Path(home) / "mirror")
+    return {"root": str(mirror.root), "fetched": list(mirror.fetched)}
 
 
 @task(name="ingest log", result_serializer="json", **RETRY_TRANSIENT)

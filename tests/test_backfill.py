@@ -167,3 +167,66 @@ def test_the_tasks_run_on_a_local_dask_cluster_with_the_same_store_contents(flee
     # the gains to 1e-6: BLAS in another process may sum in another order (seen: 1.4e-9 relative apart)
     assert [g[:3] for g in gains[0]] == [g[:3] for g in gains[1]]
     assert [g[3:] for g in gains[0]] == [pytest.approx(g[3:], rel=1e-6) for g in gains[1]]
+
+
+@pytest.fixture(scope="module")
+def bucket(fleet):
+    """The fleet folder uploaded to ``s3://fleet/logs`` on a local S3 server (moto), the AWS variables set to it."""
+    pytest.importorskip("s3fs", reason="object storage needs ddtune[s3] (the test extras install it)")
+    moto_server = pytest.importorskip("moto.server", reason="the S3 server of the tests is moto's (test extras)")
+    import s3fs
+
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    host, port = server.get_host_and_port()
+    with pytest.MonkeyPatch.context() as mp:
+        for name, value in (("AWS_ENDPOINT_URL", f"http://{host}:{port}"), ("AWS_ACCESS_KEY_ID", "test"),
+                            ("AWS_SECRET_ACCESS_KEY", "test"), ("AWS_DEFAULT_REGION", "us-east-1")):  # fmt: skip
+            mp.setenv(name, value)
+        fs = s3fs.S3FileSystem(client_kwargs={"endpoint_url": f"http://{host}:{port}"})
+        fs.mkdir("fleet")
+        for path in sorted(p for p in fleet.rglob("*") if p.is_file()):
+            fs.put_file(str(path), f"fleet/logs/{path.relative_to(fleet).as_posix()}")
+        yield fs
+    server.stop()
+
+
+def test_a_fleet_in_object_storage_gives_the_store_a_local_folder_gives(fleet, threaded, bucket, tmp_path):
+    home = tmp_path / "home"
+    rc, result = _backfill("s3://fleet/logs", home)
+    assert rc == 1 and "Traceback" not in json.dumps(result)
+    assert sorted(d["path"] for d in result["ingested"]) == [
+        "s3://fleet/logs/alpha/2026-06-01/inflight-torque.ulg",
+        "s3://fleet/logs/bravo/2026-06-02/inflight-torque.ulg",
+        "s3://fleet/logs/bravo/cut.ulg",
+    ]
+    assert [(d["path"], d["same_as"]) for d in result["duplicates"]] == [
+        ("s3://fleet/logs/alpha/again/same-bytes.ulg", "s3://fleet/logs/alpha/2026-06-01/inflight-torque.ulg")
+    ]
+    assert "s3://fleet/logs/bravo/junk.ulg" in {f.get("path") for f in result["failed"]}
+    remote, local = store_contents(home), store_contents(threaded[0])
+    mirror = home / "mirror" / "s3" / "fleet" / "logs"  # the store names the mirrored copy the readers read
+    def relative(rows: list[tuple], root: Path) -> list[tuple]:  # (path, sha256, error, open) under root
+        return [(Path(p).relative_to(root), sha, error.replace(str(root), ""), *rest) for p, sha, error, *rest in rows]
+
+    assert relative(remote.pop("quarantine"), mirror) == relative(local.pop("quarantine"), fleet)
+    assert remote == local  # every log, dataset, run and gain
+    fetched = {p: p.stat().st_mtime_ns for p in mirror.rglob("*.ulg")}
+    rc, again = _backfill("s3://fleet/logs", home)
+    assert rc == 1 and again["ingested"] == [] and len(again["skipped"]) == 3
+    assert {p: p.stat().st_mtime_ns for p in mirror.rglob("*.ulg")} == fetched  # nothing downloaded again
+    text = ddtune("backfill", "s3://fleet/logs", home=home)
+    assert text.stdout.splitlines()[1] == (
+        "  duplicate: alpha/again/same-bytes.ulg has the bytes of alpha/2026-06-01/inflight-torque.ulg"
+    )
+    out = ddtune("retune", "--from", "s3://fleet/logs/", "--json", home=home)  # the nightly job reads it too
+    retuned = json.loads(out.stdout)
+    assert out.returncode == 1 and retuned["ingested"] == [] and len(retuned["watermarks"]) == 2
+    assert sorted(r["run_id"] for r in retuned["runs"]) == sorted(r["run_id"] for r in result["runs"])
+
+
+def test_a_bucket_that_is_not_there_is_one_line(bucket, tmp_path):
+    out = ddtune("backfill", "s3://no-such-bucket/logs", home=tmp_path / "home")
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert out.stderr.strip().endswith("s3://no-such-bucket/logs: no such folder (backfill takes the fleet's log "
+                                       "folder or URL; ddtune tune takes files)")  # fmt: skip
