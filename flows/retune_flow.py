@@ -33,9 +33,9 @@ def retune_flow(
 ) -> dict:
     """{"runs", "failed", "drift", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
 
-    The files under ``source`` (a folder, or an fsspec URL mirrored first) are ingested (those the lake has are not read again); of their
-    flight logs, those that started after their aircraft's watermark (and at or after ``since``)
-    are tuned. Each recommended run's gains are compared with the latest earlier recommended
+    The files under ``source`` (a folder, or an fsspec URL mirrored first) are ingested (those the
+    lake has are not read again); of their flight logs, those that started after their aircraft's
+    watermark (and at or after ``since``) are tuned. Each recommended run's gains are compared with the latest earlier recommended
     gains of the same aircraft and configuration — a configuration change starts a new baseline —
     and stored as metrics ``drift_<parameter>`` (the relative change); a change beyond
     ``threshold`` (else the log's spec's ``[drift] threshold``, default 0.25) is listed under

@@ -86,7 +86,9 @@ def mirror_folder(url: str, pattern: str, into: Path) -> Mirror:
     except (OSError, PermissionError) as exc:
         raise IngestError(f"{url}: cannot list it ({exc})") from None
     files = {_relative(p, base): info for p, info in listing.items() if info.get("type", "file") == "file"}
-    stems = {str(PurePosixPath(r).with_suffix("")) for r in matched if PurePosixPath(r).suffix.lower() in FLIGHT_SUFFIXES}
+    stems = {
+        str(PurePosixPath(r).with_suffix("")) for r in matched if PurePosixPath(r).suffix.lower() in FLIGHT_SUFFIXES
+    }
     wanted = sorted(
         r
         for r in files

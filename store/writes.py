@@ -212,6 +212,14 @@ def _follow_configuration(conn: sa.Connection, pairs: Iterable[tuple[str, int | 
     Everything else about a log is fixed by its bytes; the configuration is what the user says
     the aircraft carried, and the latest word wins.
     """
+    pairs = [(sha, config_id) for sha, config_id in pairs if config_id is not None]
+    if _copies(conn, pairs):  # one UPDATE … FROM the staged pairs
+        stage, _ = _copy_to_stage(conn, log, [{"sha256": s, "configuration_id": c} for s, c in pairs])
+        conn.exec_driver_sql(
+            f"UPDATE log SET configuration_id = s.configuration_id FROM {stage} s WHERE log.sha256 = s.sha256"
+            " AND log.configuration_id IS DISTINCT FROM s.configuration_id"
+        )
+        return
     by_configuration: dict[int, list[str]] = {}
     for sha, config_id in pairs:
         if config_id is not None:
@@ -258,10 +266,53 @@ def record_run(engine: sa.Engine, run: RunRecord) -> int:
     return retrying(work)
 
 
+# Below this many rows a PostgreSQL COPY's staging table costs more than it saves (a run's gains: ≈ 20 rows).
+_COPY_FROM = 200
+_staged = iter(range(1 << 62))  # staging tables' names, unique within a session
+
+
 def _insert_many(conn: sa.Connection, table: sa.Table, rows: list[dict], keys: list[str]) -> None:
+    """INSERT … ON CONFLICT DO NOTHING of ``rows``; on PostgreSQL, many rows go through COPY and a staging table."""
     if not rows:
         return
+    if _copies(conn, rows):
+        _copy_insert_ignore(conn, table, rows, keys)
+        return
     conn.execute(_insert(conn)(table).on_conflict_do_nothing(index_elements=keys), rows)
+
+
+def _copy_insert_ignore(conn: sa.Connection, table: sa.Table, rows: list[dict], keys: list[str]) -> None:
+    """COPY ``rows`` into a staging table, then INSERT … SELECT … ON CONFLICT DO NOTHING.
+
+    insertmanyvalues sends the rows as bound parameters of many-row INSERTs; COPY streams them in
+    PostgreSQL's own format (``benchmarks/store_queries.py``: the bulk writers ≈ 3× faster with it).
+    """
+    stage, names = _copy_to_stage(conn, table, rows)
+    conflict = ", ".join(f'"{k}"' for k in keys)
+    conn.exec_driver_sql(
+        f'INSERT INTO "{table.name}" ({names}) SELECT {names} FROM {stage} ON CONFLICT ({conflict}) DO NOTHING'
+    )
+
+
+def _copy_to_stage(conn: sa.Connection, table: sa.Table, rows: list[dict]) -> tuple[str, str]:
+    """(a temporary table dropped at commit holding ``rows`` in ``table``'s column types, its column list)."""
+    columns = list(rows[0])
+    json_columns = {c for c in columns if isinstance(table.c[c].type, sa.JSON)}
+    stage = f"ddtune_stage_{next(_staged)}"
+    names = ", ".join(f'"{c}"' for c in columns)  # column names come from the schema, never from data
+    conn.exec_driver_sql(
+        f'CREATE TEMPORARY TABLE {stage} ON COMMIT DROP AS SELECT {names} FROM "{table.name}" WITH NO DATA'
+    )
+    cursor = conn.connection.driver_connection.cursor()
+    with cursor.copy(f"COPY {stage} ({names}) FROM STDIN") as copy:
+        for row in rows:
+            copy.write_row([json.dumps(row[c]) if c in json_columns else row[c] for c in columns])
+    return stage, names
+
+
+def _copies(conn: sa.Connection, rows: list) -> bool:
+    """Whether ``rows`` go to PostgreSQL through COPY (many of them, on psycopg)."""
+    return conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg" and len(rows) >= _COPY_FROM
 
 
 def record_logs(engine: sa.Engine, records: list[LogRecord], batch: int = 2000) -> None:

@@ -209,3 +209,47 @@ def test_a_quarantined_input_is_resolved_once_it_ingests(store_url, tmp_path):
         row = conn.execute(sa.select(tables["quarantine"])).mappings().one()
     assert row["resolved_at"] is not None and row["path"].startswith("/") and row["path"].endswith("relative/sitl.ulg")
     engine.dispose()
+
+
+def test_bulk_writes_of_many_rows_keep_every_value_and_write_nothing_twice(store_url, monkeypatch):
+    """Hundreds of rows per table: on PostgreSQL the COPY path (a staging table, then ON CONFLICT DO NOTHING)."""
+    import store.writes
+    from store.writes import record_logs, record_runs
+
+    staged = []
+    copy_to_stage = store.writes._copy_to_stage
+    monkeypatch.setattr(store.writes, "_copy_to_stage", lambda conn, table, rows: (
+        staged.append(table.name), copy_to_stage(conn, table, rows))[1])  # fmt: skip
+    engine = open_engine(store_url)
+    logs = [
+        LogRecord(f"{i:064x}", f"AC{i % 7}", T0, "gps", configuration=ConfigurationRecord(
+            f"cfg-{i % 7}-{i % 3}", {"payload": i % 3, "name": "it's \"quoted\"\ttab"}, T0), quality={"gaps": [i, 0.5]})
+        for i in range(300)
+    ]  # fmt: skip
+    runs = [run_record(f"{i:064x}", (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.001 * i, None),), {"wn": i % 5},
+                       "recommended", metrics={"J_MR": i / 7}) for i in range(300)]  # fmt: skip
+    for _ in range(2):
+        record_logs(engine, logs, batch=1000)
+        record_runs(engine, runs, batch=1000)
+    names = ("aircraft", "configuration", "log", "dataset", "tuning_run", "gain", "metric")
+    assert [_count(engine, n) for n in names] == [7, 21, 300, 300, 300, 300, 300]
+    moved = [LogRecord(r.sha256, r.aircraft_id, T0, "gps", configuration=ConfigurationRecord(
+        "cfg-new", {"payload": 9}, T0)) for r in logs[:250]]  # fmt: skip
+    record_logs(engine, moved)  # a log registered again with another configuration takes it
+    with engine.connect() as conn:
+        quality = conn.execute(sa.select(tables["log"].c.quality).where(tables["log"].c.sha256 == f"{299:064x}"))
+        attributes = conn.execute(sa.select(tables["configuration"].c.attributes).where(
+            tables["configuration"].c.fingerprint == "cfg-3-0")).scalar_one()  # fmt: skip
+        follows = conn.execute(sa.text(
+            "SELECT count(*) FROM log l JOIN configuration c ON l.configuration_id = c.id"
+            " WHERE c.fingerprint = 'cfg-new'")).scalar_one()  # fmt: skip
+        total = conn.execute(sa.text("SELECT sum(value) FROM gain")).scalar_one()
+        j = conn.execute(sa.text("SELECT max(value) FROM metric WHERE name = 'J_MR'")).scalar_one()
+    assert quality.scalar_one() == {"gaps": [299, 0.5]}
+    assert attributes == {"payload": 0, "name": "it's \"quoted\"\ttab"}
+    assert follows == 250 and total == pytest.approx(0.001 * sum(range(300))) and j == pytest.approx(299 / 7)
+    if store_url.startswith("postgresql"):  # every table with ≥ 200 new rows went through COPY
+        assert set(staged) == {"log", "dataset", "tuning_run", "gain", "metric"}
+    else:
+        assert staged == []
+    engine.dispose()
