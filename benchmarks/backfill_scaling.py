@@ -5,10 +5,12 @@ aircraft) is backfilled into a fresh home with 1 and with ``--workers`` threads;
 alongside is ``ddtune tune DIR`` on the same folder in another fresh home — the same ingest, survey
 and tune of every log in one process, no Prefect — so ``÷ direct`` is what orchestration costs
 (Prefect's temporary API, a task run per log and per dataset). It prints seconds, logs/s, CPU
-utilisation (user + system over wall, children included), peak RSS of the ddtune process, and
-the exponent of cost against N fitted on log–log (1.0: linear).
+utilisation (user + system over wall, children included), peak RSS of the ddtune process, the
+share of a one-worker backfill's wall time that is orchestration (1 − direct ÷ backfill: the
+rest is ingest and tuning, which the direct run does too), and the exponent of cost against N
+fitted on log–log (1.0: linear).
 
-Reproduce:  python benchmarks/backfill_scaling.py [--sizes 10 20 40] [--workers 2]
+Reproduce:  python benchmarks/backfill_scaling.py [--sizes 10 100 400] [--workers 2]
 """
 
 from __future__ import annotations
@@ -50,12 +52,13 @@ def _measure(cmd: list[str], home: Path) -> tuple[float, float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 40])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 400])
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     root = Path(tempfile.mkdtemp())
     print(__doc__.split("\n\n")[0])
-    print(f"\n{'logs':>5} {'command':<32} {'seconds':>8} {'logs/s':>7} {'CPU':>5} {'peak MB':>8} {'÷ direct':>9}")
+    print(f"\n{'logs':>5} {'command':<32} {'seconds':>8} {'logs/s':>7} {'CPU':>5} {'peak MB':>8} {'÷ direct':>9}"
+          f" {'orchestration':>14}")  # fmt: skip
     walls: dict[str, list[float]] = {}
     for n in args.sizes:
         folder = _fleet(root, n)
@@ -66,7 +69,9 @@ def main() -> None:
             rows.append((f"ddtune backfill DIR --workers {workers}", _measure(cmd, root / f"b{n}-{workers}")))
         for label, (wall, cpu, peak) in rows:
             walls.setdefault(label, []).append(wall)
-            print(f"{n:>5} {label:<32} {wall:8.1f} {n / wall:7.2f} {cpu:5.0%} {peak:8.0f} {wall / direct[0]:9.2f}")
+            share = f"{1 - direct[0] / wall:14.1%}" if label.endswith("--workers 1") else ""
+            row = f"{n:>5} {label:<32} {wall:8.1f} {n / wall:7.2f} {cpu:5.0%} {peak:8.0f} {wall / direct[0]:9.2f}"
+            print(row + share, flush=True)
     if len(args.sizes) > 1:
         print("\ncost ∝ N^k, fitted on log–log:")
         for label, ws in walls.items():

@@ -49,6 +49,24 @@ def ingest_fleet(
     return ingest([str(p) for p in unique], home, lake, store_url, options), again, mirror
 
 
+def _advance_watermarks(lake: str, home: str, store_url: str, log_ids: list[str]) -> None:
+    """Each aircraft's retune watermark moved (forward only) to the latest start among the logs tuned.
+
+    A retune after a backfill then tunes only what arrived after it.
+    """
+    from store.writes import record_retune
+
+    from .config import Settings
+
+    newest: dict = {}
+    for log_id in log_ids:
+        meta = read_log_meta(lake, log_id)
+        if meta is not None and meta.start_utc is not None:
+            newest[meta.aircraft_id] = max(newest.get(meta.aircraft_id, meta.start_utc), meta.start_utc)
+    if newest:
+        record_retune(Settings.resolve(home=home, store=store_url).engine(), newest, {})
+
+
 def named_by_url(result: dict, mirror: Mirror | None) -> dict:
     """A fleet flow's result with every mirrored file's path (``path``, ``same_as``) given as its URL."""
     if mirror is None:
@@ -79,8 +97,9 @@ def backfill_flow(
     not read again) and every flight log's experiments are tuned — a log or dataset finished by
     an earlier, interrupted backfill returns what was stored. A file that cannot be ingested is
     quarantined in the store with its reason and listed under ``failed``; nothing stops the
-    flow. The ingest tasks run on the flow's own task runner too (``backfill_flow.with_options(
-    task_runner=...)``: threads, processes or a Dask cluster).
+    flow; each aircraft's retune watermark moves to its latest log tuned. The ingest tasks run on
+    the flow's own task runner too (``backfill_flow.with_options(task_runner=...)``: threads,
+    processes or a Dask cluster).
     """
     options = {"aircraft_id": aircraft_id, "spec": spec}
     done, again, mirror = ingest_fleet(root, pattern, home, lake, store_url, options)
@@ -106,5 +125,6 @@ def backfill_flow(
         if d["format"] == "ulog" and d["log_id"] not in flights:
             flights[d["log_id"]] = work.spec_path_for(d["path"], spec)
     runs, failed = tune_logs(list(flights.items()), lake, home, store_url)
+    _advance_watermarks(lake, home, store_url, list(flights))
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
     return named_by_url({"ingested": ingested, "skipped": skipped, "duplicates": duplicates, **named}, mirror)

@@ -35,9 +35,9 @@ def retune_flow(
 
     The files under ``source`` (a folder, or an fsspec URL mirrored first) are ingested (those the
     lake has are not read again); of their flight logs, those that started after their aircraft's
-    watermark (and at or after ``since``) are tuned. Each recommended run's gains are compared with the latest earlier recommended
-    gains of the same aircraft and configuration — a configuration change starts a new baseline —
-    and stored as metrics ``drift_<parameter>`` (the relative change); a change beyond
+    watermark (and at or after ``since``) are tuned. Each recommended run's gains are compared with
+    the latest earlier recommended gains of the same aircraft and configuration — a configuration
+    change starts a new baseline — and stored as metrics ``drift_<parameter>`` (the relative change); a change beyond
     ``threshold`` (else the log's spec's ``[drift] threshold``, default 0.25) is listed under
     ``drift``. The watermarks move to the latest log tuned, in the transaction that stores the
     drift. ``left`` names the logs not tuned and why.

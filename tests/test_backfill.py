@@ -221,8 +221,8 @@ def test_a_fleet_in_object_storage_gives_the_store_a_local_folder_gives(fleet, t
     )
     out = ddtune("retune", "--from", "s3://fleet/logs/", "--json", home=home)  # the nightly job reads it too
     retuned = json.loads(out.stdout)
-    assert out.returncode == 1 and retuned["ingested"] == [] and len(retuned["watermarks"]) == 2
-    assert sorted(r["run_id"] for r in retuned["runs"]) == sorted(r["run_id"] for r in result["runs"])
+    assert out.returncode == 1 and retuned["ingested"] == [] and retuned["runs"] == []  # the backfill tuned all
+    assert len(retuned["watermarks"]) == 2 and len(retuned["left"]) == 3
 
 
 def test_a_bucket_that_is_not_there_is_one_line(bucket, tmp_path):
