@@ -18,6 +18,7 @@ AVAILABLE: dict[str, str] = {
     "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",
     "retune": "the logs that arrived since each aircraft's last retune: tune, compare with the last gains (drift)",
     "serve": "serve retune on a cron schedule and backfill on demand (Prefect deployments; a local server if none)",
+    "check": "field check: does an ordinary flight of recommended gains deliver the response they were tuned for?",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
     "runs": "every tuning run with its status and reason (rejected, uncertified and failed included)",
@@ -144,6 +145,8 @@ def parser() -> argparse.ArgumentParser:
     tune.add_argument("--spec", help="spec TOML (default <log>.ddtune.toml, else the nearest ddtune.toml)")
     tune.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     tune.add_argument("--flow", action="store_true", help="run as a Prefect flow (recorded by Prefect)")
+    check = sub.add_parser("check", help=AVAILABLE["check"], parents=[common])
+    check.add_argument("logs", nargs="+", metavar="LOG", help=".ulg files or folders of ordinary flights")
     backfill = sub.add_parser("backfill", help=AVAILABLE["backfill"], parents=[common])
     backfill.add_argument("root", metavar="DIR", help="the fleet's log folder, or an fsspec URL (s3://bucket/prefix)")
     backfill.add_argument("--glob", default="**/*.ulg", help="which files under DIR (default **/*.ulg; mocap beside)")

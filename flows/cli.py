@@ -268,6 +268,20 @@ def _tune(args: argparse.Namespace, settings) -> int:
     return 1 if result["failed"] else 0
 
 
+def _check(args: argparse.Namespace, settings) -> int:
+    """Exit 0 when every log was checked (whatever the verdicts), 1 when some could not be."""
+    from flows.field_check import check_paths
+
+    with progress.on_terminal(not args.json):
+        result = check_paths(args.logs, settings)
+    if args.json:
+        print(json.dumps(result, default=str))
+    else:
+        sys.stdout.write(render.checks_text(result["checks"]))
+        sys.stderr.write(render.failures_text(result["failed"]))
+    return 1 if result["failed"] else 0
+
+
 def _demo(args: argparse.Namespace, settings) -> int:
     from flows._prefect import quiet_local_server
     from flows.demo_flow import demo_flow
@@ -402,6 +416,7 @@ _COMMANDS = {
     "export": _export,
     "ingest": _ingest,
     "tune": _tune,
+    "check": _check,
     "backfill": fleet_commands.backfill,
     "retune": fleet_commands.retune,
     "serve": fleet_commands.serve,

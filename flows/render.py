@@ -106,6 +106,11 @@ def retune_text(source: str, result: dict) -> str:
         f"{d['new']:.4g} ({d['change']:+.0%} since run {d['previous_run']})"
         for d in result["drift"]
     ]
+    lines += [
+        f"  field check: run {c['run_id']} {c['loop']} on {c['log_id']}: {c['verdict']}"
+        + (f" ({c['matching_error']:.0%} RMS from the {c['against']})" if c.get("matching_error") is not None else "")
+        for c in result.get("checks", [])
+    ]
     lines += [f"  watermark: {aircraft_label(a, None)} {t}" for a, t in result["watermarks"].items()]
     text = "".join(f"{line}\n" for line in lines)
     return text + ("\n" + tune_runs_text(result["runs"]) if result["runs"] else "")
@@ -259,3 +264,29 @@ def json_value(x):
 
 def number(x) -> str:
     return "" if x is None else f"{x:.3g}"
+
+
+def checks_text(checks: list[dict]) -> str:
+    """Field checks as a table (``ddtune check``): log, loop, run, verdict, error, rise and overshoot, then why."""
+    if not checks:
+        return "no loop of these logs moved its setpoint or flies a tuned run's gains: nothing to check\n"
+
+    def ms(value) -> str:
+        return "-" if value is None or value != value else f"{1e3 * value:.0f} ms"
+
+    def pct(value) -> str:  # a fraction
+        return "-" if value is None or value != value else f"{value:.0%}"
+
+    def percent(value) -> str:  # already in percent (step_info's overshoot)
+        return "-" if value is None or value != value else f"{value:.0f}%"
+
+    header = f"{'log':<17} {'loop':<15} {'run':>5} {'verdict':<22} {'error':>6} {'rise':>7} {'overshoot':>9}"
+    lines = [header]
+    for c in checks:
+        run = "-" if c["run_id"] is None else str(c["run_id"])
+        lines.append(
+            f"{c['log_id']:<17} {c['loop']:<15} {run:>5} {c['verdict']:<22} {pct(c['matching_error']):>6} "
+            f"{ms(c.get('estimated_rise_time')):>7} {percent(c.get('estimated_overshoot')):>9}"
+        )
+    lines += [f"  {c['loop']} of {c['log_id']}: {c['reason']}" for c in checks if c["verdict"] != "delivered"]
+    return "".join(f"{line}\n" for line in lines)

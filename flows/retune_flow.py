@@ -13,6 +13,7 @@ from ._prefect import flow
 from .backfill_flow import ingest_fleet, named_by_url
 from .config import Settings
 from .spec import DRIFT_THRESHOLD
+from .tasks import check_task
 from .tune_flow import tune_logs
 
 __all__ = ["retune_flow"]
@@ -31,7 +32,7 @@ def retune_flow(
     threshold: float | None = None,
     pattern: str = "**/*.ulg",
 ) -> dict:
-    """{"runs", "failed", "drift", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
+    """{"runs", "failed", "drift", "checks", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
 
     The files under ``source`` (a folder, or an fsspec URL mirrored first) are ingested (those the
     lake has are not read again); of their flight logs, those that started after their aircraft's
@@ -40,7 +41,8 @@ def retune_flow(
     change starts a new baseline — and stored as metrics ``drift_<parameter>`` (the relative change); a change beyond
     ``threshold`` (else the log's spec's ``[drift] threshold``, default 0.25) is listed under
     ``drift``. The watermarks move to the latest log tuned, in the transaction that stores the
-    drift. ``left`` names the logs not tuned and why.
+    drift. Each of those logs is field-checked too (``ddtune check``): ``checks`` lists the loops
+    that fly a recommended run's gains, with the verdict. ``left`` names the logs not tuned and why.
     """
     from store.queries import aircraft_names, watermarks
     from store.writes import record_retune
@@ -58,10 +60,14 @@ def retune_flow(
         limits = {log_id: _threshold(path) if threshold is None else threshold for log_id, path in targets}
         drift, metrics = steps.runs_drift(engine, runs, limits)
         record_retune(engine, newest, metrics)
+    # every new flight that flies a recommended run's gains says whether they delivered (tuning.field)
+    futures = [check_task.submit(log_id, home, lake, store_url) for log_id, _ in targets]
+    checks = [c for f in futures for c in f.result() if c["run_id"] is not None]
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
     marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
     new = [d for d in done["ingested"] if not d["already_ingested"]]
-    return named_by_url({**named, "drift": drift, "watermarks": marks, "ingested": new, "left": left}, mirror)
+    result = {**named, "drift": drift, "checks": checks, "watermarks": marks, "ingested": new, "left": left}
+    return named_by_url(result, mirror)
 
 
 def _threshold(spec_path: str | None) -> float:

@@ -19,6 +19,7 @@ from .spec import experiment_from_dict, load_spec, parse_spec
 
 __all__ = [
     "RETRY_TRANSIENT",
+    "check_task",
     "experiments_task",
     "export_task",
     "ingest_task",
@@ -113,6 +114,23 @@ def ingest_task(path: str, home: str, lake: str, store_url: str, options: dict, 
     engine = _engine(store_url, s.default_store)
     done, failed = work.ingest_paths([path], s.lake, engine, pair_with=pair_with, **options)
     return {"ingested": done, "failed": failed}
+
+
+@task(name="field check", result_serializer="json", **RETRY_TRANSIENT)
+def check_task(log_id: str, home: str, lake: str, store_url: str) -> list[dict]:
+    """One flight's field checks (``flows.field_check.check_log``), stored; a log it cannot read checks nothing."""
+    from ingest.datasets import DatasetError
+
+    from .field_check import check_log, store_checks
+
+    s = _settings(home, lake, store_url)
+    engine = _engine(store_url, s.default_store)
+    try:
+        checks = check_log(log_id, s.lake, engine)
+    except DatasetError:
+        return []
+    store_checks(engine, s.lake, checks)
+    return checks
 
 
 @task(name="find experiments", result_serializer="json", **RETRY_TRANSIENT)

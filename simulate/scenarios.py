@@ -18,7 +18,8 @@ class Scenario:
     loop : str
         The loop pair it tunes (``pitch-attitude`` or ``x-position``).
     kind : str
-        ``open-loop``, ``closed-loop-input`` or ``closed-loop-reference``.
+        ``open-loop``, ``closed-loop-input`` or ``closed-loop-reference``; ``ordinary`` for a
+        flight with no experiment (what a field check reads).
     excitation_at : str
         Where the excitation enters: ``torque``, ``rate_setpoint`` or ``pitch_setpoint``.
     signal : str
@@ -96,6 +97,17 @@ SCENARIOS: dict[str, Scenario] = {
             0.5,
             20.0,
             mocap=True,
+        ),
+        Scenario(
+            "pilot-pitch",
+            "an ordinary flight: a pilot's pitch stick (±8° attitude setpoints held 0.4 s), nothing injected",
+            "pitch-attitude",
+            "ordinary",
+            "pitch_setpoint",
+            "prbs",
+            math.radians(8.0),
+            0.4,
+            60.0,
         ),
     )
 }

@@ -15,7 +15,7 @@ _SCRIPTS = Path(__file__).with_name("migrations")
 # The revisions of store/migrations/versions, oldest first (a test checks them against Alembic's
 # own reading of the scripts): every command checks the schema, and Alembic costs ~0.35 s to import,
 # so it is imported only to migrate.
-REVISIONS = ("0001", "0002", "0003", "0004", "0005")
+REVISIONS = ("0001", "0002", "0003", "0004", "0005", "0006")
 
 
 

@@ -12,7 +12,7 @@ from .errors import StoreQueryError
 
 if TYPE_CHECKING:  # pandas costs ≈ 0.5 s to import: only the functions that build frames load it
     import pandas as pd
-from .schema import RUN_STATUSES, dataset, gain, log, metric, run_artefact, tuning_run, watermark
+from .schema import RUN_STATUSES, dataset, field_check, gain, log, metric, run_artefact, tuning_run, watermark
 from .schema import aircraft as aircraft_table
 from .schema import configuration as configuration_table
 
@@ -22,6 +22,7 @@ __all__ = [
     "StoreQueryError",
     "aircraft_names",
     "drift",
+    "field_checks",
     "find_run",
     "fleet_summary",
     "gain_rows",
@@ -29,6 +30,7 @@ __all__ = [
     "latest_recommended",
     "parse_since",
     "previous_recommended",
+    "recommended_runs",
     "run_details",
     "run_rows",
     "runs",
@@ -447,3 +449,60 @@ def previous_recommended(engine: sa.Engine, run_id: int) -> dict[str, tuple[floa
         ).all()
     return {r.parameter: (r.value, r.run) for r in rows}  # ordered: the latest of each wins
 
+
+
+def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
+    """Every recommended run of an aircraft, latest first: {"run_id", "loop", "gains", "reference_models", …}.
+
+    ``gains`` maps each PX4 parameter the run tuned to its value; ``reference_models`` and
+    ``predicted_step`` are the run's artefact's (by loop role: ``inner``, ``outer``; empty or None
+    when the run kept none).
+    """
+    with engine.connect() as conn:
+        rows = conn.execute(
+            _base()
+            .where(log.c.aircraft_id == aircraft_id, tuning_run.c.status == "recommended")
+            .add_columns(dataset.c.loop.label("pair"))
+            .order_by(log.c.start_utc.desc(), tuning_run.c.id.desc())
+        ).all()
+        ids = list(dict.fromkeys(r.run for r in rows))
+        query = sa.select(run_artefact.c.run_id, run_artefact.c.document).where(run_artefact.c.run_id.in_(ids))
+        documents = dict(conn.execute(query).all()) if ids else {}
+    runs: dict[int, dict] = {}
+    for r in rows:
+        entry = runs.setdefault(
+            r.run, {"run_id": r.run, "loop": r.pair, "gains": {}, "reference_models": {}, "predicted_step": None}
+        )
+        entry["gains"][r.parameter] = r.value
+    for run_id, entry in runs.items():
+        document = _as_object(documents.get(run_id) or {})
+        entry["reference_models"] = document.get("reference_models", {})
+        entry["predicted_step"] = document.get("predicted_step")
+    return list(runs.values())
+
+
+def field_checks(engine: sa.Engine, run_id: int | None = None) -> list[dict]:
+    """The stored field checks (of one run, or all), oldest flight first, with the checked log's lake id."""
+    query = (
+        sa.select(field_check, log.c.log_id.label("lake_log_id"), log.c.start_utc)
+        .select_from(field_check.join(log, field_check.c.log_id == log.c.id))
+        .order_by(log.c.start_utc, field_check.c.id)
+    )
+    if run_id is not None:
+        query = query.where(field_check.c.run_id == run_id)
+    with engine.connect() as conn:
+        rows = conn.execute(query).mappings().all()
+    return [
+        {
+            "run_id": r["run_id"],
+            "log_id": r["lake_log_id"],
+            "loop": r["loop"],
+            "verdict": r["verdict"],
+            "reason": r["reason"],
+            "matching_error": r["matching_error"],
+            "windows_used": r["windows_used"],
+            "metrics": _as_object(r["metrics"]),
+            "start_utc": _utc(r["start_utc"]),
+        }
+        for r in rows
+    ]

@@ -1,5 +1,5 @@
 """The results store's tables (SQLAlchemy Core): aircraft, configurations, logs, datasets, runs, gains, metrics,
-run artefacts, quarantine, retune watermarks."""
+run artefacts, quarantine, retune watermarks, field checks."""
 
 from __future__ import annotations
 
@@ -143,6 +143,23 @@ watermark = sa.Table(
         "last_log_start_utc", sa.DateTime(timezone=True), nullable=False, comment="the latest log a retune tuned"
     ),
     sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
+)
+
+field_check = sa.Table(
+    "field_check",
+    metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("run_id", sa.Integer, sa.ForeignKey("tuning_run.id"), nullable=False),
+    sa.Column("log_id", sa.Integer, sa.ForeignKey("log.id"), nullable=False, comment="the flight checked"),
+    sa.Column("loop", sa.String(40), nullable=False, comment="pitch-rate, pitch-attitude, ..."),
+    sa.Column("verdict", sa.String(40), nullable=False),
+    sa.Column("reason", sa.Text, nullable=False),
+    sa.Column("matching_error", sa.Float, nullable=True),
+    sa.Column("windows_used", sa.Integer, nullable=False),
+    sa.Column("metrics", sa.JSON, nullable=False, comment="estimated_ and reference_ rise, overshoot, settling"),
+    sa.Column("checked_at", sa.DateTime(timezone=True), nullable=False),
+    sa.UniqueConstraint("run_id", "log_id", "loop", name="uq_field_check_key"),
+    sa.Index("ix_field_check_log", "log_id"),
 )
 
 tables = {t.name: t for t in metadata.sorted_tables}

@@ -17,6 +17,7 @@ from .schema import (
     aircraft,
     configuration,
     dataset,
+    field_check,
     gain,
     log,
     metric,
@@ -28,10 +29,12 @@ from .schema import (
 
 __all__ = [
     "ConfigurationRecord",
+    "FieldCheckRecord",
     "GainRecord",
     "LogRecord",
     "RunRecord",
     "canonical_digest",
+    "record_field_checks",
     "record_log",
     "record_logs",
     "record_quarantine",
@@ -472,6 +475,52 @@ def resolve_quarantine(engine: sa.Engine, sha256: str) -> bool:
             return bool(done.rowcount)
 
     return retrying(work)
+
+
+@dataclass(frozen=True)
+class FieldCheckRecord:
+    """A field check of a run on a later flight (the log by its sha256), one loop."""
+
+    run_id: int
+    log_sha256: str
+    loop: str
+    verdict: str
+    reason: str
+    matching_error: float | None
+    windows_used: int
+    metrics: Mapping[str, object] = field(default_factory=dict)
+
+
+def record_field_checks(engine: sa.Engine, checks: list[FieldCheckRecord]) -> None:
+    """Store field checks, one transaction; a (run, log, loop) checked before keeps its first result."""
+    if not checks:
+        return
+
+    def work() -> None:
+        now = _now()
+        with engine.begin() as conn:
+            shas = sorted({c.log_sha256 for c in checks})
+            ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(shas))).all())
+            missing = [s for s in shas if s not in ids]
+            if missing:
+                raise LookupError(f"no log with sha256 {missing[0]} in the store: ingest it first")
+            rows = [
+                {
+                    "run_id": c.run_id,
+                    "log_id": ids[c.log_sha256],
+                    "loop": c.loop,
+                    "verdict": c.verdict,
+                    "reason": c.reason,
+                    "matching_error": c.matching_error,
+                    "windows_used": c.windows_used,
+                    "metrics": dict(c.metrics),
+                    "checked_at": now,
+                }
+                for c in checks
+            ]
+            _insert_many(conn, field_check, rows, ["run_id", "log_id", "loop"])
+
+    retrying(work)
 
 
 def record_retune(

@@ -55,7 +55,7 @@ def test_store_commands_end_to_end(tmp_path):
     from store.writes import GainRecord, LogRecord, record_log, record_run
 
     up = _ddtune("store", "upgrade", "--json", env_home=tmp_path)
-    assert up.returncode == 0 and json.loads(up.stdout)["after"] == "0005"
+    assert up.returncode == 0 and json.loads(up.stdout)["after"] == "0006"
     engine = open_engine(f"sqlite:///{tmp_path / 'store.db'}")
     record_log(engine, LogRecord("a" * 64, "AC-1", datetime(2026, 1, 1, tzinfo=UTC), aircraft_name="Alpha"))
     run = record_run(engine, run_record("a" * 64, (GainRecord("pitch-rate", "MC_PITCHRATE_P", 0.09, 0.15),)))

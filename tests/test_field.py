@@ -8,7 +8,7 @@ import pytest
 
 from tuning import reference
 from tuning.exceptions import TuningInputError
-from tuning.field import check_against_reference, estimate_step_response, step_metrics
+from tuning.field import check_against_reference, estimate_step_response, response_metrics
 
 TS = 0.004
 M = reference.second_order(40.0, 0.6, TS, delay=2)  # a rate loop's reference model, two samples of delay
@@ -47,8 +47,8 @@ def test_a_noisy_flight_of_the_loop_tuned_for_is_delivered_on_every_seed(seed):
     check = check_against_reference(est, M)
     assert check.verdict == "delivered", check.reason
     assert check.matching_error < 0.05
-    assert check.estimated.overshoot == pytest.approx(check.reference.overshoot, abs=0.04)
-    assert check.estimated.rise_time == pytest.approx(check.reference.rise_time, rel=0.15)
+    assert check.estimated.overshoot == pytest.approx(check.expected.overshoot, abs=4.0)  # percent
+    assert check.estimated.rise_time == pytest.approx(check.expected.rise_time, rel=0.15)
 
 
 @pytest.mark.parametrize("seed", range(10))
@@ -57,8 +57,18 @@ def test_a_loop_slower_and_less_damped_than_tuned_for_deviates_on_every_seed(see
     r = _pilot(seed)
     check = check_against_reference(estimate_step_response(r, _flown(flown, r, 0.1, seed), TS), M)
     assert check.verdict == "deviates" and check.matching_error > 0.15
-    assert check.estimated.overshoot > check.reference.overshoot + 0.2  # ζ 0.3 against 0.6
+    assert check.estimated.overshoot > check.expected.overshoot + 20  # ζ 0.3 against 0.6, in percent
     assert "overshoot" in check.reason and "rise" in check.reason
+
+
+def test_the_predicted_closed_loop_is_what_a_flight_is_held_to_when_given():
+    flown = reference.second_order(20.0, 0.3, TS, delay=2)  # the class's best, short of M
+    r = _pilot(4)
+    est = estimate_step_response(r, _flown(flown, r, 0.1, 4), TS)
+    predicted = (TS, control.step_response(flown, T=np.arange(125) * TS).outputs)
+    check = check_against_reference(est, M, predicted=predicted)
+    assert check.verdict == "delivered" and check.against == "predicted closed loop"
+    assert check.matching_error < 0.05 < 0.15 < check.reference_error  # far from M, as predicted
 
 
 def test_a_hover_without_stick_movement_is_not_enough_excitation_and_says_what_to_fly():
@@ -68,12 +78,12 @@ def test_a_hover_without_stick_movement_is_not_enough_excitation_and_says_what_t
     assert "fly ≥ 8 s of brisk stick inputs" in check.reason
 
 
-def test_step_metrics_give_the_second_order_formulas():
+def test_response_metrics_give_the_second_order_formulas():
     zeta, wn = 0.5, 30.0
     t = np.arange(500) * 0.001
-    m = step_metrics(t, control.step_response(control.tf([wn**2], [1, 2 * zeta * wn, wn**2]), T=t).outputs)
-    assert m.overshoot == pytest.approx(np.exp(-np.pi * zeta / np.sqrt(1 - zeta**2)), abs=1e-3)  # 16.3 %
-    assert m.final == pytest.approx(1.0, abs=1e-3)
+    m = response_metrics(t, control.step_response(control.tf([wn**2], [1, 2 * zeta * wn, wn**2]), T=t).outputs)
+    assert m.overshoot == pytest.approx(100 * np.exp(-np.pi * zeta / np.sqrt(1 - zeta**2)), abs=0.1)  # 16.3 %
+    assert m.steady_state_error == pytest.approx(0.0, abs=1e-3)
     assert m.settling_time == pytest.approx(0.18, abs=0.03)  # ≈ 3/(ζ·wn) within 5 %
 
 

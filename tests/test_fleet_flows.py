@@ -88,11 +88,20 @@ def test_a_backfill_then_a_retune_of_what_arrived(fleet, tmp_path, prefect_harne
 
     for name in ("alpha", "charlie"):  # the next day's flights arrive
         shutil.copytree(later / name, root / name, dirs_exist_ok=True)
+    gains = next(r["gains"] for r in first["runs"] if r["aircraft"] == f"uuid-{UUIDS['bravo']}")
+    start = datetime(2026, 6, 2, 12, tzinfo=UTC)  # and bravo flies its new gains around the field
+    write_scenario("pilot-pitch", root / "bravo" / "day2", seed=46, sys_uuid=UUIDS["bravo"], start_utc=start,
+                   parameters=gains)  # fmt: skip
     retuned = retune_flow(str(root), *where, threshold=1e-9)
     new = {r["aircraft"]: r for r in retuned["runs"]}
-    assert sorted(new) == [f"uuid-{UUIDS['alpha']}", f"uuid-{UUIDS['charlie']}"]  # only what arrived is tuned
+    assert {r["log_id"] for r in retuned["runs"]}.isdisjoint(r["log_id"] for r in first["runs"])  # only what arrived
+    assert sorted(new) == [f"uuid-{UUIDS[a]}" for a in sorted(UUIDS)]  # bravo's pilot flight is an experiment too
+    bravo_run = next(r["run_id"] for r in first["runs"] if r["aircraft"] == f"uuid-{UUIDS['bravo']}")
+    assert [(c["run_id"], c["loop"], c["verdict"]) for c in retuned["checks"]] == [
+        (bravo_run, "pitch-rate", "delivered"), (bravo_run, "pitch-attitude", "delivered")
+    ]  # fmt: skip
     assert {d["aircraft"] for d in retuned["drift"]} == {f"uuid-{UUIDS['alpha']}"}  # charlie: a new configuration
     # every gain tuned moved by more than 1e-9 (K is held at 1: PX4's parallel form)
     assert {d["parameter"] for d in retuned["drift"]} == set(PITCH_CASCADE) - {"MC_PITCHRATE_K"}
     assert retuned["watermarks"][f"uuid-{UUIDS['alpha']}"] == "2026-06-02T12:00:00+00:00"
-    assert len(_contents(settings)["run"]) == 5
+    assert len(_contents(settings)["run"]) == 6

@@ -11,7 +11,7 @@ def test_upgrade_from_empty_creates_every_table(store_url):
     engine = sa.create_engine(store_url)
     assert migrate.current(engine) is None
     migrate.upgrade(engine)
-    assert migrate.current(engine) == migrate.head() == "0005"
+    assert migrate.current(engine) == migrate.head() == "0006"
     names = set(sa.inspect(engine).get_table_names())
     assert {t.name for t in metadata.sorted_tables} <= names
     engine.dispose()
@@ -24,7 +24,7 @@ def test_first_migration_round_trip(store_url):
     assert migrate.current(engine) is None
     assert not {t.name for t in metadata.sorted_tables} & set(sa.inspect(engine).get_table_names())
     migrate.upgrade(engine)
-    assert migrate.current(engine) == "0005"
+    assert migrate.current(engine) == "0006"
     engine.dispose()
 
 

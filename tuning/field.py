@@ -9,15 +9,9 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from .exceptions import TuningInputError
+from .validate import StepMetrics
 
-__all__ = [
-    "FieldCheck",
-    "StepEstimate",
-    "StepMetrics",
-    "check_against_reference",
-    "estimate_step_response",
-    "step_metrics",
-]
+__all__ = ["FieldCheck", "StepEstimate", "check_against_reference", "estimate_step_response", "response_metrics"]
 
 
 @dataclass(frozen=True)
@@ -32,37 +26,38 @@ class StepEstimate:
 
 
 @dataclass(frozen=True)
-class StepMetrics:
-    """Rise time (10–90 %) [s], overshoot (fraction of the final value), 5 % settling time [s], final value."""
-
-    rise_time: float
-    overshoot: float
-    settling_time: float
-    final: float
-
-
-@dataclass(frozen=True)
 class FieldCheck:
-    """A field check's verdict: ``delivered``, ``deviates`` or ``not enough excitation``, with its figures."""
+    """A field check's verdict: ``delivered``, ``deviates`` or ``not enough excitation``, with its figures.
+
+    ``expected`` is what the flight is held to — the tuned closed loop predicted on the tuning's
+    own model when given, else the reference model M — and ``matching_error`` the RMS difference
+    of the estimated and the expected unit-step responses; ``reference_error`` is the same
+    against M (the model-matching error of the gains as flown).
+    """
 
     verdict: str
     reason: str
     estimated: StepMetrics | None
-    reference: StepMetrics | None
-    matching_error: float | None  # RMS of (estimated − reference step) over the response, per unit step
+    expected: StepMetrics
+    matching_error: float | None
+    reference_error: float | None
     windows_used: int
+    against: str  # "predicted closed loop" or "reference model"
 
     def as_dict(self) -> dict[str, object]:
-        """Plain numbers for JSON and the store (metrics prefixed ``estimated_`` and ``reference_``)."""
+        """Plain numbers for JSON and the store (step figures prefixed ``estimated_`` and ``expected_``)."""
         out: dict[str, object] = {
             "verdict": self.verdict,
             "reason": self.reason,
+            "against": self.against,
             "matching_error": self.matching_error,
+            "reference_error": self.reference_error,
             "windows_used": self.windows_used,
         }
-        for prefix, m in (("estimated", self.estimated), ("reference", self.reference)):
-            for name in ("rise_time", "overshoot", "settling_time", "final"):
-                out[f"{prefix}_{name}"] = None if m is None else float(getattr(m, name))
+        for prefix, m in (("estimated", self.estimated), ("expected", self.expected)):
+            for name in ("rise_time", "overshoot", "settling_time", "steady_state_error", "peak"):
+                value = None if m is None else float(getattr(m, name))
+                out[f"{prefix}_{name}"] = value if value is None or np.isfinite(value) else None
         return out
 
 
@@ -146,42 +141,52 @@ def estimate_step_response(
     return StepEstimate(t, stack.mean(axis=0), stack.std(axis=0), len(steps), len(starts))
 
 
-def step_metrics(t: np.ndarray, step: np.ndarray) -> StepMetrics:
-    """Rise time, overshoot and settling time of a step response (final value: the mean of its last fifth).
+def response_metrics(t: np.ndarray, step: np.ndarray) -> StepMetrics:
+    """Rise time (10–90 %), overshoot [%], 5 % settling time, 1 − final value and peak of a sampled step response.
+
+    ``control.step_info`` on the samples, the final value being the mean of their last fifth (an
+    estimate's last sample is as noisy as any).
 
     Examples
     --------
     >>> import numpy as np
     >>> t = np.arange(200) * 0.004
-    >>> m = step_metrics(t, 1 - np.exp(-t / 0.05))
-    >>> round(m.rise_time, 3), round(m.overshoot, 3), round(m.settling_time, 3)  # τ·ln 9, none, ≈ τ·ln 20
-    (0.11, 0.0, 0.152)
+    >>> m = response_metrics(t, 1 - np.exp(-t / 0.05))
+    >>> round(m.rise_time, 2), round(m.overshoot, 3), round(m.settling_time, 2)  # τ·ln 9, none, ≈ τ·ln 20
+    (0.11, 0.0, 0.15)
     """
     t, s = np.asarray(t, dtype=float), np.asarray(step, dtype=float)
     final = float(np.mean(s[-max(1, s.size // 5) :]))
-    if not np.isfinite(final) or abs(final) < 1e-9:
-        return StepMetrics(np.nan, np.nan, np.nan, final)
-    u = s / final
-    rise = float(_first_crossing(t, u, 0.9) - _first_crossing(t, u, 0.1))
-    overshoot = max(0.0, float(u.max() - 1.0))
-    outside = np.nonzero(np.abs(u - 1.0) > 0.05)[0]
-    settling = float(t[min(outside[-1] + 1, t.size - 1)]) if outside.size else 0.0
-    return StepMetrics(rise, overshoot, settling, final)
+    if not (np.all(np.isfinite(s)) and abs(final) > 1e-9):
+        nan = float("nan")
+        return StepMetrics(nan, nan, nan, nan, nan)
+    info = control.step_info(s, T=t, yfinal=final, SettlingTimeThreshold=0.05, RiseTimeLimits=(0.1, 0.9))
+    return StepMetrics(
+        rise_time=float(info["RiseTime"]),
+        overshoot=float(info["Overshoot"]),
+        settling_time=float(info["SettlingTime"]),
+        steady_state_error=1.0 - final,
+        peak=float(info["Peak"]),
+    )
 
 
 def check_against_reference(
     estimate: StepEstimate,
     reference: control.TransferFunction,
     *,
+    predicted: tuple[float, np.ndarray] | None = None,
     tolerance: float = 0.15,
     min_windows: int = 5,
 ) -> FieldCheck:
-    """Compare a flight's estimated step response with the reference model M the gains were tuned for.
+    """Hold a flight's estimated step response to what the tuning promised.
 
-    ``delivered`` when the RMS difference of the two unit-step responses over the estimate's
-    length is at most ``tolerance`` (0.15: within 15 % of the step, on average); ``deviates``
-    beyond it, saying by how much and how (rise, overshoot); ``not enough excitation`` when fewer
-    than ``min_windows`` windows moved the setpoint, saying what would be needed.
+    The promise is ``predicted`` = (dt, unit-step samples) — the tuned loop on the tuning's own
+    model, which is what gains of a fixed structure (PX4's PID) can deliver — else the
+    reference model M itself. ``delivered`` when the RMS difference of the two unit-step
+    responses over the estimate's length is at most ``tolerance`` (0.15: within 15 % of the
+    step on average); ``deviates`` beyond it, saying by how much and how (rise, overshoot, final
+    value); ``not enough excitation`` when fewer than ``min_windows`` windows moved the setpoint,
+    saying what to fly.
 
     Examples
     --------
@@ -190,39 +195,37 @@ def check_against_reference(
     >>> M = reference.second_order(30.0, 0.7, 0.004)
     >>> t = np.arange(125) * 0.004
     >>> step = control.step_response(M, T=t).outputs
-    >>> est = StepEstimate(t, step, np.zeros_like(t), 12, 20)
-    >>> check_against_reference(est, M).verdict
-    'delivered'
+    >>> check = check_against_reference(StepEstimate(t, step, np.zeros_like(t), 12, 20), M)
+    >>> check.verdict, check.against, check.matching_error < 1e-12
+    ('delivered', 'reference model', True)
     """
-    Ts = float(estimate.t[1] - estimate.t[0])
-    wanted = np.asarray(control.step_response(reference, T=estimate.t).outputs, dtype=float).ravel()
-    target = step_metrics(estimate.t, wanted)
+    t = estimate.t
+    Ts = float(t[1] - t[0])
+    model_step = np.asarray(control.step_response(reference, T=t).outputs, dtype=float).ravel()
+    if predicted is not None:
+        dt, values = predicted
+        values = np.asarray(values, dtype=float)
+        expected, against = np.interp(t, dt * np.arange(values.size), values), "predicted closed loop"
+    else:
+        expected, against = model_step, "reference model"
+    target = response_metrics(t, expected)
     if estimate.windows_used < min_windows:
         why = (
             f"{estimate.windows_used} of {estimate.windows_total} windows moved the setpoint enough; {min_windows} are "
             f"needed: fly ≥ {min_windows * 1.5:.0f} s of brisk stick inputs (rate setpoint changes, both directions) "
             f"on this axis, or log the rate setpoint faster than every {Ts * 1e3:.0f} ms"
         )
-        return FieldCheck("not enough excitation", why, None, target, None, estimate.windows_used)
-    found = step_metrics(estimate.t, estimate.mean)
-    error = float(np.sqrt(np.mean((estimate.mean - wanted) ** 2)))
+        return FieldCheck("not enough excitation", why, None, target, None, None, estimate.windows_used, against)
+    found = response_metrics(t, estimate.mean)
+    error = float(np.sqrt(np.mean((estimate.mean - expected) ** 2)))
+    off_model = float(np.sqrt(np.mean((estimate.mean - model_step) ** 2)))
     if error <= tolerance:
-        why = f"the step response matches the reference model within {error:.0%} RMS (tolerance {tolerance:.0%})"
-        return FieldCheck("delivered", why, found, target, error, estimate.windows_used)
+        why = f"the step response matches the {against} within {error:.0%} RMS (tolerance {tolerance:.0%})"
+        return FieldCheck("delivered", why, found, target, error, off_model, estimate.windows_used, against)
     how = (
         f"rise {found.rise_time * 1e3:.0f} ms against {target.rise_time * 1e3:.0f} ms, overshoot "
-        f"{found.overshoot:.0%} against {target.overshoot:.0%}, final value {found.final:.2f}"
+        f"{found.overshoot:.0f}% against {target.overshoot:.0f}%, final value {1 - found.steady_state_error:.2f} "
+        f"against {1 - target.steady_state_error:.2f}"
     )
-    why = f"the step response differs from the reference model by {error:.0%} RMS (tolerance {tolerance:.0%}): {how}"
-    return FieldCheck("deviates", why, found, target, error, estimate.windows_used)
-
-
-def _first_crossing(t: np.ndarray, u: np.ndarray, level: float) -> float:
-    above = np.nonzero(u >= level)[0]
-    if not above.size:
-        return float("nan")
-    k = above[0]
-    if k == 0:
-        return float(t[0])
-    # linear interpolation between the samples either side of the crossing
-    return float(t[k - 1] + (level - u[k - 1]) / (u[k] - u[k - 1]) * (t[k] - t[k - 1]))
+    why = f"the step response differs from the {against} by {error:.0%} RMS (tolerance {tolerance:.0%}): {how}"
+    return FieldCheck("deviates", why, found, target, error, off_model, estimate.windows_used, against)

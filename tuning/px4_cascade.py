@@ -503,6 +503,7 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
         },
         "instrument": plan.instrument_name,
         "plant_model": _model_document(result.plant_model),
+        "predicted_step": _predicted_step(result, plan),
         "gains_tuned": {"inner": result.inner.gains, "outer": result.outer.gains},
         "bandwidth_search": [
             {"wn": s.wn, "passed": s.passed, "status": s.status, "margin": _finite(s.margin), "reason": s.reason}
@@ -629,6 +630,36 @@ def _predicted_cost(result, models, plan: _Plan) -> float | None:
     if not validate.is_stable(T):
         return None
     return float(validate.model_matching_cost(T, _model(ref, wn, plan)))
+
+
+# how long a predicted step response is kept: the field check's estimate is 0.5 s (tuning.field)
+_PREDICTED_STEP_S = 0.5
+
+
+def _predicted_step(result, plan: _Plan) -> dict | None:
+    """The tuned loops' unit-step responses predicted on the certificates' model: what a field check expects.
+
+    {"dt", "inner", "outer"}: T_i (rate setpoint → rate) and the whole attitude cascade T_o
+    (attitude setpoint → attitude) over 0.5 s; None for a position pair, a state-space model or an
+    unstable prediction.
+    """
+    import control
+
+    from . import px4, validate
+
+    model = result.plant_model
+    if plan.position or not isinstance(model, control.TransferFunction):
+        return None
+    Ti, To = validate.cascade_closed_loop(
+        model, px4.integrator(plan.Ts), result.inner.family, result.inner.theta, result.outer.family,
+        result.outer.theta,
+    )  # fmt: skip
+    if not (validate.is_stable(Ti) and validate.is_stable(To)):
+        return None
+    t = np.arange(round(_PREDICTED_STEP_S / plan.Ts)) * plan.Ts
+    loops = (("inner", Ti), ("outer", To))
+    steps = {k: np.asarray(control.step_response(T, T=t).outputs, float).ravel() for k, T in loops}
+    return {"dt": plan.Ts, **{k: [round(float(v), 6) for v in step] for k, step in steps.items()}}
 
 
 def _finite(x) -> float | None:

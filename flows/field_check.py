@@ -1,0 +1,145 @@
+"""The field check step: a flight's rate and attitude responses against the run whose gains it flies.
+
+A plain function for ``ddtune check`` and the retune flow: it reads the lake (``ingest.datasets``)
+and the store (``store.queries``), matches the gains in force to a recommended run, and hands the
+numerics to :mod:`tuning.field`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ingest.datasets import DatasetError, LakeLog, extract, span
+from ingest.meta import read_log_meta
+from tuning.loops import LOOP_PAIRS
+
+__all__ = ["MIN_MOVEMENT", "check_log", "check_paths", "flown_run", "store_checks"]
+
+# how much a setpoint must move in a window to count [its units]: 0.05 rad/s ≈ 3 °/s of rate, 0.02 rad ≈ 1° of angle
+MIN_MOVEMENT = {"inner": 0.05, "outer": 0.02}
+_ROLES = {"inner": ("r_inner", "y_inner"), "outer": ("r_outer", "y_outer")}
+
+
+def flown_run(gains_in_force: dict[str, float], runs: list[dict], pair: str) -> dict | None:
+    """The latest recommended run of ``pair`` whose every gain the log flies (equal as float32: PX4 stores floats)."""
+    for run in runs:  # latest first
+        if run["loop"] != pair or not run["gains"]:
+            continue
+        if all(
+            name in gains_in_force and np.float32(gains_in_force[name]) == np.float32(value)
+            for name, value in run["gains"].items()
+        ):
+            return run
+    return None
+
+
+def check_log(log_id: str, lake: Path, engine) -> list[dict]:
+    """Every attitude pair's field check on one flight: one entry per loop (``pitch-rate``, ``pitch-attitude``).
+
+    Entries: ``log_id``, ``loop``, ``run_id`` (the recommended run whose gains the log flies, or
+    None), ``verdict`` (``delivered``, ``deviates``, ``not enough excitation``, or ``no run`` when
+    no recommended run flies these gains, ``no data`` when the log lacks the loop's signals),
+    ``reason`` and the metrics of :meth:`tuning.field.FieldCheck.as_dict`. Pairs whose gains no
+    run tuned and whose setpoint never moves are left out.
+    """
+    from store.queries import recommended_runs
+    from tuning import reference
+    from tuning.field import check_against_reference, estimate_step_response, response_metrics
+
+    meta = read_log_meta(lake, log_id)
+    if meta is None:
+        raise DatasetError(f"log {log_id} is not in the lake at {lake}: ingest it first")
+    runs = recommended_runs(engine, meta.aircraft_id)
+    out = []
+    for pair in (p for p in LOOP_PAIRS.values() if p.family == "attitude" and p.tuned):
+        try:
+            where, kind = LakeLog(lake, log_id), "closed-loop-reference"  # the roles that carry setpoints
+            data = extract(where, pair.name, kind, window=span(where, pair.name, kind), gap_limit=1.0)
+        except DatasetError as exc:
+            if any(r["loop"] == pair.name for r in runs):
+                out += [_entry(log_id, name, None, "no data", str(exc)) for name in (pair.inner, pair.outer)]
+            continue
+        run = flown_run(data.gains_in_force, runs, pair.name)
+        for role, name in (("inner", pair.inner), ("outer", pair.outer)):
+            setpoint, measured = _ROLES[role]
+            if setpoint not in data.signals:
+                out.append(_entry(log_id, name, run, "no data", f"the log has no {setpoint} finely enough logged"))
+                continue
+            estimate = estimate_step_response(
+                data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role]
+            )
+            if run is None:
+                if estimate.windows_used == 0:
+                    continue  # a loop nobody tuned, never moved: nothing to say
+                found = response_metrics(estimate.t, estimate.mean)
+                why = "no recommended run of this aircraft flies the gains in force in this log"
+                metrics = {f"estimated_{k}": float(v) for k, v in asdict(found).items()}
+                out.append({**_entry(log_id, name, None, "no run", why), "windows_used": estimate.windows_used,
+                            **metrics})  # fmt: skip
+                continue
+            model = run["reference_models"].get(role)
+            if not model:
+                out.append(_entry(log_id, name, run, "no data", f"run {run['run_id']} kept no {role} reference model"))
+                continue
+            Ts = data.sample_time
+            M = reference.second_order(
+                model["wn"], model["zeta"], Ts, delay=round(model["delay_s"] / Ts), pole=model.get("pole"),
+                zero=model.get("zero"),
+            )  # fmt: skip
+            step = (run.get("predicted_step") or {}).get(role)
+            predicted = (run["predicted_step"]["dt"], step) if step else None
+            check = check_against_reference(estimate, M, predicted=predicted)
+            out.append({**_entry(log_id, name, run, check.verdict, check.reason), **check.as_dict()})
+    return out
+
+
+def store_checks(engine, lake: Path, checks: list[dict]) -> None:
+    """The checks that matched a run, into the store's ``field_check`` table (a re-check keeps the first)."""
+    from store.writes import FieldCheckRecord, record_field_checks
+
+    keep = [c for c in checks if c["run_id"] is not None and c["verdict"] in _VERDICTS]
+    records = []
+    for c in keep:
+        meta = read_log_meta(lake, c["log_id"])
+        metrics = {k: v for k, v in c.items() if k.startswith(("estimated_", "expected_", "reference_", "against"))}
+        records.append(FieldCheckRecord(c["run_id"], meta.sha256, c["loop"], c["verdict"], c["reason"],
+                                        c["matching_error"], c["windows_used"], metrics))  # fmt: skip
+    record_field_checks(engine, records)
+
+
+def check_paths(paths, settings) -> dict:
+    """``ddtune check``: {"checks", "failed"} — every flight log under ``paths`` ingested, checked and stored."""
+    from . import work
+
+    engine = settings.engine()
+    done, failed = work.ingest_paths(paths, settings.lake, engine)
+    checks = []
+    for d in done:
+        if d["format"] != "ulog":
+            continue
+        try:
+            found = check_log(d["log_id"], settings.lake, engine)
+        except DatasetError as exc:
+            failed.append({"path": d["path"], "reason": str(exc)})
+            continue
+        store_checks(engine, settings.lake, found)
+        checks += found
+    return {"checks": checks, "failed": failed}
+
+
+_VERDICTS = ("delivered", "deviates", "not enough excitation")
+
+
+def _entry(log_id: str, loop: str, run: dict | None, verdict: str, reason: str) -> dict:
+    return {
+        "log_id": log_id,
+        "loop": loop,
+        "run_id": run["run_id"] if run else None,
+        "verdict": verdict,
+        "reason": reason,
+        "matching_error": None,
+        "windows_used": 0,
+    }

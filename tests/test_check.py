@@ -1,0 +1,85 @@
+"""`ddtune check` through the installed command: ordinary flights held to what their gains were tuned for."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from conftest import ddtune, home_store
+
+from simulate.flight import SCENARIOS, simulate_flight
+from simulate.logs import write_flight_ulog, write_scenario
+
+UUID = "d4" * 12
+
+
+def _day(day: int) -> datetime:
+    return datetime(2026, 6, day, 12, tzinfo=UTC)
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory) -> tuple[Path, Path, dict]:
+    """(home, folder, the recommended run) of an aircraft tuned from an input-excited flight."""
+    root = tmp_path_factory.mktemp("check")
+    home = root / "home"
+    write_scenario("inflight-torque", root / "tune", seed=51, duration=30.0, sys_uuid=UUID, start_utc=_day(1))
+    out = ddtune("tune", root / "tune" / "inflight-torque.ulg", "--json", home=home)
+    run = json.loads(out.stdout)["runs"][0]
+    assert run["status"] == "recommended"
+    return home, root, run
+
+
+def _check(home: Path, log: Path) -> tuple[int, dict]:
+    out = ddtune("check", log, "--json", home=home)
+    assert "Traceback" not in out.stderr, out.stderr
+    return out.returncode, json.loads(out.stdout)
+
+
+def test_a_pilot_flight_of_the_tuned_gains_delivers_what_the_tuning_predicted(tuned):
+    home, root, run = tuned
+    write_scenario("pilot-pitch", root / "pilot", seed=52, sys_uuid=UUID, start_utc=_day(2), parameters=run["gains"])
+    rc, result = _check(home, root / "pilot" / "pilot-pitch.ulg")
+    by_loop = {c["loop"]: c for c in result["checks"]}
+    assert rc == 0 and sorted(by_loop) == ["pitch-attitude", "pitch-rate"]  # roll and yaw never moved
+    for c in by_loop.values():
+        assert c["run_id"] == run["run_id"] and c["verdict"] == "delivered", c["reason"]
+        assert c["against"] == "predicted closed loop" and c["matching_error"] < 0.1
+        assert c["windows_used"] >= 100
+    engine = home_store(home)
+    with engine.connect() as conn:
+        stored = conn.execute(sa.text("SELECT run_id, loop, verdict FROM field_check ORDER BY loop")).all()
+    engine.dispose()
+    assert [tuple(r) for r in stored] == [(run["run_id"], "pitch-attitude", "delivered"),
+                                          (run["run_id"], "pitch-rate", "delivered")]  # fmt: skip
+    rc, again = _check(home, root / "pilot" / "pilot-pitch.ulg")  # checked again: the same, nothing new stored
+    assert [c["verdict"] for c in again["checks"]] == [c["verdict"] for c in result["checks"]]
+    text = ddtune("check", root / "pilot" / "pilot-pitch.ulg", home=home)
+    assert text.stdout.splitlines()[0].split() == ["log", "loop", "run", "verdict", "error", "rise", "overshoot"]
+
+
+def test_a_flight_of_other_gains_is_matched_to_no_run_and_a_hover_is_not_enough_excitation(tuned):
+    home, root, run = tuned
+    write_scenario("pilot-pitch", root / "old", seed=53, sys_uuid=UUID, start_utc=_day(3))  # the defaults flown
+    rc, result = _check(home, root / "old" / "pilot-pitch.ulg")
+    assert rc == 0 and {c["verdict"] for c in result["checks"]} == {"no run"}
+    assert all(c["run_id"] is None and c["estimated_rise_time"] > 0 for c in result["checks"])
+    hover = replace(SCENARIOS["pilot-pitch"], amplitude=0.0)  # the stick never moves
+    flight = simulate_flight(hover, duration=20.0, seed=54, parameters=run["gains"])
+    log = write_flight_ulog(flight, root / "hover" / "hover.ulg", sys_uuid=UUID, start_utc=_day(4))
+    rc, result = _check(home, log)
+    assert rc == 0 and [(c["loop"], c["verdict"]) for c in result["checks"]] == [
+        ("pitch-rate", "not enough excitation"), ("pitch-attitude", "not enough excitation")
+    ]  # fmt: skip
+    assert all(c["run_id"] == run["run_id"] for c in result["checks"])
+    assert "fly ≥ 8 s of brisk stick inputs" in result["checks"][0]["reason"]
+
+
+def test_a_file_that_is_no_log_is_one_line(tmp_path):
+    (tmp_path / "junk.ulg").write_bytes(b"nothing")
+    out = ddtune("check", tmp_path / "junk.ulg", home=tmp_path / "home")
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "junk.ulg: not" in out.stderr and "not a ULog file" in out.stderr
