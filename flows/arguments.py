@@ -7,9 +7,7 @@ import argparse
 __all__ = ["AVAILABLE", "PLANNED_COMMANDS", "parser", "version"]
 
 # Commands the architecture promises and later issues add, in data-flow order.
-PLANNED_COMMANDS: dict[str, str] = {
-    "report": "HTML report: Bode and step responses against the reference model",
-}
+PLANNED_COMMANDS: dict[str, str] = {}
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
     "demo": "simulate a small fleet, ingest, tune, certify and store every loop pair, export the .params files",
@@ -18,6 +16,7 @@ AVAILABLE: dict[str, str] = {
     "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",
     "retune": "the logs that arrived since each aircraft's last retune: tune, compare with the last gains (drift)",
     "serve": "serve retune on a cron schedule and backfill on demand (Prefect deployments; a local server if none)",
+    "report": "HTML report of a run (experiment, Bode and steps against M, certificate, gains) or of the fleet",
     "check": "field check: does an ordinary flight of recommended gains deliver the response they were tuned for?",
     "simulate": "write a synthetic flight (PX4 ULog, and a mocap MCAP bag) for a tuning scenario",
     "store": "results-store administration: `store upgrade`, `store current`",
@@ -145,6 +144,11 @@ def parser() -> argparse.ArgumentParser:
     tune.add_argument("--spec", help="spec TOML (default <log>.ddtune.toml, else the nearest ddtune.toml)")
     tune.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     tune.add_argument("--flow", action="store_true", help="run as a Prefect flow (recorded by Prefect)")
+    report = sub.add_parser("report", help=AVAILABLE["report"], parents=[common])
+    report.add_argument("run", nargs="?", type=int, metavar="RUN_ID", help="the run (see ddtune runs)")
+    report.add_argument("--fleet", action="store_true", help="the fleet's page instead: gains over time per aircraft")
+    report.add_argument("--aircraft", help="with --fleet: only this aircraft (id or name)")
+    report.add_argument("--out", required=True, help="the HTML file to write")
     check = sub.add_parser("check", help=AVAILABLE["check"], parents=[common])
     check.add_argument("logs", nargs="+", metavar="LOG", help=".ulg files or folders of ordinary flights")
     backfill = sub.add_parser("backfill", help=AVAILABLE["backfill"], parents=[common])

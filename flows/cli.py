@@ -268,6 +268,27 @@ def _tune(args: argparse.Namespace, settings) -> int:
     return 1 if result["failed"] else 0
 
 
+def _report(args: argparse.Namespace, settings) -> int:
+    """Write one run's report, or with --fleet the fleet's page; print where."""
+    from flows.usage import UsageError, output_file, write_text
+
+    if args.fleet == (args.run is not None):
+        raise UsageError("give a RUN_ID (see ddtune runs) or --fleet, not both and not neither")
+    if args.aircraft and not args.fleet:
+        raise UsageError("--aircraft goes with --fleet (a run's report is of its own aircraft)")
+    out = output_file(args.out, "--out")
+    from report import fleet_report, run_report
+
+    engine = settings.engine()
+    text = fleet_report(engine, args.aircraft) if args.fleet else run_report(engine, settings.lake, args.run)
+    write_text(out, text)
+    if args.json:
+        print(json.dumps({"out": str(out), "run": args.run, "fleet": args.fleet}))
+    else:
+        print(f"wrote {out}")
+    return 0
+
+
 def _check(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every log was checked (whatever the verdicts), 1 when some could not be."""
     from flows.field_check import check_paths
@@ -375,9 +396,10 @@ def _commands(as_json: bool) -> int:
     print(f"ddtune {version()}\n\navailable:")
     for name, text in AVAILABLE.items():
         print(f"  {name:<10} {text}")
-    print("\nstill to come:")
-    for name, text in PLANNED_COMMANDS.items():
-        print(f"  {name:<10} {text}")
+    if PLANNED_COMMANDS:
+        print("\nstill to come:")
+        for name, text in PLANNED_COMMANDS.items():
+            print(f"  {name:<10} {text}")
     return 0
 
 
@@ -417,6 +439,7 @@ _COMMANDS = {
     "ingest": _ingest,
     "tune": _tune,
     "check": _check,
+    "report": _report,
     "backfill": fleet_commands.backfill,
     "retune": fleet_commands.retune,
     "serve": fleet_commands.serve,

@@ -46,8 +46,8 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
     run tuned and whose setpoint never moves are left out.
     """
     from store.queries import recommended_runs
-    from tuning import reference
     from tuning.field import check_against_reference, estimate_step_response, response_metrics
+    from tuning.px4_cascade import model_from_document, reference_from_document
 
     meta = read_log_meta(lake, log_id)
     if meta is None:
@@ -84,13 +84,9 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
             if not model:
                 out.append(_entry(log_id, name, run, "no data", f"run {run['run_id']} kept no {role} reference model"))
                 continue
-            Ts = data.sample_time
-            M = reference.second_order(
-                model["wn"], model["zeta"], Ts, delay=round(model["delay_s"] / Ts), pole=model.get("pole"),
-                zero=model.get("zero"),
-            )  # fmt: skip
-            step = (run.get("predicted_step") or {}).get(role)
-            predicted = (run["predicted_step"]["dt"], step) if step else None
+            M = reference_from_document(model, data.sample_time)
+            promised = (run.get("predicted_closed_loop") or {}).get(role)
+            predicted = model_from_document(promised) if promised else None
             check = check_against_reference(estimate, M, predicted=predicted)
             out.append({**_entry(log_id, name, run, check.verdict, check.reason), **check.as_dict()})
     return out

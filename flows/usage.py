@@ -40,8 +40,11 @@ def output_folder(path: Path, flag: str = "--out") -> Path:
 
 def write_text(path: str, text: str, flag: str = "--out") -> Path:
     out = output_file(path, flag)
+    partial = out.with_name(f".{out.name}.partial")  # renamed into place whole: never half a file
     try:
-        out.write_text(text)
+        partial.write_text(text)
+        os.replace(partial, out)
     except OSError as exc:
+        partial.unlink(missing_ok=True)
         raise UsageError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
     return out

@@ -455,7 +455,7 @@ def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
     """Every recommended run of an aircraft, latest first: {"run_id", "loop", "gains", "reference_models", …}.
 
     ``gains`` maps each PX4 parameter the run tuned to its value; ``reference_models`` and
-    ``predicted_step`` are the run's artefact's (by loop role: ``inner``, ``outer``; empty or None
+    ``predicted_closed_loop`` are the run's artefact's (by loop role: ``inner``, ``outer``; empty or None
     when the run kept none).
     """
     with engine.connect() as conn:
@@ -471,13 +471,13 @@ def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
     runs: dict[int, dict] = {}
     for r in rows:
         entry = runs.setdefault(
-            r.run, {"run_id": r.run, "loop": r.pair, "gains": {}, "reference_models": {}, "predicted_step": None}
+            r.run, {"run_id": r.run, "loop": r.pair, "gains": {}, "reference_models": {}, "predicted_closed_loop": None}
         )
         entry["gains"][r.parameter] = r.value
     for run_id, entry in runs.items():
         document = _as_object(documents.get(run_id) or {})
         entry["reference_models"] = document.get("reference_models", {})
-        entry["predicted_step"] = document.get("predicted_step")
+        entry["predicted_closed_loop"] = document.get("predicted_closed_loop")
     return list(runs.values())
 
 

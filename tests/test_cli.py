@@ -26,11 +26,15 @@ def test_lists_commands(capsys):
 def test_json_listing(capsys):
     assert cli.main(["--json", "commands"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["available"]["demo"].startswith("simulate a small fleet") and "report" in data["planned"]
+    assert data["available"]["demo"].startswith("simulate a small fleet") and "report" in data["available"]
 
 
-def test_planned_command_exits_2_with_a_message(capsys):
-    assert cli.main(["report"]) == 2
+def test_planned_command_exits_2_with_a_message(capsys, monkeypatch):
+    import flows.arguments
+
+    for module in (cli, flows.arguments):
+        monkeypatch.setattr(module, "PLANNED_COMMANDS", {"fly": "fly the aircraft itself"})
+    assert cli.main(["fly"]) == 2
     assert "not available yet" in capsys.readouterr().err
 
 

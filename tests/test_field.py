@@ -65,8 +65,7 @@ def test_the_predicted_closed_loop_is_what_a_flight_is_held_to_when_given():
     flown = reference.second_order(20.0, 0.3, TS, delay=2)  # the class's best, short of M
     r = _pilot(4)
     est = estimate_step_response(r, _flown(flown, r, 0.1, 4), TS)
-    predicted = (TS, control.step_response(flown, T=np.arange(125) * TS).outputs)
-    check = check_against_reference(est, M, predicted=predicted)
+    check = check_against_reference(est, M, predicted=flown)
     assert check.verdict == "delivered" and check.against == "predicted closed loop"
     assert check.matching_error < 0.05 < 0.15 < check.reference_error  # far from M, as predicted
 

@@ -90,6 +90,9 @@ class Certificate:
         One sentence a control engineer can act on.
     assumptions : tuple of str
         What the verdict rests on.
+    curve : tuple of (float, float)
+        (frequency [rad/s], estimated |Δ(e^{jωTs})|) at every frequency the supremum was taken
+        over, by frequency: what a report plots against ``threshold`` (empty when not computed).
     """
 
     status: str
@@ -100,6 +103,7 @@ class Certificate:
     binding_frequency: float
     reason: str
     assumptions: tuple[str, ...] = field(default=())
+    curve: tuple[tuple[float, float], ...] = field(default=(), repr=False)
 
     @property
     def passed(self) -> bool:
@@ -250,8 +254,10 @@ def check(
             "stability; relax the reference model or collect richer data"
         )
         status = "fail"
+    order = np.argsort(freqs)
+    curve = tuple((float(freqs[i]), float(delta_w[i])) for i in order)
     return Certificate(
-        status, delta, threshold - delta, threshold, (resolved, hi), float(freqs[k]), reason, tuple(assumptions)
+        status, delta, threshold - delta, threshold, (resolved, hi), float(freqs[k]), reason, tuple(assumptions), curve
     )
 
 

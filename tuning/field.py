@@ -174,15 +174,15 @@ def check_against_reference(
     estimate: StepEstimate,
     reference: control.TransferFunction,
     *,
-    predicted: tuple[float, np.ndarray] | None = None,
+    predicted: control.TransferFunction | None = None,
     tolerance: float = 0.15,
     min_windows: int = 5,
 ) -> FieldCheck:
     """Hold a flight's estimated step response to what the tuning promised.
 
-    The promise is ``predicted`` = (dt, unit-step samples) — the tuned loop on the tuning's own
-    model, which is what gains of a fixed structure (PX4's PID) can deliver — else the
-    reference model M itself. ``delivered`` when the RMS difference of the two unit-step
+    The promise is ``predicted`` — the tuned closed loop on the tuning's own model, which is
+    what gains of a fixed structure (PX4's PID) can deliver — else the reference model M
+    itself. ``delivered`` when the RMS difference of the two unit-step
     responses over the estimate's length is at most ``tolerance`` (0.15: within 15 % of the
     step on average); ``deviates`` beyond it, saying by how much and how (rise, overshoot, final
     value); ``not enough excitation`` when fewer than ``min_windows`` windows moved the setpoint,
@@ -202,10 +202,11 @@ def check_against_reference(
     t = estimate.t
     Ts = float(t[1] - t[0])
     model_step = np.asarray(control.step_response(reference, T=t).outputs, dtype=float).ravel()
-    if predicted is not None:
-        dt, values = predicted
-        values = np.asarray(values, dtype=float)
-        expected, against = np.interp(t, dt * np.arange(values.size), values), "predicted closed loop"
+    if predicted is not None:  # at its own sample time, onto the estimate's
+        dt = float(predicted.dt)
+        own = dt * np.arange(int(np.ceil(t[-1] / dt)) + 1)
+        values = np.asarray(control.step_response(predicted, T=own).outputs, dtype=float).ravel()
+        expected, against = np.interp(t, own, values), "predicted closed loop"
     else:
         expected, against = model_step, "reference model"
     target = response_metrics(t, expected)

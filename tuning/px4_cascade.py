@@ -49,7 +49,9 @@ __all__ = [
     "LoopReference",
     "MissingSignalsError",
     "input_excitation",
+    "model_from_document",
     "reference_excitation",
+    "reference_from_document",
     "tune",
 ]
 
@@ -503,7 +505,7 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
         },
         "instrument": plan.instrument_name,
         "plant_model": _model_document(result.plant_model),
-        "predicted_step": _predicted_step(result, plan),
+        "predicted_closed_loop": _predicted_closed_loop(result, plan),
         "gains_tuned": {"inner": result.inner.gains, "outer": result.outer.gains},
         "bandwidth_search": [
             {"wn": s.wn, "passed": s.passed, "status": s.status, "margin": _finite(s.margin), "reason": s.reason}
@@ -533,6 +535,7 @@ def _certificate_document(c) -> dict:
         "margin": _finite(c.margin),
         "band": [_finite(x) for x in c.band],
         "binding_frequency": _finite(c.binding_frequency),
+        "curve": {"w": [round(w, 4) for w, _ in c.curve], "delta": [round(d, 5) for _, d in c.curve]},
     }
 
 
@@ -616,6 +619,39 @@ def _model_document(model) -> dict | None:
     return {"state_space": [np.asarray(m, float).tolist() for m in (model.A, model.B, model.C, model.D)]}
 
 
+def model_from_document(document: dict):
+    """The model an artefact keeps (``plant_model``, ``predicted_closed_loop``'s loops), as python-control's object.
+
+    Examples
+    --------
+    >>> T = model_from_document({"num": [0.5], "den": [1.0, -0.5], "dt": 0.004})
+    >>> float(T.dt), round(float(T.dcgain()), 6)
+    (0.004, 1.0)
+    """
+    import control
+
+    if "state_space" in document:
+        return control.ss(*document["state_space"])
+    return control.tf(document["num"], document["den"], document["dt"])
+
+
+def reference_from_document(document: dict, Ts: float):
+    """An artefact's reference model (``reference_models[role]``: ω_n, ζ, delay in s, zero, pole) at ``Ts``.
+
+    Examples
+    --------
+    >>> M = reference_from_document({"wn": 56.0, "zeta": 0.33, "delay_s": 0.02, "zero": None, "pole": None}, 0.004)
+    >>> [round(float(c), 4) for c in M.num[0][0]]
+    [0.0238, 0.0227]
+    """
+    from . import reference
+
+    return reference.second_order(
+        document["wn"], document["zeta"], Ts, delay=round(document["delay_s"] / Ts), pole=document.get("pole"),
+        zero=document.get("zero"),
+    )  # fmt: skip
+
+
 def _predicted_cost(result, models, plan: _Plan) -> float | None:
     """J_MR of the tuned inner loop on the certificates' model against M_i (mean |T − M|², uniform grid)."""
     import control
@@ -632,16 +668,12 @@ def _predicted_cost(result, models, plan: _Plan) -> float | None:
     return float(validate.model_matching_cost(T, _model(ref, wn, plan)))
 
 
-# how long a predicted step response is kept: the field check's estimate is 0.5 s (tuning.field)
-_PREDICTED_STEP_S = 0.5
+def _predicted_closed_loop(result, plan: _Plan) -> dict | None:
+    """The tuned loops predicted on the certificates' model, as transfer functions: what a field check expects.
 
-
-def _predicted_step(result, plan: _Plan) -> dict | None:
-    """The tuned loops' unit-step responses predicted on the certificates' model: what a field check expects.
-
-    {"dt", "inner", "outer"}: T_i (rate setpoint → rate) and the whole attitude cascade T_o
-    (attitude setpoint → attitude) over 0.5 s; None for a position pair, a state-space model or an
-    unstable prediction.
+    {"inner": T_i (rate setpoint → rate), "outer": T_o (attitude setpoint → attitude, the whole
+    cascade)}, each as {"num", "dt", "den"}, unstable ones too (a report shows their poles); None
+    for a position pair or a state-space model.
     """
     import control
 
@@ -654,12 +686,7 @@ def _predicted_step(result, plan: _Plan) -> dict | None:
         model, px4.integrator(plan.Ts), result.inner.family, result.inner.theta, result.outer.family,
         result.outer.theta,
     )  # fmt: skip
-    if not (validate.is_stable(Ti) and validate.is_stable(To)):
-        return None
-    t = np.arange(round(_PREDICTED_STEP_S / plan.Ts)) * plan.Ts
-    loops = (("inner", Ti), ("outer", To))
-    steps = {k: np.asarray(control.step_response(T, T=t).outputs, float).ravel() for k, T in loops}
-    return {"dt": plan.Ts, **{k: [round(float(v), 6) for v in step] for k, step in steps.items()}}
+    return {k: _model_document(T) for k, T in (("inner", Ti), ("outer", To))}
 
 
 def _finite(x) -> float | None:

@@ -1,0 +1,82 @@
+"""`ddtune report` through the installed command: a run's page and the fleet's, self-contained, saying why."""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from conftest import ddtune
+
+from simulate.flight import SCENARIOS, simulate_flight
+from simulate.logs import write_flight_ulog, write_scenario
+
+UUID = "e5" * 12
+
+
+@pytest.fixture(scope="module")
+def home(tmp_path_factory) -> tuple[Path, dict]:
+    """A home with a recommended run and one the data cannot support (steps held too long: "keep current")."""
+    root = tmp_path_factory.mktemp("report")
+    home = root / "home"
+    write_scenario("inflight-torque", root / "ok", seed=61, duration=30.0, sys_uuid=UUID)
+    slow = replace(SCENARIOS["inflight-rate-setpoint"], hold=0.4)  # excites only up to ≈ 28 rad/s
+    write_flight_ulog(simulate_flight(slow, seed=62), root / "slow" / "steps.ulg", sys_uuid=UUID)
+    out = ddtune("tune", root / "ok", root / "slow", "--json", home=home)
+    runs = {r["status"]: r for r in json.loads(out.stdout)["runs"]}
+    assert "recommended" in runs and len(runs) == 2, runs
+    return home, runs
+
+
+def _report(home: Path, *args: str) -> str:
+    out_file = home.parent / "out.html"
+    out = ddtune("report", *args, "--out", out_file, home=home)
+    assert out.returncode == 0 and out.stdout.strip() == f"wrote {out_file}", out.stderr
+    return out_file.read_text()
+
+
+def _text(page: str) -> str:
+    return re.sub(r"\s+", " ", re.sub(r"<[^>]+>", " ", re.sub(r"<(svg|style).*?</\1>", " ", page, flags=re.S)))
+
+
+def test_a_recommended_runs_report_has_every_figure_and_no_network(home):
+    page = _report(home[0], str(home[1]["recommended"]["run_id"]))
+    text = _text(page)
+    for heading in ("Summary", "Experiment", "Inner loop: reference model and tuned loop", "Outer loop: reference "
+                    "model and tuned loop", "Closed-loop poles", "Certificate, inner loop", "Gains"):  # fmt: skip
+        assert heading in text, heading
+    assert page.count("<svg") >= 8  # time histories, Bode and step per loop, poles, two certificates, search
+    assert not re.search(r"(src|href)=['\"]?https?:", page)  # self-contained
+    gains = home[1]["recommended"]["gains"]
+    assert f"MC_PITCHRATE_P pitch-rate 0.06 {gains['MC_PITCHRATE_P']:.4g}" in text  # in the log, tuned, change
+    assert "every pole inside the unit circle" in text
+
+
+def test_a_run_the_data_cannot_certify_shows_why_where_a_user_looks(home):
+    other = next(r for s, r in home[1].items() if s != "recommended")
+    text = _text(_report(home[0], str(other["run_id"])))
+    assert other["status"] in text and "what to do next:" in text
+    assert "binding at" in _report(home[0], str(other["run_id"]))  # |Δ| against the threshold, the binding frequency
+    assert "excited band" in text
+
+
+def test_the_fleet_page_lists_the_aircraft_and_its_gains(home):
+    text = _text(_report(home[0], "--fleet"))
+    assert f"Aircraft uuid-{UUID}" in text and "MC_PITCHRATE_P" in text and "1 aircraft, 1 recommended runs" in text
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((), "give a RUN_ID (see ddtune runs) or --fleet"),
+        (("1", "--fleet"), "give a RUN_ID (see ddtune runs) or --fleet"),
+        (("99",), "no tuning run 99 in the store"),
+        (("1", "--aircraft", "x"), "--aircraft goes with --fleet"),
+    ],
+)
+def test_a_report_asked_for_wrongly_is_one_line(home, args, message):
+    out = ddtune("report", *args, "--out", home[0].parent / "bad.html", home=home[0])
+    assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert not (home[0].parent / "bad.html").exists()
