@@ -240,6 +240,8 @@ def _print_runs(result: dict, as_json: bool) -> None:
         print(json.dumps(result, default=str))
         return
     sys.stdout.write(render.tune_runs_text(result["runs"]))
+    if result["runs"]:
+        print(render.report_hint(result["runs"]))
     sys.stderr.write(render.failures_text(result["failed"]))
 
 
@@ -317,6 +319,12 @@ def _demo(args: argparse.Namespace, settings) -> int:
         print("\n.params files (ddtune export RUN --out FILE):")
         for run_id, path in result["exports"].items():
             print(f"  run {run_id}: {path}")
+    if not args.json and result.get("reports"):
+        fleet = result["reports"].get("fleet")
+        runs = [k for k in result["reports"] if k != "fleet"]
+        folder = Path(fleet).parent if fleet else ""
+        print(f"\nreports (ddtune report RUN --out FILE): {folder}/run-<run>.html for runs "
+              f"{', '.join(map(str, runs))}; the fleet's page: {fleet}")  # fmt: skip
     return 1 if result["failed"] else 0
 
 

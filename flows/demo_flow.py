@@ -1,5 +1,6 @@
 """Demo flow, ddtune's main job on the embedded defaults: simulate a small fleet, ingest, tune, certify,
-store every loop pair and export a QGroundControl .params file for each recommended run."""
+store every loop pair, export a QGroundControl .params file for each recommended run, and write
+every run's report and the fleet's page."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 from . import progress
 from ._prefect import flow
 from .fleet import DEMO_FLEET, write_specs
-from .tasks import export_task, simulate_task
+from .tasks import export_task, report_task, simulate_task
 from .tune_flow import tune_flow
 
 __all__ = ["demo_flow"]
@@ -16,7 +17,7 @@ __all__ = ["demo_flow"]
 
 @flow(name="ddtune-demo")
 def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
-    """{"runs", "failed", "exports"}: the JSON of ``ddtune demo``."""
+    """{"runs", "failed", "exports", "reports"}: the JSON of ``ddtune demo``."""
     root = Path(out)
     write_specs(root)
     flights = [
@@ -45,4 +46,12 @@ def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
         progress.report("exporting .params", number, len(exports), f"run {run_id}")
         written[run_id] = future.result()
     progress.report("exporting .params", len(exports), len(exports))
-    return {**result, "exports": written}
+    pages = {r["run_id"]: root / "reports" / f"run-{r['run_id']}.html" for r in result["runs"]}
+    futures = {k: report_task.submit(k, str(p), home, lake, store_url) for k, p in pages.items()}
+    futures["fleet"] = report_task.submit(None, str(root / "reports" / "fleet.html"), home, lake, store_url)
+    reports = {}
+    for number, (key, future) in enumerate(futures.items()):
+        progress.report("writing reports", number, len(futures), f"run {key}" if key != "fleet" else "the fleet")
+        reports[key] = future.result()
+    progress.report("writing reports", len(futures), len(futures))
+    return {**result, "exports": written, "reports": reports}

@@ -62,6 +62,15 @@ def tune_runs_text(runs: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def report_hint(runs: list[dict]) -> str:
+    """How to see a run in full: the report command (``ddtune tune``'s last line)."""
+    ids = [str(r["run_id"]) for r in runs if r.get("run_id") is not None]
+    example = ids[0] if ids else "RUN"
+    return f"report of a run (Bode, steps, certificate, gains): ddtune report {example} --out run-{example}.html" + (
+        f"  (runs {', '.join(ids)})" if len(ids) > 1 else ""
+    )
+
+
 def failures_text(failed: list[dict]) -> str:
     """Each input not tuned, with its reason; a log with nothing to tune lists its loop pairs and the advice."""
     lines = []

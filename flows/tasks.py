@@ -24,6 +24,7 @@ __all__ = [
     "export_task",
     "ingest_task",
     "mirror_task",
+    "report_task",
     "simulate_task",
     "tune_task",
 ]
@@ -180,6 +181,22 @@ def export_task(run_id: int, out: str, home: str, lake: str, store_url: str) -> 
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
+    return str(path)
+
+
+@task(name="write report", result_serializer="json", **RETRY_TRANSIENT)
+def report_task(run_id: int | None, out: str, home: str, lake: str, store_url: str) -> str:
+    """A run's HTML report (``report.run_report``), or the fleet's page for ``run_id`` None; its path."""
+    from report import fleet_report, run_report
+
+    s = _settings(home, lake, store_url)
+    engine = _engine(store_url, s.default_store)
+    text = fleet_report(engine) if run_id is None else run_report(engine, s.lake, run_id)
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(text)
+    partial.replace(path)
     return str(path)
 
 
