@@ -77,8 +77,9 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
                 found = response_metrics(estimate.t, estimate.mean)
                 why = "no recommended run of this aircraft flies the gains in force in this log"
                 metrics = {f"estimated_{k}": float(v) for k, v in asdict(found).items()}
-                out.append({**_entry(log_id, name, None, "no run", why), "windows_used": estimate.windows_used,
-                            **metrics})  # fmt: skip
+                out.append(
+                    {**_entry(log_id, name, None, "no run", why), "windows_used": estimate.windows_used, **metrics}
+                )
                 continue
             model = run["reference_models"].get(role)
             if not model:
@@ -88,7 +89,13 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
             promised = (run.get("predicted_closed_loop") or {}).get(role)
             predicted = model_from_document(promised) if promised else None
             check = check_against_reference(estimate, M, predicted=predicted)
-            out.append({**_entry(log_id, name, run, check.verdict, check.reason), **check.as_dict()})
+            out.append(
+                {
+                    **_entry(log_id, name, run, check.verdict, check.reason),
+                    **check.as_dict(),
+                    "step": _curves(estimate, check),
+                }
+            )
     return out
 
 
@@ -100,9 +107,21 @@ def store_checks(engine, lake: Path, checks: list[dict]) -> None:
     records = []
     for c in keep:
         meta = read_log_meta(lake, c["log_id"])
-        metrics = {k: v for k, v in c.items() if k.startswith(("estimated_", "expected_", "reference_", "against"))}
-        records.append(FieldCheckRecord(c["run_id"], meta.sha256, c["loop"], c["verdict"], c["reason"],
-                                        c["matching_error"], c["windows_used"], metrics))  # fmt: skip
+        metrics = {
+            k: v for k, v in c.items() if k.startswith(("estimated_", "expected_", "reference_", "against", "step"))
+        }
+        records.append(
+            FieldCheckRecord(
+                c["run_id"],
+                meta.sha256,
+                c["loop"],
+                c["verdict"],
+                c["reason"],
+                c["matching_error"],
+                c["windows_used"],
+                metrics,
+            )
+        )
     record_field_checks(engine, records)
 
 
@@ -127,6 +146,20 @@ def check_paths(paths, settings) -> dict:
 
 
 _VERDICTS = ("delivered", "deviates", "not enough excitation")
+
+
+def _curves(estimate, check) -> dict:
+    """The estimated step (mean, spread) and the expected one, for the reports (rounded: figures, not numerics)."""
+
+    def rounded(values) -> list:
+        return [None if not np.isfinite(v) else round(float(v), 4) for v in values]
+
+    return {
+        "dt": float(estimate.t[1] - estimate.t[0]),
+        "estimated": rounded(estimate.mean),
+        "spread": rounded(estimate.spread),
+        "expected": rounded(check.expected_step) if check.expected_step is not None else [],
+    }
 
 
 def _entry(log_id: str, loop: str, run: dict | None, verdict: str, reason: str) -> dict:

@@ -10,6 +10,7 @@ import numpy as np
 __all__ = [
     "bode_figure",
     "certificate_figure",
+    "checks_figure",
     "gains_figure",
     "poles_figure",
     "search_figure",
@@ -156,5 +157,21 @@ def gains_figure(series: Mapping[str, tuple[list, list]], changes: Sequence, dri
     ax.set_title(title + " (dashed: a configuration change)", fontsize=10)
     ax.legend(fontsize=7, ncol=3)
     ax.grid(alpha=0.3, which="both")
+    fig.autofmt_xdate()
+    return _svg(fig)
+
+
+def checks_figure(points: Mapping[str, Sequence[tuple]], tolerance: float, title: str) -> str:
+    """Field checks over time: each loop's RMS error from its promise per flight, the tolerance dashed."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 2.6))
+    for loop, pts in points.items():
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o", label=loop)
+    ax.axhline(tolerance, color="tab:red", ls="--", label=f"tolerance {tolerance:.0%}")
+    ax.set_ylabel("RMS error per unit step")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
     fig.autofmt_xdate()
     return _svg(fig)

@@ -58,6 +58,12 @@ def fleet_report(engine, aircraft: str | None = None, drift_threshold: float = 0
             previous = r["configuration"]
         body = [figures.gains_figure(series, sorted(set(changes)), drifted, f"{aircraft_id}: |gain| over time")]
         mine_checks = [c for c in checks if run_aircraft.get(c["run_id"]) == aircraft_id]
+        timed = [c for c in mine_checks if c["start_utc"] is not None and c["matching_error"] is not None]
+        if timed:
+            points: dict[str, list] = defaultdict(list)
+            for c in timed:
+                points[c["loop"]].append((c["start_utc"], c["matching_error"]))
+            body.append(figures.checks_figure(points, 0.15, f"{aircraft_id}: field checks of its recommended gains"))
         if mine_checks:
             body.append(
                 table(

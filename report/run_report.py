@@ -47,15 +47,28 @@ def run_report(engine, lake: Path, run_id: int) -> str:
     parts.append(_gains(run))
     checks = field_checks(engine, run_id)
     if checks:
-        rows = [(c["log_id"], c["loop"], c["verdict"], c["matching_error"], c["reason"]) for c in checks]
-        parts.append(
-            section(
-                "Field checks (later flights of these gains)",
-                table(["log", "loop", "verdict", "error", "why"], rows, ["", "", "verdict"]),
-            )
-        )
+        parts.append(_field_checks(checks))
     parts.append(_words(run, documents))
     return page(title, parts)
+
+
+def _field_checks(checks: list[dict]) -> str:
+    """Later flights of these gains: the verdicts, and each estimated step (with its spread) against the promise."""
+    rows = [(c["log_id"], c["loop"], c["verdict"], c["matching_error"], c["reason"]) for c in checks]
+    parts = [table(["flight", "loop", "verdict", "error", "why"], rows, ["", "", "verdict"])]
+    for c in checks:
+        step = c["metrics"].get("step") or {}
+        if not step.get("estimated") or None in step["estimated"]:
+            continue
+        t = float(step["dt"]) * np.arange(len(step["estimated"]))
+        mean, spread = np.asarray(step["estimated"], float), np.asarray(step["spread"], float)
+        curves = {"estimated from the flight (mean of the windows)": (t, mean)}
+        if step.get("expected"):
+            curves[f"expected ({c['metrics'].get('against', 'promise')})"] = (t, np.asarray(step["expected"], float))
+        band = {"± one standard deviation over the windows": (t, mean - spread, mean + spread)}
+        title = f"{c['loop']} on flight {c['log_id']}: {c['verdict']}"
+        parts.append(figures.step_figure(curves, title, band))
+    return section("Field checks (later flights of these gains)", *parts)
 
 
 def _summary(run: dict) -> str:

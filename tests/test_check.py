@@ -59,6 +59,11 @@ def test_a_pilot_flight_of_the_tuned_gains_delivers_what_the_tuning_predicted(tu
     assert [c["verdict"] for c in again["checks"]] == [c["verdict"] for c in result["checks"]]
     text = ddtune("check", root / "pilot" / "pilot-pitch.ulg", home=home)
     assert text.stdout.splitlines()[0].split() == ["log", "loop", "run", "verdict", "error", "rise", "overshoot"]
+    for args in ((str(run["run_id"]),), ("--fleet",)):  # both reports plot the checks
+        page = root / "page.html"
+        assert ddtune("report", *args, "--out", page, home=home).returncode == 0
+        html = page.read_text()
+        assert "delivered" in html and ("Field checks" in html or "field checks of its recommended gains" in html)
 
 
 def test_a_flight_of_other_gains_is_matched_to_no_run_and_a_hover_is_not_enough_excitation(tuned):

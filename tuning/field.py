@@ -43,6 +43,7 @@ class FieldCheck:
     reference_error: float | None
     windows_used: int
     against: str  # "predicted closed loop" or "reference model"
+    expected_step: np.ndarray | None = None  # the expected unit-step response on the estimate's t
 
     def as_dict(self) -> dict[str, object]:
         """Plain numbers for JSON and the store (step figures prefixed ``estimated_`` and ``expected_``)."""
@@ -216,17 +217,19 @@ def check_against_reference(
             f"needed: fly ≥ {min_windows * 1.5:.0f} s of brisk stick inputs (rate setpoint changes, both directions) "
             f"on this axis, or log the rate setpoint faster than every {Ts * 1e3:.0f} ms"
         )
-        return FieldCheck("not enough excitation", why, None, target, None, None, estimate.windows_used, against)
+        return FieldCheck(
+            "not enough excitation", why, None, target, None, None, estimate.windows_used, against, expected
+        )
     found = response_metrics(t, estimate.mean)
     error = float(np.sqrt(np.mean((estimate.mean - expected) ** 2)))
     off_model = float(np.sqrt(np.mean((estimate.mean - model_step) ** 2)))
     if error <= tolerance:
         why = f"the step response matches the {against} within {error:.0%} RMS (tolerance {tolerance:.0%})"
-        return FieldCheck("delivered", why, found, target, error, off_model, estimate.windows_used, against)
+        return FieldCheck("delivered", why, found, target, error, off_model, estimate.windows_used, against, expected)
     how = (
         f"rise {found.rise_time * 1e3:.0f} ms against {target.rise_time * 1e3:.0f} ms, overshoot "
         f"{found.overshoot:.0f}% against {target.overshoot:.0f}%, final value {1 - found.steady_state_error:.2f} "
         f"against {1 - target.steady_state_error:.2f}"
     )
     why = f"the step response differs from the {against} by {error:.0%} RMS (tolerance {tolerance:.0%}): {how}"
-    return FieldCheck("deviates", why, found, target, error, off_model, estimate.windows_used, against)
+    return FieldCheck("deviates", why, found, target, error, off_model, estimate.windows_used, against, expected)
