@@ -10,7 +10,7 @@ __all__ = ["AVAILABLE", "PLANNED_COMMANDS", "parser", "version"]
 PLANNED_COMMANDS: dict[str, str] = {}
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
-    "demo": "simulate a small fleet, ingest, tune, certify and store every loop pair, export the .params files",
+    "demo": "simulate a small fleet, ingest, tune, certify and store every loop pair, export .params, write reports",
     "ingest": "ingest PX4 ULogs, ROS 2 MCAP pose bags and Motive/Vicon CSV takes into the lake and the store",
     "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
     "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",

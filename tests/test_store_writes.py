@@ -253,3 +253,24 @@ def test_bulk_writes_of_many_rows_keep_every_value_and_write_nothing_twice(store
     else:
         assert staged == []
     engine.dispose()
+
+
+def test_field_checks_are_kept_once_per_run_log_and_loop(store_url):
+    from store.queries import field_checks
+    from store.writes import FieldCheckRecord, record_field_checks
+
+    engine = open_engine(store_url)
+    record_log(engine, _log("a" * 64))
+    record_log(engine, _log("b" * 64))
+    run = record_run(engine, _run("a" * 64, {"wn": 56}))
+    first = FieldCheckRecord(run, "b" * 64, "pitch-rate", "delivered", "within 5 %", 0.05, 120, {"step": {"dt": 0.004}})
+    record_field_checks(engine, [first, FieldCheckRecord(run, "b" * 64, "pitch-attitude", "deviates", "x", 0.3, 90)])
+    record_field_checks(engine, [FieldCheckRecord(run, "b" * 64, "pitch-rate", "deviates", "again", 0.4, 10)])
+    stored = field_checks(engine, run)
+    assert [(c["loop"], c["verdict"], c["matching_error"], c["log_id"]) for c in stored] == [
+        ("pitch-rate", "delivered", 0.05, "b" * 16), ("pitch-attitude", "deviates", 0.3, "b" * 16)
+    ]  # fmt: skip
+    assert stored[0]["metrics"] == {"step": {"dt": 0.004}} and field_checks(engine, run + 1) == []
+    with pytest.raises(LookupError, match="ingest it first"):
+        record_field_checks(engine, [FieldCheckRecord(run, "c" * 64, "pitch-rate", "delivered", "", None, 0)])
+    engine.dispose()
