@@ -133,6 +133,10 @@ def parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--lead", type=float, default=2.0, help="seconds of hover before and after the excitation (0: all experiment)"
     )
+    simulate.add_argument("--params", metavar="FILE", help="fly these parameters: a QGroundControl .params file "
+                          "(e.g. what ddtune export wrote), over the simulator's defaults")  # fmt: skip
+    simulate.add_argument("--sys-uuid", metavar="HEX", help="the aircraft's sys_uuid (24 hex digits; default from the "
+                          "seed): the same aircraft as an earlier simulated flight")  # fmt: skip
     export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
     export.add_argument("run_id", type=int)
     export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")

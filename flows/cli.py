@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import sys
 from collections.abc import Sequence
@@ -272,7 +273,6 @@ def _tune(args: argparse.Namespace, settings) -> int:
 
 def _report(args: argparse.Namespace, settings) -> int:
     """Write one run's report, or with --fleet the fleet's page; print where."""
-    from flows.usage import UsageError, output_file, write_text
 
     if args.fleet == (args.run is not None):
         raise UsageError("give a RUN_ID (see ddtune runs) or --fleet, not both and not neither")
@@ -343,6 +343,16 @@ def _simulate(args: argparse.Namespace, settings) -> int:
             f"ddtune simulate: --duration {args.duration:g}: at most {MAX_SIMULATED_SECONDS:g} s (an hour of 250 Hz"
             " logging); a longer flight is a series of logs",
         )
+    if args.sys_uuid is not None and not re.fullmatch(r"[0-9a-fA-F]{24}", args.sys_uuid):
+        return _fail(args.json, f"ddtune simulate: --sys-uuid {args.sys_uuid}: give 24 hex digits (PX4's sys_uuid)")
+    parameters = None
+    if args.params:
+        from store.export import parse_qgc
+
+        try:
+            parameters = parse_qgc(Path(args.params).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            return _fail(args.json, f"ddtune simulate: --params {args.params}: {getattr(exc, 'strerror', None) or exc}")
     output_folder(Path(args.out))
     logs = write_scenario(
         args.scenario,
@@ -353,6 +363,8 @@ def _simulate(args: argparse.Namespace, settings) -> int:
         offset_s=args.mocap_offset,
         attitude=args.attitude,
         lead=args.lead,
+        sys_uuid=args.sys_uuid.lower() if args.sys_uuid else None,
+        parameters=parameters,
     )
     written = {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
     if args.json:
