@@ -88,3 +88,21 @@ def test_a_file_that_is_no_log_is_one_line(tmp_path):
     out = ddtune("check", tmp_path / "junk.ulg", home=tmp_path / "home")
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert "junk.ulg: not" in out.stderr and "not a ULog file" in out.stderr
+
+
+def test_simulate_flies_a_params_file_as_the_same_aircraft_and_says_what_is_wrong_with_one(tmp_path):
+    params = tmp_path / "tuned.params"
+    params.write_text("# Onboard parameters\n1\t1\tMC_PITCHRATE_P\t0.0452\t9\n1\t1\tMC_PITCH_P\t8.2\t9\n")
+    out = ddtune("simulate", "pilot-pitch", "--out", tmp_path / "f", "--duration", "5", "--params", params,
+                 "--sys-uuid", UUID, "--json", home=tmp_path / "home")  # fmt: skip
+    truth = json.loads((tmp_path / "f" / "pilot-pitch.truth.json").read_text())
+    assert out.returncode == 0 and truth["parameters"]["MC_PITCH_P"] == pytest.approx(8.2)
+    assert truth["parameters"]["MC_PITCHRATE_P"] == pytest.approx(0.0452)
+    from pyulog import ULog
+
+    assert ULog(json.loads(out.stdout)["ulog"]).msg_info_dict["sys_uuid"] == UUID
+    params.write_text("MC_PITCH_P 8.2\n")
+    for args, message in ((("--params", params), "line 1: expected 5 TAB-separated fields"),
+                          (("--sys-uuid", "zz"), "--sys-uuid zz: give 24 hex digits")):  # fmt: skip
+        bad = ddtune("simulate", "pilot-pitch", "--out", tmp_path / "g", *args, home=tmp_path / "home")
+        assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
