@@ -50,7 +50,7 @@ def test_0002_fills_log_id_for_existing_logs_and_a_store_behind_opens_only_for_u
     """A store at 0001 with a log: the upgrade adds log.log_id = the sha256's first 16 hex digits."""
     engine = _store_with_a_log_at(store_url, "0001", sha256="ab" * 32)
     engine.dispose()
-    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0005: run `ddtune store upgrade`"):
+    with pytest.raises(StoreSchemaError, match="behind this ddtune's 0006: run `ddtune store upgrade`"):
         open_engine(store_url)
     engine = open_engine(store_url, for_upgrade=True)
     migrate.upgrade(engine)
