@@ -236,12 +236,12 @@ def _ingest(args: argparse.Namespace, settings) -> int:
     return 1 if failed else 0
 
 
-def _print_runs(result: dict, as_json: bool) -> None:
+def _print_runs(result: dict, as_json: bool, hint: bool = True) -> None:
     if as_json:
         print(json.dumps(result, default=str))
         return
     sys.stdout.write(render.tune_runs_text(result["runs"]))
-    if result["runs"]:
+    if hint and result["runs"]:
         print(render.report_hint(result["runs"]))
     sys.stderr.write(render.failures_text(result["failed"]))
 
@@ -314,7 +314,7 @@ def _demo(args: argparse.Namespace, settings) -> int:
         progress.report("starting Prefect", 0, 1, "a local API, no server")
         quiet_local_server()
         result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)
-    _print_runs(result, args.json)
+    _print_runs(result, args.json, hint=False)  # the demo writes the reports itself
     if not args.json and result.get("exports"):
         print("\n.params files (ddtune export RUN --out FILE):")
         for run_id, path in result["exports"].items():

@@ -32,6 +32,10 @@ def test_the_demo_ends_clean_and_every_line_of_its_output_is_ddtunes(tmp_path):
     legend = lines.index(next(line for line in lines if line.startswith("margin:")))
     assert lines[legend - 1] == "" and "cost J_i" in lines[legend] and "ω_n i/o" in lines[legend]
     assert lines[legend + 1 :][:2] == ["", ".params files (ddtune export RUN --out FILE):"]
-    params = lines[legend + 3 :]
+    params = lines[legend + 3 : legend + 8]
     assert len(params) == 5 and all(p.startswith("  run ") and p.endswith(".params") for p in params)
     assert all(Path(p.split(": ", 1)[1]).is_file() for p in params)
+    assert lines[legend + 8] == "" and lines[legend + 9].startswith("reports (ddtune report RUN --out FILE): ")
+    assert len(lines) == legend + 10
+    reports = sorted((tmp_path / "demo" / "reports").iterdir())
+    assert [p.name for p in reports] == ["fleet.html"] + [f"run-{k}.html" for k in range(1, 6)]
