@@ -39,3 +39,34 @@ def test_the_demo_ends_clean_and_every_line_of_its_output_is_ddtunes(tmp_path):
     assert len(lines) == legend + 10
     reports = sorted((tmp_path / "demo" / "reports").iterdir())
     assert [p.name for p in reports] == ["fleet.html"] + [f"run-{k}.html" for k in range(1, 6)]
+    for page in reports:  # open-loop, closed-loop, autotune-style and position runs, and the fleet: all drawn
+        figures = _figures(page.read_text())
+        assert figures and all(f["drawn"] for f in figures), page.name
+
+
+def _figures(page: str) -> list[dict]:
+    """Every <svg> of a page (parsed as HTML), with whether it draws anything (paths or embedded images)."""
+    from html.parser import HTMLParser
+
+    class Figures(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.found: list[dict] = []
+            self.depth = 0
+
+        def handle_starttag(self, tag, attrs) -> None:
+            if tag == "svg":
+                self.depth += 1
+                if self.depth == 1:
+                    self.found.append({"drawn": False})
+            elif self.depth and tag in ("path", "image", "use"):
+                self.found[-1]["drawn"] = True
+
+        def handle_endtag(self, tag) -> None:
+            if tag == "svg":
+                self.depth -= 1
+
+    parser = Figures()
+    parser.feed(page)
+    parser.close()
+    return parser.found

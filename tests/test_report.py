@@ -80,3 +80,38 @@ def test_a_report_asked_for_wrongly_is_one_line(home, args, message):
     out = ddtune("report", *args, "--out", home[0].parent / "bad.html", home=home[0])
     assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
     assert not (home[0].parent / "bad.html").exists()
+
+
+def _browser() -> str:
+    """Headless Chromium (Debian's ``chromium``; ``.ci/run`` installs it): skipped without it, failed in CI."""
+    import os
+    import shutil
+
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found is None:
+        if os.environ.get("DDTUNE_REQUIRE_BROWSER") == "1":
+            pytest.fail("headless Chromium is required (DDTUNE_REQUIRE_BROWSER=1) but not installed")
+        pytest.skip("no chromium on this machine")
+    return found
+
+
+def test_both_pages_open_in_a_real_browser_with_every_figure_drawn(home, tmp_path):
+    import subprocess
+
+    from matplotlib.image import imread
+
+    browser = _browser()
+    for args in ((str(home[1]["recommended"]["run_id"]),), ("--fleet",)):
+        page = _report(home[0], *args)
+        path = tmp_path / "page.html"
+        path.write_text(page)
+        flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--enable-logging=stderr"]
+        dom = subprocess.run([*flags, "--dump-dom", path.as_uri()], capture_output=True, text=True, timeout=120)
+        assert dom.returncode == 0 and dom.stdout.count("<svg") == page.count("<svg") > 0, dom.stderr[-2000:]
+        assert "CONSOLE" not in dom.stderr and "Uncaught" not in dom.stderr  # no script or console errors
+        shot = tmp_path / "shot.png"
+        drawn = subprocess.run([*flags, f"--screenshot={shot}", "--window-size=1000,2000", path.as_uri()],
+                               capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert drawn.returncode == 0 and shot.is_file(), drawn.stderr[-2000:]
+        pixels = imread(shot)[..., :3]
+        assert pixels.std() > 0.05 and len({tuple(p) for p in pixels[::25, ::25].reshape(-1, 3)}) > 20  # not blank
