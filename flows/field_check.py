@@ -76,7 +76,8 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
                     continue  # a loop nobody tuned, never moved: nothing to say
                 found = response_metrics(estimate.t, estimate.mean)
                 why = "no recommended run of this aircraft flies the gains in force in this log"
-                metrics = {f"estimated_{k}": float(v) for k, v in asdict(found).items()}
+                # NaN is not JSON: a figure the estimate cannot give is null
+                metrics = {f"estimated_{k}": float(v) if np.isfinite(v) else None for k, v in asdict(found).items()}
                 out.append(
                     {**_entry(log_id, name, None, "no run", why), "windows_used": estimate.windows_used, **metrics}
                 )
