@@ -155,6 +155,7 @@ def parser() -> argparse.ArgumentParser:
     report.add_argument("--out", required=True, help="the HTML file to write")
     check = sub.add_parser("check", help=AVAILABLE["check"], parents=[common])
     check.add_argument("logs", nargs="+", metavar="LOG", help=".ulg files or folders of ordinary flights")
+    check.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     backfill = sub.add_parser("backfill", help=AVAILABLE["backfill"], parents=[common])
     backfill.add_argument("root", metavar="DIR", help="the fleet's log folder, or an fsspec URL (s3://bucket/prefix)")
     backfill.add_argument("--glob", default="**/*.ulg", help="which files under DIR (default **/*.ulg; mocap beside)")

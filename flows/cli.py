@@ -296,7 +296,7 @@ def _check(args: argparse.Namespace, settings) -> int:
     from flows.field_check import check_paths
 
     with progress.on_terminal(not args.json):
-        result = check_paths(args.logs, settings)
+        result = check_paths(args.logs, settings, aircraft_id=args.aircraft)
     if args.json:
         print(json.dumps(result, default=str))
     else:

@@ -66,7 +66,9 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
         for role, name in (("inner", pair.inner), ("outer", pair.outer)):
             setpoint, measured = _ROLES[role]
             if setpoint not in data.signals:
-                out.append(_entry(log_id, name, run, "no data", f"the log has no {setpoint} finely enough logged"))
+                if run is not None:  # a loop nobody tuned and the log cannot show: nothing to say
+                    why = f"the log has no {setpoint} finely enough logged"
+                    out.append(_entry(log_id, name, run, "no data", why))
                 continue
             estimate = estimate_step_response(
                 data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role]
@@ -126,12 +128,15 @@ def store_checks(engine, lake: Path, checks: list[dict]) -> None:
     record_field_checks(engine, records)
 
 
-def check_paths(paths, settings) -> dict:
-    """``ddtune check``: {"checks", "failed"} — every flight log under ``paths`` ingested, checked and stored."""
+def check_paths(paths, settings, aircraft_id: str | None = None) -> dict:
+    """``ddtune check``: {"checks", "failed"} — every flight log under ``paths`` ingested, checked and stored.
+
+    ``aircraft_id`` names the aircraft of logs without ``sys_uuid`` (as ``ddtune tune --aircraft``).
+    """
     from . import work
 
     engine = settings.engine()
-    done, failed = work.ingest_paths(paths, settings.lake, engine)
+    done, failed = work.ingest_paths(paths, settings.lake, engine, aircraft_id=aircraft_id)
     checks = []
     for d in done:
         if d["format"] != "ulog":

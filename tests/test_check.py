@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
-from conftest import ddtune, home_store
+from conftest import ddtune, home_store, shared_data
 
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
@@ -33,8 +33,8 @@ def tuned(tmp_path_factory) -> tuple[Path, Path, dict]:
     return home, root, run
 
 
-def _check(home: Path, log: Path) -> tuple[int, dict]:
-    out = ddtune("check", log, "--json", home=home)
+def _check(home: Path, log: Path, *options: str) -> tuple[int, dict]:
+    out = ddtune("check", log, "--json", *options, home=home)
     assert "Traceback" not in out.stderr, out.stderr
     return out.returncode, json.loads(out.stdout)
 
@@ -106,3 +106,13 @@ def test_simulate_flies_a_params_file_as_the_same_aircraft_and_says_what_is_wron
                           (("--sys-uuid", "zz"), "--sys-uuid zz: give 24 hex digits")):  # fmt: skip
         bad = ddtune("simulate", "pilot-pitch", "--out", tmp_path / "g", *args, home=tmp_path / "home")
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+
+
+def test_real_logs_of_other_aircraft_are_checked_without_a_run_and_an_unnamed_one_says_to_name_it(tmp_path):
+    log = shared_data("ulog") / "yuneec_v1.8_parameterchange.ulg"  # no sys_uuid: an old log
+    out = ddtune("check", log, home=tmp_path / "home")
+    assert out.returncode == 1 and "give the aircraft an id with --aircraft" in out.stderr, out.stderr
+    rc, result = _check(tmp_path / "home", log, "--aircraft", "yuneec")
+    assert rc == 0 and result["failed"] == [] and result["checks"]
+    assert {c["verdict"] for c in result["checks"]} == {"no run"} and all(c["run_id"] is None for c in result["checks"])
+
