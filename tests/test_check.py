@@ -115,4 +115,3 @@ def test_real_logs_of_other_aircraft_are_checked_without_a_run_and_an_unnamed_on
     rc, result = _check(tmp_path / "home", log, "--aircraft", "yuneec")
     assert rc == 0 and result["failed"] == [] and result["checks"]
     assert {c["verdict"] for c in result["checks"]} == {"no run"} and all(c["run_id"] is None for c in result["checks"])
-
