@@ -20,6 +20,8 @@ __all__ = ["MIN_MOVEMENT", "check_log", "check_paths", "flown_run", "store_check
 
 # how much a setpoint must move in a window to count [its units]: 0.05 rad/s ≈ 3 °/s of rate, 0.02 rad ≈ 1° of angle
 MIN_MOVEMENT = {"inner": 0.05, "outer": 0.02}
+# the coarsest logging that resolves a loop's step: a rate loop rises in ≈ 30 ms, an attitude loop in ≈ 100 ms
+FINEST_NEEDED = {"inner": 0.008, "outer": 0.025}
 _ROLES = {"inner": ("r_inner", "y_inner"), "outer": ("r_outer", "y_outer")}
 
 
@@ -69,6 +71,14 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
                 if run is not None:  # a loop nobody tuned and the log cannot show: nothing to say
                     why = f"the log has no {setpoint} finely enough logged"
                     out.append(_entry(log_id, name, run, "no data", why))
+                continue
+            if data.sample_time > FINEST_NEEDED[role]:
+                grid, needed = 1e3 * data.sample_time, 1e3 * FINEST_NEEDED[role]
+                why = (
+                    f"the log's {setpoint} and {measured} are on a {grid:.0f} ms grid, too coarse for this loop's "
+                    f"step (≤ {needed:.0f} ms): log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+                )
+                out.append(_entry(log_id, name, run, "no data", why))
                 continue
             estimate = estimate_step_response(
                 data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role]

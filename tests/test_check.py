@@ -83,6 +83,17 @@ def test_a_flight_of_other_gains_is_matched_to_no_run_and_a_hover_is_not_enough_
     assert "fly ≥ 8 s of brisk stick inputs" in result["checks"][0]["reason"]
 
 
+def test_a_log_at_the_default_logging_rates_says_it_is_too_coarse_for_the_rate_loop(tuned):
+    home, root, run = tuned
+    write_scenario("pilot-pitch", root / "coarse", seed=55, sys_uuid=UUID, start_utc=_day(5), parameters=run["gains"],
+                   profile="default")  # fmt: skip
+    rc, result = _check(home, root / "coarse" / "pilot-pitch.ulg")
+    by_loop = {c["loop"]: c for c in result["checks"]}
+    assert rc == 0 and by_loop["pitch-rate"]["verdict"] == "no data", by_loop
+    assert "too coarse for this loop's step" in by_loop["pitch-rate"]["reason"]
+    assert "SDLOG_PROFILE HIGH_RATE" in by_loop["pitch-rate"]["reason"]
+
+
 def test_a_file_that_is_no_log_is_one_line(tmp_path):
     (tmp_path / "junk.ulg").write_bytes(b"nothing")
     out = ddtune("check", tmp_path / "junk.ulg", home=tmp_path / "home")
@@ -108,10 +119,12 @@ def test_simulate_flies_a_params_file_as_the_same_aircraft_and_says_what_is_wron
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
 
 
-def test_real_logs_of_other_aircraft_are_checked_without_a_run_and_an_unnamed_one_says_to_name_it(tmp_path):
+def test_a_real_log_at_default_rates_is_too_coarse_to_check_and_an_unnamed_one_says_to_name_it(tmp_path):
     log = shared_data("ulog") / "yuneec_v1.8_parameterchange.ulg"  # no sys_uuid: an old log
     out = ddtune("check", log, home=tmp_path / "home")
     assert out.returncode == 1 and "give the aircraft an id with --aircraft" in out.stderr, out.stderr
     rc, result = _check(tmp_path / "home", log, "--aircraft", "yuneec")
     assert rc == 0 and result["failed"] == [] and result["checks"]
-    assert {c["verdict"] for c in result["checks"]} == {"no run"} and all(c["run_id"] is None for c in result["checks"])
+    assert {c["verdict"] for c in result["checks"]} == {"no data"}
+    assert all(c["run_id"] is None for c in result["checks"])
+    assert all("too coarse for this loop's step" in c["reason"] for c in result["checks"])  # its rates at ≈ 50 Hz
