@@ -273,7 +273,6 @@ def _tune(args: argparse.Namespace, settings) -> int:
 
 def _report(args: argparse.Namespace, settings) -> int:
     """Write one run's report, or with --fleet the fleet's page; print where."""
-
     if args.fleet == (args.run is not None):
         raise UsageError("give a RUN_ID (see ddtune runs) or --fleet, not both and not neither")
     if args.aircraft and not args.fleet:

@@ -55,10 +55,10 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
     if meta is None:
         raise DatasetError(f"log {log_id} is not in the lake at {lake}: ingest it first")
     runs = recommended_runs(engine, meta.aircraft_id)
+    where, kind = LakeLog(lake, log_id), "closed-loop-reference"  # the kind whose dataset carries the setpoints
     out = []
     for pair in (p for p in LOOP_PAIRS.values() if p.family == "attitude" and p.tuned):
         try:
-            where, kind = LakeLog(lake, log_id), "closed-loop-reference"  # the roles that carry setpoints
             data = extract(where, pair.name, kind, window=span(where, pair.name, kind), gap_limit=1.0)
         except DatasetError as exc:
             if any(r["loop"] == pair.name for r in runs):
@@ -117,16 +117,16 @@ def store_checks(engine, lake: Path, checks: list[dict]) -> None:
     from store.writes import FieldCheckRecord, record_field_checks
 
     keep = [c for c in checks if c["run_id"] is not None and c["verdict"] in _VERDICTS]
+    shas = {log_id: read_log_meta(lake, log_id).sha256 for log_id in {c["log_id"] for c in keep}}
     records = []
     for c in keep:
-        meta = read_log_meta(lake, c["log_id"])
         metrics = {
             k: v for k, v in c.items() if k.startswith(("estimated_", "expected_", "reference_", "against", "step"))
         }
         records.append(
             FieldCheckRecord(
                 c["run_id"],
-                meta.sha256,
+                shas[c["log_id"]],
                 c["loop"],
                 c["verdict"],
                 c["reason"],

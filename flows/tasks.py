@@ -16,6 +16,7 @@ from . import experiments, steps, work
 from ._prefect import exponential_backoff, task
 from .config import Settings
 from .spec import experiment_from_dict, load_spec, parse_spec
+from .usage import write_whole
 
 __all__ = [
     "RETRY_TRANSIENT",
@@ -194,9 +195,7 @@ def report_task(run_id: int | None, out: str, home: str, lake: str, store_url: s
     text = fleet_report(engine) if run_id is None else run_report(engine, s.lake, run_id)
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(text)
-    partial.replace(path)
+    write_whole(path, text)
     return str(path)
 
 

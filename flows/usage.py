@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["UsageError", "output_file", "output_folder", "write_text"]
+__all__ = ["UsageError", "output_file", "output_folder", "write_text", "write_whole"]
 
 
 class UsageError(Exception):
@@ -38,13 +38,21 @@ def output_folder(path: Path, flag: str = "--out") -> Path:
     return path
 
 
-def write_text(path: str, text: str, flag: str = "--out") -> Path:
-    out = output_file(path, flag)
-    partial = out.with_name(f".{out.name}.partial")  # renamed into place whole: never half a file
+def write_whole(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` under a hidden temporary name, then rename it into place: never half a file."""
+    partial = path.with_name(f".{path.name}.partial")
     try:
         partial.write_text(text)
-        os.replace(partial, out)
-    except OSError as exc:
+        os.replace(partial, path)
+    except OSError:
         partial.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str, text: str, flag: str = "--out") -> Path:
+    out = output_file(path, flag)
+    try:
+        write_whole(out, text)
+    except OSError as exc:
         raise UsageError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
     return out

@@ -375,13 +375,19 @@ def _check_statuses(runs: list[RunRecord]) -> None:
             raise ValueError(f"status must be one of {', '.join(RUN_STATUSES)}; got {run.status!r}")
 
 
-def _write_runs(conn: sa.Connection, chunk: list[RunRecord]) -> list[int]:
-    """Datasets, runs, gains, metrics and artefacts of ``chunk`` in the open transaction; the runs' ids."""
-    shas = sorted({r.log_sha256 for r in chunk})
-    log_ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(shas))).all())
-    missing = [s for s in shas if s not in log_ids]
+def _log_ids(conn: sa.Connection, shas: Iterable[str]) -> dict[str, int]:
+    """{sha256: the log's row id} for logs the store has; LookupError naming the first it does not."""
+    wanted = sorted(set(shas))
+    ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(wanted))).all())
+    missing = [s for s in wanted if s not in ids]
     if missing:
         raise LookupError(f"no log with sha256 {missing[0]} in the store: ingest it first")
+    return ids
+
+
+def _write_runs(conn: sa.Connection, chunk: list[RunRecord]) -> list[int]:
+    """Datasets, runs, gains, metrics and artefacts of ``chunk`` in the open transaction; the runs' ids."""
+    log_ids = _log_ids(conn, {r.log_sha256 for r in chunk})
 
     def dkey(r: RunRecord) -> tuple:
         return (log_ids[r.log_sha256], r.loop, r.kind, float(r.window[0]), float(r.window[1]), float(r.sample_time))
@@ -499,11 +505,7 @@ def record_field_checks(engine: sa.Engine, checks: list[FieldCheckRecord]) -> No
     def work() -> None:
         now = _now()
         with engine.begin() as conn:
-            shas = sorted({c.log_sha256 for c in checks})
-            ids = dict(conn.execute(sa.select(log.c.sha256, log.c.id).where(log.c.sha256.in_(shas))).all())
-            missing = [s for s in shas if s not in ids]
-            if missing:
-                raise LookupError(f"no log with sha256 {missing[0]} in the store: ingest it first")
+            ids = _log_ids(conn, {c.log_sha256 for c in checks})
             rows = [
                 {
                     "run_id": c.run_id,
