@@ -16,7 +16,6 @@ from . import experiments, steps, work
 from ._prefect import exponential_backoff, task
 from .config import Settings
 from .spec import experiment_from_dict, load_spec, parse_spec
-from .usage import write_whole
 
 __all__ = [
     "RETRY_TRANSIENT",
@@ -188,15 +187,14 @@ def export_task(run_id: int, out: str, home: str, lake: str, store_url: str) -> 
 @task(name="write report", result_serializer="json", **RETRY_TRANSIENT)
 def report_task(run_id: int | None, out: str, home: str, lake: str, store_url: str) -> str:
     """A run's HTML report (``report.run_report``), or the fleet's page for ``run_id`` None; its path."""
+    from ingest.lake import write_text_atomic
     from report import fleet_report, run_report
 
     s = _settings(home, lake, store_url)
     engine = _engine(store_url, s.default_store)
     text = fleet_report(engine) if run_id is None else run_report(engine, s.lake, run_id)
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_whole(path, text)
-    return str(path)
+    write_text_atomic(Path(out), text)  # its folder made when missing
+    return str(out)
 
 
 def spec_document(path: str | None) -> dict | None:

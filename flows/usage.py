@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["UsageError", "output_file", "output_folder", "write_text", "write_whole"]
+__all__ = ["UsageError", "output_file", "output_folder", "write_text"]
 
 
 class UsageError(Exception):
@@ -38,21 +38,12 @@ def output_folder(path: Path, flag: str = "--out") -> Path:
     return path
 
 
-def write_whole(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` under a hidden temporary name, then rename it into place: never half a file."""
-    partial = path.with_name(f".{path.name}.partial")
-    try:
-        partial.write_text(text)
-        os.replace(partial, path)
-    except OSError:
-        partial.unlink(missing_ok=True)
-        raise
-
-
 def write_text(path: str, text: str, flag: str = "--out") -> Path:
+    from ingest.lake import write_text_atomic  # pyarrow with it: only for a command that writes
+
     out = output_file(path, flag)
     try:
-        write_whole(out, text)
+        write_text_atomic(out, text)  # renamed into place whole: never half a file
     except OSError as exc:
         raise UsageError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
     return out

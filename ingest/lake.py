@@ -30,8 +30,10 @@ __all__ = [
     "read_column",
     "read_meta",
     "resolve_log_id",
+    "write_atomic",
     "write_json_atomic",
     "write_table",
+    "write_text_atomic",
 ]
 
 
@@ -68,8 +70,8 @@ def derived_path(lake: str | os.PathLike, log_id: str, name: str) -> Path:
     return Path(lake) / log_folder(log_id) / name
 
 
-def _atomic(path: Path, write) -> None:
-    """Write to a temporary name in the same folder, fsync, rename: readers see all of it or nothing."""
+def write_atomic(path: Path, write) -> None:
+    """``write(tmp)`` fills a temporary name in ``path``'s folder; fsync, rename: readers see all or nothing."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -128,7 +130,7 @@ def parquet_options(schema: pa.Schema) -> dict[str, object]:
 
 def write_table(path: Path, table: pa.Table) -> None:
     """Atomically write one Parquet file (:func:`parquet_options`)."""
-    _atomic(path, lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
+    write_atomic(path, lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
 
 
 class TableWriter:
@@ -161,6 +163,11 @@ class TableWriter:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Atomically write a text file (UTF-8): a report, an ``--out`` file."""
+    write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
 def write_json_atomic(path: Path, document: dict) -> None:
     """Atomically write a JSON document (sorted keys, UTF-8)."""
 
@@ -168,7 +175,7 @@ def write_json_atomic(path: Path, document: dict) -> None:
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(document, f, indent=2, sort_keys=True, default=str)
 
-    _atomic(path, write)
+    write_atomic(path, write)
 
 
 def resolve_log_id(lake: str | os.PathLike, ref: str) -> str | None:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from .discover import FLIGHT_SUFFIXES, MOCAP_SUFFIXES
+from .lake import write_atomic, write_json_atomic
 from .ulog import IngestError
 
 __all__ = ["Mirror", "check_folder", "is_url", "mirror_folder", "mirror_of"]
@@ -108,20 +109,14 @@ def mirror_folder(url: str, pattern: str, into: Path) -> Mirror:
         local = root / relative
         if manifest.get(relative) == tag and local.is_file() and local.stat().st_size == tag["size"]:
             continue
-        local.parent.mkdir(parents=True, exist_ok=True)
-        partial = local.with_name(local.name + ".part")
         try:
-            fs.get_file(f"{base}/{relative}", str(partial))
+            write_atomic(local, lambda tmp, remote=f"{base}/{relative}": fs.get_file(remote, tmp))
         except (OSError, PermissionError) as exc:
-            partial.unlink(missing_ok=True)
             raise IngestError(f"{url}/{relative}: cannot download it ({exc})") from None
-        os.replace(partial, local)
         manifest[relative] = tag
         fetched.append(relative)
     if fetched:
-        written = manifest_path.with_name(_MANIFEST + ".part")
-        written.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-        os.replace(written, manifest_path)
+        write_json_atomic(manifest_path, manifest)
     return Mirror(url, root, tuple(fetched))
 
 
