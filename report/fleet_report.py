@@ -16,19 +16,10 @@ def fleet_report(engine, aircraft: str | None = None, drift_threshold: float = 0
     A gain whose stored drift metric (``drift_<parameter>``, its relative change from the previous
     recommended gain of the same configuration) exceeds ``drift_threshold`` is ringed.
     """
-    import sqlalchemy as sa
-
-    from store.queries import field_checks, gain_rows
-    from store.schema import metric
+    from store.queries import drift_changes, field_checks, gain_rows
 
     rows = gain_rows(engine, aircraft=aircraft)
-    with engine.connect() as conn:
-        drift = {
-            (run, name.removeprefix("drift_")): value
-            for run, name, value in conn.execute(
-                sa.select(metric.c.run_id, metric.c.name, metric.c.value).where(metric.c.name.like("drift_%"))
-            )
-        }
+    drift = drift_changes(engine)
     checks = field_checks(engine)
     run_aircraft = {r["run"]: r["aircraft"] for r in rows}
     by_aircraft: dict[str, list[dict]] = defaultdict(list)

@@ -22,6 +22,7 @@ __all__ = [
     "StoreQueryError",
     "aircraft_names",
     "drift",
+    "drift_changes",
     "field_checks",
     "find_run",
     "fleet_summary",
@@ -479,6 +480,13 @@ def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
         entry["reference_models"] = document.get("reference_models", {})
         entry["predicted_closed_loop"] = document.get("predicted_closed_loop")
     return list(runs.values())
+
+
+def drift_changes(engine: sa.Engine) -> dict[tuple[int, str], float]:
+    """{(run, parameter): relative change} of every gain a retune compared (its ``drift_<parameter>`` metrics)."""
+    query = sa.select(metric.c.run_id, metric.c.name, metric.c.value).where(metric.c.name.like("drift_%"))
+    with engine.connect() as conn:
+        return {(run, name.removeprefix("drift_")): value for run, name, value in conn.execute(query)}
 
 
 def field_checks(engine: sa.Engine, run_id: int | None = None) -> list[dict]:
