@@ -84,8 +84,8 @@ def mirror_folder(url: str, pattern: str, into: Path) -> Mirror:
         matched = {_relative(p, base) for p in fs.glob(f"{base}/{pattern}")}
     except FileNotFoundError:
         raise IngestError(f"{url}: no such folder") from None
-    except (OSError, PermissionError) as exc:
-        raise IngestError(f"{url}: cannot list it ({exc})") from None
+    except Exception as exc:  # the protocol's own errors too (botocore's NoCredentialsError is no OSError)
+        raise IngestError(f"{url}: cannot list it ({type(exc).__name__}: {exc})") from None
     files = {_relative(p, base): info for p, info in listing.items() if info.get("type", "file") == "file"}
     stems = {
         str(PurePosixPath(r).with_suffix("")) for r in matched if PurePosixPath(r).suffix.lower() in FLIGHT_SUFFIXES
@@ -111,8 +111,8 @@ def mirror_folder(url: str, pattern: str, into: Path) -> Mirror:
             continue
         try:
             write_atomic(local, lambda tmp, remote=f"{base}/{relative}": fs.get_file(remote, tmp))
-        except (OSError, PermissionError) as exc:
-            raise IngestError(f"{url}/{relative}: cannot download it ({exc})") from None
+        except Exception as exc:  # as above: a backend's errors are its own classes
+            raise IngestError(f"{url}/{relative}: cannot download it ({type(exc).__name__}: {exc})") from None
         manifest[relative] = tag
         fetched.append(relative)
     if fetched:
@@ -125,8 +125,8 @@ def check_folder(url: str) -> None:
     fs, base = _filesystem(url)
     try:
         found = fs.isdir(base.rstrip("/"))
-    except (OSError, PermissionError, ValueError) as exc:
-        raise IngestError(f"{url}: cannot list it ({exc})") from None
+    except Exception as exc:  # the protocol's own errors too (botocore's NoCredentialsError is no OSError)
+        raise IngestError(f"{url}: cannot list it ({type(exc).__name__}: {exc})") from None
     if not found:
         raise IngestError(f"{url}: no such folder")
 

@@ -230,3 +230,15 @@ def test_a_bucket_that_is_not_there_is_one_line(bucket, tmp_path):
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
     assert out.stderr.strip().endswith("s3://no-such-bucket/logs: no such folder (backfill takes the fleet's log "
                                        "folder or URL; ddtune tune takes files)")  # fmt: skip
+
+
+def test_object_storage_without_credentials_is_one_line(tmp_path, monkeypatch):
+    pytest.importorskip("s3fs", reason="object storage needs ddtune[s3] (the test extras install it)")
+    for name in ("AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN", "AWS_PROFILE", "AWS_ENDPOINT_URL"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("AWS_EC2_METADATA_DISABLED", "true")  # no instance to ask either
+    monkeypatch.setenv("AWS_SHARED_CREDENTIALS_FILE", str(tmp_path / "none"))
+    monkeypatch.setenv("AWS_CONFIG_FILE", str(tmp_path / "none"))
+    out = ddtune("backfill", "s3://fleet/logs", home=tmp_path / "home")
+    assert out.returncode == 2 and "Traceback" not in out.stderr and "unexpected" not in out.stderr, out.stderr
+    assert "s3://fleet/logs: cannot list it (NoCredentialsError" in out.stderr
