@@ -54,6 +54,7 @@ class Survey:
     causes: dict[str, str] = field(default_factory=dict)
     refused: str | None = None
     chosen: dict[str, str] = field(default_factory=dict)  # loop → why the log decided its kind
+    autopilot: str = "px4"  # whose experiments the log was searched for: "px4" | "ardupilot"
 
     def document(self) -> dict:
         return {
@@ -63,6 +64,7 @@ class Survey:
             "causes": self.causes,
             "refused": self.refused,
             "chosen": self.chosen,
+            "autopilot": self.autopilot,
         }
 
     @classmethod
@@ -77,11 +79,15 @@ class Survey:
             dict(d.get("causes", {})),
             d.get("refused"),
             dict(d.get("chosen", {})),
+            d.get("autopilot", "px4"),
         )
 
     def why_nothing(self) -> str:
         """One line for a log with no experiment: refused, an ordinary flight, or what the log lacks."""
-        from tuning.px4_vehicle import EXPERIMENTS_TO_FLY
+        if self.autopilot == "ardupilot":
+            from tuning.ardupilot import EXPERIMENTS_TO_FLY
+        else:
+            from tuning.px4_vehicle import EXPERIMENTS_TO_FLY
 
         if self.refused:
             return self.refused
@@ -134,6 +140,8 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
 
     log = LakeLog(lake, log_id)
     meta = read_log_meta(lake, log_id)
+    if meta is not None and meta.format == "dataflash":
+        return _systemid_survey(meta, spec)
     refused = not_tuned(vehicle_type(meta.parameters if meta else {}))
     if refused is not None:
         return Survey([], {}, refused=refused)
@@ -161,6 +169,66 @@ def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
         notes[loop] = f"{kind} experiment found ({ExperimentKind(kind).evidence})"
         chosen[loop] = f"{loop}: {notes[loop]}"
     return Survey(out, notes, detected, causes, chosen=chosen)
+
+
+MIN_SYSTEMID_SECONDS = 10.0  # a sweep stopped sooner has not reached the frequencies tuning needs
+
+
+def _systemid_survey(meta: LogMeta, spec: Spec | None) -> Survey:
+    """An ArduPilot log's experiments: its SYSTEMID runs (``SIDS``), each on the axis and kind ``SID_AXIS`` says.
+
+    The window is the chirp's: from the mode's start plus SYSTEM_ID_DELAY for ``SID_T_REC`` seconds,
+    cut where the mode ended; a loop pair with several runs takes the longest. A log of another
+    vehicle than ArduCopter is refused.
+    """
+    from tuning.ardupilot import SID_AXES, SYSTEM_ID_DELAY
+
+    vehicle = str(meta.details.get("firmware") or "").split(" ")[0]
+    if vehicle and vehicle != "ArduCopter":
+        return Survey([], {}, refused=f"{vehicle} logs are not tuned: ddtune tunes multirotors (ArduCopter)",
+                      autopilot="ardupilot")  # fmt: skip
+    found: dict[str, tuple[tuple[float, float], tuple[str, ...], str]] = {}
+    notes: dict[str, str] = {}
+    causes: dict[str, str] = {}
+    for run in meta.details.get("systemid", []):
+        sid = SID_AXES.get(int(run["axis"]))
+        if sid is None or sid.tuned_kind is None:
+            what = f"{sid.where} on {sid.axis}" if sid else "not an axis ddtune knows"
+            note = f"SYSTEMID with SID_AXIS {run['axis']} ({what}) is not tuned: fly SID_AXIS 7–12"
+            notes.setdefault("yaw-attitude" if sid and sid.axis == "yaw" else "pitch-attitude", note)
+            continue
+        loop = f"{sid.axis}-attitude"
+        t0 = (run["start_us"] - meta.start_timestamp_us) / 1e6 + SYSTEM_ID_DELAY
+        t1 = min(t0 + run["t_record"], (run["end_us"] - meta.start_timestamp_us) / 1e6)
+        if t1 - t0 < MIN_SYSTEMID_SECONDS:
+            notes[loop] = (
+                f"SYSTEMID on SID_AXIS {run['axis']} stopped {max(t1 - t0, 0.0):.1f} s into its sweep (the mode was "
+                f"left, or it stopped on a lean limit): at least {MIN_SYSTEMID_SECONDS:g} s are needed"
+            )
+            causes[loop] = "no experiment"
+            continue
+        reasons = (
+            f"SYSTEMID SID_AXIS {run['axis']}: a chirp at the {sid.where}, {run['magnitude']:g} {sid.units}, "
+            f"{run['f_start']:g}–{run['f_stop']:g} Hz",
+            f"the chirp's {t0:.2f}–{t1:.2f} s (the mode's start + {SYSTEM_ID_DELAY:g} s, SID_T_REC "
+            f"{run['t_record']:g} s)",
+        )
+        if loop not in found or t1 - t0 > found[loop][0][1] - found[loop][0][0]:
+            found[loop] = ((t0, t1), reasons, sid.tuned_kind)
+    wanted = [e.loop for e in spec.experiments] if spec is not None and spec.experiments else list(ATTITUDE_PAIRS)
+    for loop in wanted:
+        if loop not in found:
+            notes.setdefault(loop, "no SYSTEMID flight on this axis")
+            causes.setdefault(loop, "no experiment")
+    if spec is not None and spec.experiments:
+        out = [replace(e, kind=e.kind or found[e.loop][2]) for e in spec.experiments if e.kind or e.loop in found]
+    else:
+        out = [ExperimentSpec(loop, kind) for loop, (_, _, kind) in found.items()]
+    for loop, (_, reasons, kind) in found.items():
+        notes[loop] = f"{kind} experiment found ({reasons[0]})"
+    detected = {loop: (window, reasons) for loop, (window, reasons, _) in found.items()}
+    chosen = {loop: f"{loop}: {notes[loop]}" for loop in found}
+    return Survey(out, notes, detected, causes, chosen=chosen, autopilot="ardupilot")
 
 
 def _kind_of(

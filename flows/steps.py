@@ -151,26 +151,29 @@ class TunedRun(CascadeTuning):
 
 
 def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: LogMeta, chosen: str | None = None) -> TunedRun:
-    """Tune one dataset's loop pair as the experiment says (:func:`tuning.px4_cascade.tune`).
+    """Tune one dataset's loop pair as the experiment says, with its autopilot's law.
 
-    The adapter between the stages: the spec's tuning becomes the tuning's options, the dataset
-    its record, and the result a run for the store, with the dataset's detection and warnings and
-    ``chosen`` (why the log decided the experiment's kind) among the artefacts.
+    :func:`tuning.px4_cascade.tune` for a PX4 log, :func:`tuning.ardupilot_cascade.tune` for an
+    ArduPilot one (the same policy: :mod:`tuning.cascade_policy`). The adapter between the
+    stages: the spec's tuning becomes the tuning's options, the dataset its record, and the
+    result a run for the store, with the dataset's detection and warnings and ``chosen`` (why
+    the log decided the experiment's kind) among the artefacts.
     """
-    from tuning import px4_cascade
+    from tuning import ardupilot_cascade, px4_cascade
 
     from . import progress
 
     def shown(step: int, expected: int, at) -> None:
         progress.report("bandwidth search", step, expected, f"ω_n {at.wn:.3g} rad/s: {at.status}")
 
-    tuned = px4_cascade.tune(
+    ardupilot = meta.format == "dataflash"
+    tuned = (ardupilot_cascade if ardupilot else px4_cascade).tune(
         data.loop,
         data.kind,
         data.signals,
         data.sample_time,
         data.gains_in_force,
-        meta.px4_version,
+        meta.details.get("firmware") if ardupilot else meta.px4_version,
         replace(cascade_options(experiment.tuning), on_search_step=shown),
     )
     artefacts = dict(tuned.artefacts)

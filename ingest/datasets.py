@@ -88,12 +88,16 @@ CHANNELS: dict[str, dict[str, tuple[str, str, str]]] = {
         "r_outer": ("attitude_setpoint", f"{axis}_sp", "command"),
         "y_inner_dot": ("angular_velocity", f"{rate}_dot", "measurement"),
         "excitation": ("autotune_status", f"rate_sp_{tau}", "command"),
+        "input_excitation": ("system_id", f"tau_{tau}", "command"),
+        "attitude_excitation": ("system_id", f"{axis}_sp", "command"),
     }
     for axis, rate, tau in (("roll", "p", "x"), ("pitch", "q", "y"), ("yaw", "r", "z"))
 }
 # where a log has a role's channel under an older topic (v1.11–v1.13 angular acceleration)
 _ALTERNATIVES = {
-    ("angular_velocity", f"{rate}_dot"): ("angular_acceleration", f"{rate}_dot") for rate in ("p", "q", "r")
+    **{("angular_velocity", f"{rate}_dot"): ("angular_acceleration", f"{rate}_dot") for rate in ("p", "q", "r")},
+    # ArduPilot's SYSTEMID chirp on the rate target (SID_AXIS 7–9) is the rate-setpoint excitation
+    **{("autotune_status", f"rate_sp_{tau}"): ("system_id", f"rate_sp_{tau}") for tau in ("x", "y", "z")},
 }
 CHANNELS.update(
     {
@@ -130,7 +134,10 @@ class Dataset:
 
     ``signals`` has ``u``, ``y_inner``, ``y_outer`` and, where logged finely enough, ``r_inner``,
     ``r_outer``, ``y_inner_dot`` and (closed-loop-reference) ``excitation``: the
-    rate-setpoint excitation PX4's autotuner logged (``autotune_status``).
+    rate-setpoint excitation PX4's autotuner logged (``autotune_status``) or ArduPilot's SYSTEMID
+    chirp on the rate target (``system_id``), or ``attitude_excitation``, its chirp on the
+    attitude target; (closed-loop-input) ``input_excitation``: an injection at the plant input
+    the log carries (SYSTEMID's mixer chirp).
     """
 
     log_id: str
@@ -206,7 +213,9 @@ def extract(
     optional = [r for r in ("r_inner", "r_outer") if r not in roles]
     optional.append("y_inner_dot")
     if kind == "closed-loop-reference" and "excitation" in CHANNELS[loop]:
-        optional.append("excitation")
+        optional += ["excitation", "attitude_excitation"]
+    if kind == "closed-loop-input" and "input_excitation" in CHANNELS[loop]:
+        optional.append("input_excitation")  # an injection the log carries (ArduPilot's SYSTEMID mixer chirp)
     frames = {}
     channels = dict(CHANNELS[loop])
     if source == "mocap":

@@ -8,7 +8,7 @@ from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
 
-from .pipeline import IngestResult, ingest_mcap, ingest_mocap_csv, ingest_ulog
+from .pipeline import IngestResult, ingest_dataflash, ingest_mcap, ingest_mocap_csv, ingest_ulog
 from .ulog import IngestError
 
 __all__ = [
@@ -21,7 +21,7 @@ __all__ = [
     "same_stem_flight_log",
 ]
 
-FLIGHT_SUFFIXES = (".ulg",)
+FLIGHT_SUFFIXES = (".ulg", ".bin")
 MOCAP_SUFFIXES = (".mcap", ".csv")
 LOG_SUFFIXES = FLIGHT_SUFFIXES + MOCAP_SUFFIXES
 
@@ -53,11 +53,15 @@ def discover(paths: Iterable[str | os.PathLike]) -> tuple[list[Path], list[tuple
         elif not p.exists():
             refused.append((p, "no such file or folder"))
         elif p.suffix.lower() not in LOG_SUFFIXES:
-            refused.append((p, f"{p.suffix or 'extensionless'} files are not logs ddtune reads (.ulg, .mcap, .csv)"))
+            refused.append((p, _not_a_log(p)))
         else:
             found.append(p)
     unique = sorted(set(found), key=lambda q: (q.suffix.lower() not in FLIGHT_SUFFIXES, str(q)))
     return unique, refused
+
+
+def _not_a_log(p: Path) -> str:
+    return f"{p.suffix or 'extensionless'} files are not logs ddtune reads ({', '.join(LOG_SUFFIXES)})"
 
 
 def distinct_files(paths: Iterable[Path]) -> tuple[list[Path], list[tuple[Path, Path]]]:
@@ -115,6 +119,7 @@ def ingest_file(
 ) -> IngestResult:
     """Ingest one log into the lake with the reader its suffix calls for.
 
+    ``.bin``: an ArduPilot DataFlash log (:func:`ingest.pipeline.ingest_dataflash`).
     ``.ulg``: :func:`ingest.ingest_ulog` (``aircraft_id`` only for logs without ``sys_uuid``;
     ``attributes`` enter the configuration fingerprint; ``decoder`` picks the ULog reader).
     ``.mcap``: a ROS 2 bag's poses (``units``; ROS bags are ENU, so ``up`` must be unset or ``"z"``).
@@ -123,7 +128,9 @@ def ingest_file(
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix not in LOG_SUFFIXES:
-        raise IngestError(f"{p}: {p.suffix or 'extensionless'} files are not logs ddtune reads (.ulg, .mcap, .csv)")
+        raise IngestError(f"{p}: {_not_a_log(p)}")
+    if suffix == ".bin":
+        return ingest_dataflash(p, lake, aircraft_id=aircraft_id, attributes=attributes)
     if suffix in FLIGHT_SUFFIXES:
         res = ingest_ulog(p, lake, aircraft_id=aircraft_id, attributes=attributes, decoder=decoder)
         return replace(res, format="ulog")

@@ -8,7 +8,13 @@ from collections.abc import Mapping
 
 from .ulog import release_version
 
-__all__ = ["CONFIGURATION_PARAMETERS", "configuration_attributes", "fingerprint"]
+__all__ = [
+    "ARDUPILOT_CONFIGURATION_PARAMETERS",
+    "CONFIGURATION_PARAMETERS",
+    "ardupilot_configuration_attributes",
+    "configuration_attributes",
+    "fingerprint",
+]
 
 # Parameters that define the airframe, its geometry and the rate loop's filters. CA_* (control
 # allocation geometry) is taken whole; the rest by name.
@@ -48,6 +54,45 @@ def configuration_attributes(
         attrs["firmware"] = firmware
     if info.get("ver_hw"):
         attrs["hardware"] = str(info["ver_hw"])
+    attrs.update(dict(user or {}))
+    return dict(sorted(attrs.items()))
+
+
+# ArduCopter's airframe, loop rate and filters (the rate PIDs' filters are part of the law they fly)
+ARDUPILOT_CONFIGURATION_PARAMETERS = (
+    "FRAME_CLASS",
+    "FRAME_TYPE",
+    "SCHED_LOOP_RATE",
+    "INS_GYRO_FILTER",
+    "MOT_THST_HOVER",
+    "MOT_THST_EXPO",
+    *(f"ATC_RAT_{a}_{f}" for a in ("RLL", "PIT", "YAW") for f in ("FLTT", "FLTE", "FLTD")),
+)
+
+
+def ardupilot_configuration_attributes(
+    parameters: Mapping[str, float],
+    firmware: tuple[str, str] | None,
+    board: tuple[str, str] | None,
+    user: Mapping[str, object] | None = None,
+) -> dict[str, object]:
+    """An ArduPilot log's configuration: the autopilot and vehicle, firmware, board, airframe, filters, notches.
+
+    The autopilot is part of it, so an aircraft moved from PX4 to ArduPilot starts a new baseline.
+
+    Examples
+    --------
+    >>> from ingest.identity import ardupilot_configuration_attributes
+    >>> ardupilot_configuration_attributes({"FRAME_CLASS": 1, "ATC_RAT_PIT_P": 0.1}, ("ArduCopter", "4.5.7"), None)
+    {'FRAME_CLASS': 1, 'autopilot': 'ArduPilot', 'firmware': 'ArduCopter 4.5.7'}
+    """
+    attrs: dict[str, object] = {k: parameters[k] for k in ARDUPILOT_CONFIGURATION_PARAMETERS if k in parameters}
+    attrs.update({k: v for k, v in parameters.items() if k.startswith("INS_HNTCH_") or k.startswith("INS_HNTC2_")})
+    attrs["autopilot"] = "ArduPilot"
+    if firmware is not None:
+        attrs["firmware"] = " ".join(firmware)
+    if board is not None:
+        attrs["hardware"] = board[0]
     attrs.update(dict(user or {}))
     return dict(sorted(attrs.items()))
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field, replace
-from datetime import datetime
+from dataclasses import asdict, dataclass, field, replace
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ from .ulog import (
 # The mocap readers (and pandas, which they need) are imported by the functions that use them:
 # a flight log's ingest, the common case, does without them (≈ 0.4 s of a command's start-up).
 
-__all__ = ["IngestResult", "aircraft_id_of", "ingest_mcap", "ingest_mocap_csv", "ingest_ulog"]
+__all__ = ["IngestResult", "aircraft_id_of", "ingest_dataflash", "ingest_mcap", "ingest_mocap_csv", "ingest_ulog"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class IngestResult:
     quality: dict[str, object] = field(default_factory=dict)
     already_ingested: bool = False
     warnings: tuple[str, ...] = ()
-    format: str = "ulog"  # ulog | mcap | csv
+    format: str = "ulog"  # ulog | dataflash | mcap | csv
     decoder: str | None = None  # a ULog's reader: "fast" (ddtune's) or "pyulog"; None when not parsed
 
 
@@ -155,6 +155,112 @@ def ingest_ulog(
         tuple(log.warnings),
         decoder=log.decoder,
     )
+
+
+def ingest_dataflash(
+    path: str | os.PathLike,
+    lake_root: str | os.PathLike,
+    *,
+    aircraft_id: str | None = None,
+    start_utc: datetime | None = None,
+    attributes: dict[str, object] | None = None,
+) -> IngestResult:
+    """Ingest an ArduPilot DataFlash log into the lake; the same bytes again are a no-op.
+
+    Canonical groups come from :mod:`ingest.ardupilot_messages` (SI units, the PX4 map's columns),
+    plus ``system_id`` (SYSTEMID's injection) and ``flight_mode``; every message type and instance
+    is kept whole under ``<lake>/raw/<TYPE>[_<instance>]``. ``t`` counts seconds from the log's
+    first message, ``timestamp_us`` is ``TimeUS``. The aircraft is the board's UID from the boot
+    messages (``ap-<uid>``), else a non-default ``SYSID_THISMAV`` (``mav-<n>``), else
+    ``aircraft_id``. The start time is the first GPS fix's, else ``start_utc``, else the file's
+    modification time. ``meta.json`` is written last.
+    """
+    from .ardupilot_messages import canonical_groups, system_id_group
+    from .dataflash import read_dataflash
+    from .identity import ardupilot_configuration_attributes
+
+    sha, log_id, done = _identity(Path(path), lake_root)
+    if done is not None:
+        return _reconfigured(done, lake_root, attributes)
+    log = read_dataflash(path, sha256=sha or None)
+    aid = _ardupilot_aircraft(log, aircraft_id)
+    groups = canonical_groups(log.tables, log.units)
+    sysid = system_id_group(log.tables.get(("SIDD", None), {}), log.systemid)
+    if sysid is not None:
+        groups["system_id"] = ("SIDD", sysid)
+    if log.modes:
+        mode = log.tables[("MODE", None)]
+        groups["flight_mode"] = ("MODE", {"timestamp_us": mode["timestamp_us"], "mode": mode["ModeNum"],
+                                          "reason": mode.get("Rsn", np.zeros(mode["ModeNum"].size))})  # fmt: skip
+    raw = []
+    with lake.TableWriter() as writer:
+        for (name, instance), table in log.tables.items():
+            raw_name = name if instance is None else f"{name}_{instance}"
+            raw.append(raw_name)
+            writer.put(lake.channel_path(lake_root, raw_name, aid, log_id, raw=True), _dataflash_table(log, table))
+        for group, (_, table) in groups.items():
+            writer.put(lake.channel_path(lake_root, group, aid, log_id), _dataflash_table(log, table))
+    gps = log.start_utc()
+    if gps is not None:
+        start, source = gps
+    elif start_utc is not None:
+        start, source = (start_utc if start_utc.tzinfo else start_utc.replace(tzinfo=UTC)), "user"
+    else:
+        start, source = datetime.fromtimestamp(log.path.stat().st_mtime, UTC), "file_mtime"
+    firmware, board = log.firmware, log.board
+    config = ardupilot_configuration_attributes(log.parameters, firmware, board, attributes)
+    meta = LogMeta(
+        log_id=log_id,
+        sha256=log.sha256,
+        aircraft_id=aid,
+        format="dataflash",
+        source_path=str(log.path),
+        start_timestamp_us=log.start_us,
+        start_utc=start,
+        start_utc_source=source,
+        configuration=Configuration(fingerprint(config), config),
+        quality=log.quality,
+        warnings=log.warnings,
+        groups={group: message for group, (message, _) in groups.items()},
+        parameters=log.parameters,
+        changed_parameters=log.changed_parameters,
+        details={
+            "autopilot": "ardupilot",
+            "firmware": " ".join(firmware) if firmware else None,
+            "board": list(board) if board else None,
+            "logged_messages": [{"timestamp_us": t, "message": m} for t, m in log.messages],
+            "modes": [list(m) for m in log.modes],
+            "systemid": [asdict(r) for r in log.systemid],
+            "raw_topics": raw,
+        },
+    )
+    write_log_meta(lake_root, meta)
+    return IngestResult(
+        log.path, log.sha256, log_id, aid, meta.groups, tuple(raw), log.quality, False, tuple(log.warnings),
+        format="dataflash",
+    )  # fmt: skip
+
+
+def _ardupilot_aircraft(log, user_id: str | None) -> str:
+    """``ap-<board uid>``, else ``mav-<SYSID_THISMAV>`` when set off its default 1, else the user's id."""
+    board = log.board
+    if board is not None:
+        return f"ap-{board[1]}"
+    mav = log.parameters.get("SYSID_THISMAV")
+    if mav is not None and int(mav) != 1:
+        return f"mav-{int(mav)}"
+    if user_id:
+        return aircraft_id_of({}, user_id)
+    raise IngestError(
+        f"{log.path}: the log names no board id (no boot MSG line with the board's UID) and SYSID_THISMAV is the "
+        "default 1: give the aircraft an id with --aircraft"
+    )
+
+
+def _dataflash_table(log, columns: dict[str, np.ndarray]) -> pa.Table:
+    ts = np.asarray(columns["timestamp_us"], dtype=np.int64)
+    rest = {k: v for k, v in columns.items() if k != "timestamp_us"}
+    return lake.arrow_table({"t": (ts - log.start_us) / 1e6, "timestamp_us": ts, **rest})
 
 
 def ingest_mcap(

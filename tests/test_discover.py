@@ -10,7 +10,7 @@ def test_flight_logs_come_first_and_what_is_not_a_log_is_said(tmp_path):
     found, refused = discover([tmp_path, tmp_path / "notes.txt", tmp_path / "gone.ulg", tmp_path / "z" / "a.ulg"])
     assert [p.relative_to(tmp_path).as_posix() for p in found] == ["c.ULG", "z/a.ulg", "b.csv", "z/a.mcap"]
     assert [(p.name, why) for p, why in refused] == [
-        ("notes.txt", ".txt files are not logs ddtune reads (.ulg, .mcap, .csv)"),
+        ("notes.txt", ".txt files are not logs ddtune reads (.ulg, .bin, .mcap, .csv)"),
         ("gone.ulg", "no such file or folder"),
     ]
 

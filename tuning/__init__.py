@@ -7,7 +7,8 @@ stability gate (``certify``), reference models (``reference``), controller famil
 (``controllers``), closed-loop simulation (``simulation``), model-based checks (``validate``) and
 model-matching refinement on an identified model (``refine``), and PX4's control laws and
 parameters (``px4``) with their documented ranges (``px4_ranges``) and vehicle types
-(``px4_vehicle``).
+(``px4_vehicle``), ArduCopter's (``ardupilot``), and the one cascade policy (``cascade_policy``)
+with each autopilot's side of it (``px4_cascade``, ``ardupilot_cascade``).
 """
 
 from importlib import import_module
@@ -18,8 +19,9 @@ from .exceptions import FalsifiedError, NonMinimumPhaseError, NotIdentifiableErr
 # px4_vehicle or px4_ranges about two seconds; ``from tuning import cascade`` works as before.
 _SUBMODULES = frozenset(
     {
-        "cascade", "cbt", "certify", "controllers", "exceptions", "identify", "instruments", "px4",
-        "px4_ranges", "px4_vehicle", "reference", "refine", "result", "simulation", "unfalsify", "validate", "vrft",
+        "ardupilot", "ardupilot_cascade", "cascade", "cascade_policy", "cbt", "certify", "controllers", "exceptions",
+        "identify", "instruments", "px4", "px4_ranges", "px4_vehicle", "ranges", "reference", "refine", "result",
+        "simulation", "unfalsify", "validate", "vrft",
     }
 )  # fmt: skip
 

@@ -63,6 +63,7 @@ def tune(
     inner_plant_integrates: bool = False,
     inner_output_rate: np.ndarray | None = None,
     refine: bool = False,
+    closed_loop_identification: str = "pbsid",
 ) -> CascadeResult:
     """Tune two nested loops from one open-loop record {u, y_i, y_o} (thesis Algorithm 2).
 
@@ -126,6 +127,9 @@ def tune(
         refined inner gains and refined on the model's inner closed loop followed by the integrator.
         VRFT's criterion equals J_MR only near the ideal controller: where the family cannot reach
         M (PX4's filtered D term) the refinement closes the gap to the class optimum.
+    closed_loop_identification : {"pbsid", "sweep"}
+        How the refinement's and the certificates' plant model is identified on closed-loop data
+        (:func:`tuning.certify.plant_model`): PBSID, or the sweep's frequency-domain fit.
 
     Returns
     -------
@@ -188,7 +192,11 @@ def tune(
                 try:
                     # `certify` is this function's flag here: the module's plant_model by its own name
                     inner_model = _plant_model(
-                        u, y_inner, Ts_i, excitation=exogenous if isinstance(instrument, ClosedLoop) else None
+                        u,
+                        y_inner,
+                        Ts_i,
+                        excitation=exogenous if isinstance(instrument, ClosedLoop) else None,
+                        identification=closed_loop_identification,
                     )
                 except NotIdentifiableError:
                     inner_model = None
@@ -222,6 +230,7 @@ def tune(
         outer_integrator=outer_integrator,
         inner_plant_integrates=inner_plant_integrates,
         inner_output_rate=None if inner_output_rate is None else check_signals(rate=inner_output_rate)["rate"],
+        identification=closed_loop_identification,
     )
     return CascadeResult(inner=inner_res, outer=outer_res, inner_reference=rbar, plant_model=plant)
 
@@ -280,6 +289,7 @@ def _certify_pair(
     outer_integrator,
     inner_plant_integrates,
     inner_output_rate,
+    identification="pbsid",
 ):
     """Both loops' certificates: the inner on (u, y_i), the outer against the stable remainder."""
     if not enabled:
@@ -301,7 +311,7 @@ def _certify_pair(
         model = None
     elif model is None or inner_integrator is not None:
         try:
-            model = certify.plant_model(u, measured, Ts, excitation=excitation)
+            model = certify.plant_model(u, measured, Ts, excitation=excitation, identification=identification)
         except NotIdentifiableError:
             model = None  # check() says why, as "uncertified"
     inner_res = vrft.attach_certificate(

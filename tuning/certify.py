@@ -268,13 +268,15 @@ def plant_model(
     *,
     excitation: np.ndarray | None = None,
     orders: tuple[int, int] = (5, 5),
+    identification: str = "pbsid",
 ) -> control.TransferFunction:
     """The plant model Ĝ that :func:`check` builds M_c from, identified once for many checks.
 
     Open-loop data: OE(nb, nf, nk) by Steiglitz–McBride, nk estimated (ARX, refined by OE fits);
     an unstable fit of the (assumed stable) plant lowers both orders until the fit is stable.
     Closed-loop data (``excitation`` given): PBSID of order nf, p = 40, since an OE or ARX fit
-    is biased when u carries fed-back noise.
+    is biased when u carries fed-back noise; for a frequency sweep (``identification="sweep"``)
+    the excitation's cross-spectral ratio fitted in the frequency domain (:func:`tuning.frf.sweep_model`).
 
     Examples
     --------
@@ -301,6 +303,10 @@ def plant_model(
                     model.warnings = (*model.warnings, note)
                 return model
         return model
+    if identification == "sweep":
+        from . import frf
+
+        return frf.sweep_model(check_signals(excitation=excitation)["excitation"], sig["u"], sig["y"], Ts)
     nk = identify.estimate_delay(sig["u"], sig["y"], nf, nb)
     return identify.pbsid(sig["u"], sig["y"], nf, past=40, delay=max(nk - 1, 0), Ts=Ts).tf()
 

@@ -1,4 +1,4 @@
-"""Linearly parametrised controller families C(z, θ), SISO and PX4's two-input rate law."""
+"""Linearly parametrised controller families C(z, θ): SISO, and the two-input rate laws of PX4 and ArduPilot."""
 
 from __future__ import annotations
 
@@ -12,7 +12,16 @@ from scipy import signal
 from ._lti import Poly, as_poly, dt_of, poly_is, to_tf
 from .exceptions import TuningInputError
 
-__all__ = ["ControllerFamily", "d_term_filter", "linear", "pid", "proportional", "px4_rate"]
+__all__ = [
+    "ControllerFamily",
+    "ac_pid",
+    "d_term_filter",
+    "first_order_lowpass",
+    "linear",
+    "pid",
+    "proportional",
+    "px4_rate",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,7 +41,7 @@ class ControllerFamily:
     Ts : float or None
         Sample time the basis was built for; None for a sample-time-free basis (constants).
     kind : str
-        ``"linear"``, ``"pid"``, ``"px4_rate"`` or ``"proportional"``.
+        ``"linear"``, ``"pid"``, ``"px4_rate"``, ``"ac_pid"`` or ``"proportional"``.
     """
 
     names: tuple[str, ...]
@@ -61,6 +70,11 @@ class ControllerFamily:
         if self.kind in ("px4_rate", "proportional"):
             return True
         return self.kind == "pid" and "kd" not in self.names
+
+    @property
+    def autopilot_law(self) -> bool:
+        """True when an autopilot flies this structure as it stands: PX4's (:attr:`px4_flyable`) or AC_PID."""
+        return self.px4_flyable or self.kind == "ac_pid"
 
     def gains(self, theta: Sequence[float]) -> dict[str, float]:
         """Map θ to a ``{name: value}`` dict."""
@@ -295,6 +309,85 @@ def px4_rate(
     r_basis += [_ONE, _integral(Ts), _ZERO]
     y_basis += [_ONE, _integral(Ts), deriv]
     return ControllerFamily(tuple(names), tuple(r_basis), tuple(y_basis), float(Ts), "px4_rate")
+
+
+def first_order_lowpass(cutoff_hz: float, Ts: float) -> control.TransferFunction:
+    """ArduPilot's first-order low-pass ``x̂_k = x̂_{k−1} + α·(x_k − x̂_{k−1})``: α·z/(z − (1 − α)).
+
+    α = Ts/(Ts + 1/(2π·f_c)) (AP_Math's ``calc_lowpass_alpha_dt``); a cutoff of 0 is no filter
+    (α = 1), as ArduPilot's ``FLTE = 0`` means.
+
+    Examples
+    --------
+    >>> from tuning import controllers
+    >>> F = controllers.first_order_lowpass(20.0, 0.0025)
+    >>> round(float(F.dcgain()), 12), controllers.first_order_lowpass(0.0, 0.0025).num[0][0].tolist()
+    (1.0, [1.0])
+    """
+    return to_tf(_lowpass(cutoff_hz, Ts), float(Ts))
+
+
+def _lowpass(cutoff_hz: float, Ts: float) -> Poly:
+    _check_Ts(Ts)
+    if not np.isfinite(cutoff_hz) or cutoff_hz < 0:
+        raise TuningInputError(f"a low-pass cutoff must be ≥ 0 Hz (0: off), got {cutoff_hz!r}")
+    if cutoff_hz == 0:
+        return _ONE
+    alpha = Ts / (Ts + 1.0 / (2.0 * np.pi * cutoff_hz))
+    return np.array([alpha, 0.0]), np.array([1.0, alpha - 1.0])
+
+
+def ac_pid(
+    Ts: float, target_hz: float = 0.0, error_hz: float = 0.0, derivative_hz: float = 0.0, feedforward: bool = False
+) -> ControllerFamily:
+    """ArduPilot's AC_PID as a two-input family on the unfiltered target r and the measurement y.
+
+        r_T = F_T·r,  e = F_E·(r_T − y),  u = kff·r_T + kp·e + ki·Ts·z/(z−1)·e + kd·F_D·(z−1)/(z·Ts)·e
+
+    F_T, F_E, F_D are :func:`first_order_lowpass` at ``FLTT``, ``FLTE``, ``FLTD`` (0: off). Unlike
+    PX4's law, D acts on the (filtered) error, and the integral takes this step's error before it
+    is used (AC_PID's ``update_i`` runs before the output is formed): no one-sample lag.
+
+    Examples
+    --------
+    >>> from tuning import controllers
+    >>> fam = controllers.ac_pid(0.0025, 20.0, 0.0, 20.0)
+    >>> fam.names, fam.is_siso, fam.autopilot_law
+    (('kp', 'ki', 'kd'), False, True)
+    >>> controllers.ac_pid(0.0025).is_siso
+    True
+    """
+    _check_Ts(Ts)
+    target, error, derivative_filter = (_lowpass(f, Ts) for f in (target_hz, error_hz, derivative_hz))
+    integral = (np.array([Ts, 0.0]), np.array([1.0, -1.0]))
+    terms = [_ONE, integral, _series(_derivative(Ts), derivative_filter)]
+    y_basis = [_series(error, t) for t in terms]
+    r_basis = [_series(target, b) for b in y_basis]
+    names = ["kp", "ki", "kd"]
+    if feedforward:
+        names.insert(0, "kff")
+        r_basis.insert(0, target)
+        y_basis.insert(0, _ZERO)
+    # every term over one denominator: the filters' poles recur across terms, and a product of the
+    # terms' denominators would repeat them (spurious closed-loop poles on the unit circle at z = 1)
+    den = np.array([1.0])
+    for factor in (integral[1], _derivative(Ts)[1], *(f[1] for f in (target, error, derivative_filter))):
+        den = np.polymul(den, factor)
+    r_basis, y_basis = ([_over(b, den) for b in basis] for basis in (r_basis, y_basis))
+    return ControllerFamily(tuple(names), tuple(r_basis), tuple(y_basis), float(Ts), "ac_pid")
+
+
+def _over(b: Poly, den: np.ndarray) -> Poly:
+    """``b`` = num/d rewritten over ``den``, a multiple of d: (num·den/d, den)."""
+    num, d = b
+    quotient, remainder = np.polydiv(den, d)
+    if np.any(np.abs(remainder) > 1e-9 * np.max(np.abs(den))):
+        raise AssertionError("the common denominator must be a multiple of every term's")
+    return np.polymul(num, quotient), den
+
+
+def _series(a: Poly, b: Poly) -> Poly:
+    return np.polymul(a[0], b[0]), np.polymul(a[1], b[1])
 
 
 def proportional() -> ControllerFamily:

@@ -388,6 +388,15 @@ def _model(
     return model
 
 
+def _busiest_stretch(u: np.ndarray, length: int) -> int:
+    """Start of the ``length``-sample stretch (on a half-length grid) where Σ(Δu)² is largest; 0 if all fits."""
+    if u.size <= length:
+        return 0
+    energy = np.concatenate([[0.0], np.cumsum(np.diff(u) ** 2)])
+    starts = np.arange(0, u.size - length + 1, max(1, length // 2))
+    return int(starts[np.argmax(energy[starts + length - 1] - energy[starts])])
+
+
 def estimate_delay(
     u: np.ndarray,
     y: np.ndarray,
@@ -397,8 +406,13 @@ def estimate_delay(
     *,
     output_error: bool = False,
     max_samples: int = 5000,
+    min_delay: int = 0,
 ) -> int:
     """Input delay nk in samples that minimises the one-step error of ARX(na, nb, nk).
+
+    ``min_delay`` 1 is for closed-loop data of a strictly proper plant: there the controller's
+    feedthrough (u_k reacting to y_k) makes nk = 0 fit best — the controller's inverse, not the
+    plant.
 
     With ``output_error=True`` the ARX choice is refined among its neighbours (±2 samples) by the
     simulation error of short OE(nb, na, nk) fits: under output noise ARX's bias can prefer a
@@ -417,14 +431,18 @@ def estimate_delay(
     4
     """
     sig = check_signals(u=u, y=y)
-    # a delay shows in any long stretch: the first max_samples (20 s at 250 Hz) decide it at a
-    # fraction of the cost of 30-odd fits on the whole record
-    u, y = sig["u"][:max_samples], sig["y"][:max_samples]
-    losses = np.array([_one_step_loss(u, y, na, nb, nk) for nk in range(0, int(max_delay) + 1)])
+    # a delay shows in a long stretch that moves fast: max_samples (20 s at 250 Hz) decide it at a
+    # fraction of the cost of 30-odd fits on the whole record. The stretch is the one where u
+    # changes most (a PRBS: any; a chirp: its fast end — its first 20 s hold only slow sines,
+    # on which a closed loop's fed-back noise, not the delay, decides the fit)
+    start = _busiest_stretch(sig["u"], int(max_samples))
+    u, y = sig["u"][start : start + max_samples], sig["y"][start : start + max_samples]
+    first = int(min_delay)
+    losses = np.array([_one_step_loss(u, y, na, nb, nk) for nk in range(first, int(max_delay) + 1)])
     # Delays nk-1 and nk fit alike when B's leading coefficient can vanish (noise-free data): take
     # the longest delay whose loss is indistinguishable from the least.
     tied = np.flatnonzero(losses <= losses.min() * (1.0 + 1e-8) + 1e-14)
-    nk = int(tied.max())
+    nk = first + int(tied.max())
     if not output_error:
         return nk
     candidates = range(max(0, nk - 2), min(int(max_delay), nk + 2) + 1)

@@ -207,6 +207,11 @@ class ClosedLoop:
         ``past``/``future``, known input ``delay``. The thesis used order 3, p = f = 40, delay 5.
     where : {"input", "reference"}
     form : {"closed", "open"}
+    identification : {"pbsid", "sweep"}
+        How P̂ is identified when not given: PBSID (the thesis's, for broadband excitation: PRBS,
+        steps) or, for a frequency sweep (ArduPilot's SYSTEMID chirp, on which PBSID's past
+        window is ill-conditioned), the excitation's cross-spectral ratio fitted in the
+        frequency domain (:func:`tuning.frf.sweep_model`).
     """
 
     excitation: np.ndarray
@@ -218,8 +223,11 @@ class ClosedLoop:
     past: int = 40
     future: int | None = None
     delay: int = 0
+    identification: str = "pbsid"
 
     def __post_init__(self) -> None:
+        if self.identification not in ("pbsid", "sweep"):
+            raise TuningInputError(f"identification must be 'pbsid' or 'sweep', got {self.identification!r}")
         if self.where not in ("input", "reference"):
             raise TuningInputError(f"where must be 'input' or 'reference', got {self.where!r}")
         if self.form not in ("closed", "open"):
@@ -262,7 +270,12 @@ class ClosedLoop:
         return y_i, y_o, notes
 
     def describe(self) -> str:
-        model = "given model" if self.plant_model is not None else f"PBSID({self.order}, p={self.past})"
+        if self.plant_model is not None:
+            model = "given model"
+        elif self.identification == "sweep":
+            model = "sweep FRF fit"
+        else:
+            model = f"PBSID({self.order}, p={self.past})"
         return f"closed-loop ({self.form} form, excitation at the {self.where}, {model})"
 
     def _controllers(self) -> tuple[Controller | None, Controller | None]:
@@ -291,6 +304,12 @@ class ClosedLoop:
         return self._identify(u, np.column_stack([y_inner, y_outer]), Ts, notes, extra=1)
 
     def _identify(self, u: np.ndarray, y: np.ndarray, Ts: float, notes: list[str], extra: int = 0):
+        if self.identification == "sweep" and y.ndim == 1:
+            from . import frf
+
+            model = frf.sweep_model(self.excitation, u, y, Ts)
+            notes.append(f"closed-loop instrument model: {model.structure}")
+            return model
         try:
             model = identify.pbsid(u, y, self.order + extra, self.past, self.future, self.delay, Ts=Ts)
         except NotIdentifiableError as exc:

@@ -1,42 +1,43 @@
 """PX4's cascades tuned from one experiment: the instrument, C_d, the reference models, the gate and the units.
 
-The policy for a PX4 loop pair, written once (thesis chapter 6 and this project's decisions):
+The policy — instrument per kind, reference models and the bandwidth search, refinement, the
+certificate gate and the status — is :mod:`tuning.cascade_policy`'s, written once for every
+autopilot. This module is what PX4 brings to it (:data:`PX4_LAW`) and PX4's entry point :func:`tune`:
 
-* **Families.** The inner loop is the law the aircraft flies: PX4's rate law with its D term on
-  the ``IMU_DGYRO_CUTOFF``-filtered derivative (:func:`tuning.px4.d_term_cutoff`), or for a
-  position pair the thesis's velocity PID; the outer loop a proportional gain.
-* **Instrument per kind.** ``open-loop`` data: OE(5, 5) (Steiglitz–McBride; ARX is biased under
-  output noise). ``closed-loop-input``: ū = τ − C_d(r, ω, ω̇) replayed with the gains in force
-  (:func:`input_excitation`), then the closed-loop instrument with the excitation at the plant
-  input, C_d being both loops as flown. ``closed-loop-reference``: the closed-loop instrument
-  with the excitation at the rate setpoint (:func:`reference_excitation`). OE, ARX or none on
-  closed-loop data are refused: the fed-back noise biases them.
-* **Reference models.** Given, or automatic: second order with the plant's input delay (from the
-  data), ζ = 0.5 (attitude) or 0.7 with a zero at 1.4·ω_n (velocity); ω_n is ``AUTO_FRACTION`` of
-  the largest ω_n in ``AUTO_BOUNDS`` whose cascade passes both certificates
-  (:func:`tuning.reference.search_bandwidth`; an ω_n whose gains exceed a PX4 maximum counts as
-  too fast), the outer model at ``AUTO_OUTER_RATIO``·ω_n,i with ζ = 0.7.
-* **Refinement.** VRFT's gains of a PX4 attitude cascade are refined on the data's plant model
-  (:func:`tuning.refine.model_matching`) unless ``refine`` is off.
-* **Status.** ``recommended`` when both certificates pass, every gain lies inside PX4's
-  documented range and the rate loop is not slower than the one flown; else ``out of range``,
-  ``keep current``, ``rejected`` (a certificate fails), ``uncertified`` (the data cannot
-  decide), ``comparison only`` (a structure stock PX4 cannot fly) or ``failed`` (tuning raised).
-* **Units.** Gains as PX4 parameters of the log's firmware (:func:`tuning.px4.parameters`): rate
-  gains divided by the log's ``MC_*RATE_K``, velocity gains in PX4's m/s² per m/s (or thrust
-  units before v1.11, by ``MPC_THR_HOVER``).
+* **The law.** PX4's rate law with its D term on the ``IMU_DGYRO_CUTOFF``-filtered derivative of
+  the measurement (:func:`tuning.px4.d_term_cutoff`), or for a position pair the thesis's velocity
+  PID; C_d from the log's ``MC_*`` gains.
+* **The excitation.** ``closed-loop-input``: ū = τ − C_d(r, ω, ω̇) replayed with the gains in
+  force (:func:`input_excitation`). ``closed-loop-reference``: the autotuner's logged rate_sp,
+  else r − K_P·(θ_sp − θ) (:func:`reference_excitation`).
+* **Units and ranges.** Gains as PX4 parameters of the log's firmware (:func:`tuning.px4.parameters`):
+  rate gains divided by the log's ``MC_*RATE_K``, velocity gains in PX4's m/s² per m/s (or thrust
+  units before v1.11, by ``MPC_THR_HOVER``); PX4's documented ranges (:mod:`tuning.px4_ranges`).
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 
 import numpy as np
 
-from .exceptions import NonMinimumPhaseError, TuningInputError
-from .loops import LoopPair, loop_pair
+from .cascade_policy import (
+    AUTO_BOUNDS,
+    AUTO_FRACTION,
+    AUTO_OUTER_RATIO,
+    KEEP_CURRENT_CROSSOVER,
+    KEEP_CURRENT_PHASE_MARGIN,
+    CascadeOptions,
+    CascadeTuning,
+    LoopReference,
+    MissingSignalsError,
+    model_from_document,
+    recovered_reference_excitation,
+    reference_from_document,
+    tune_with,
+)
+from .exceptions import TuningInputError
+from .loops import LoopPair
 
 __all__ = [
     "AUTO_BOUNDS",
@@ -44,6 +45,7 @@ __all__ = [
     "AUTO_OUTER_RATIO",
     "KEEP_CURRENT_CROSSOVER",
     "KEEP_CURRENT_PHASE_MARGIN",
+    "PX4_LAW",
     "CascadeOptions",
     "CascadeTuning",
     "LoopReference",
@@ -55,89 +57,7 @@ __all__ = [
     "tune",
 ]
 
-AUTO_FRACTION = 0.7  # of the certified bandwidth limit: margin for what one experiment cannot show
-AUTO_OUTER_RATIO = 0.5
-# position: thesis 6.3 flew 1.3 rad/s; models matched faster on a simple plant destabilised the real aircraft
-AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.5, 2.0)}
-# A recommendation must not make the aircraft slower than what it flies: the tuned rate loop may
-# not cross over below this fraction of the flown one's, while the flown loop is this well damped.
-KEEP_CURRENT_CROSSOVER = 0.5
-KEEP_CURRENT_PHASE_MARGIN = 30.0  # degrees
-_SEARCH_RTOL = 0.05
-# the velocity reference's zero, as a multiple of its ω_n (thesis 6.3)
-_VELOCITY_ZERO_RATIO = 1.4
 
-
-class MissingSignalsError(TuningInputError):
-    """An experiment kind needs signals the record does not carry; ``signals`` names them (roles)."""
-
-    def __init__(self, message: str, signals: tuple[str, ...]) -> None:
-        super().__init__(message)
-        self.signals = signals
-
-
-@dataclass(frozen=True)
-class LoopReference:
-    """A second-order reference model: ω_n [rad/s] (None: searched), ζ, delay [s], pole and zero [rad/s].
-
-    ``zero_ratio`` puts the zero at that multiple of ω_n (the automatic velocity model's 1.4);
-    ``bounds`` limit the search of ω_n; ``delay`` None is the plant's input delay, from the data.
-    """
-
-    wn: float | None
-    zeta: float
-    delay: float | None = None
-    pole: float | None = None
-    zero: float | None = None
-    zero_ratio: float | None = None
-    bounds: tuple[float, float] | None = None
-
-    def zero_at(self, wn: float) -> float | None:
-        return self.zero if self.zero is not None else (None if self.zero_ratio is None else self.zero_ratio * wn)
-
-
-@dataclass(frozen=True)
-class CascadeOptions:
-    """How to tune a loop pair (the spec file's ``[experiment.tuning]``, as the tuning sees it)."""
-
-    method: str = "vrft"  # vrft | cbt
-    structure: str = "px4"  # px4 | pid (the SISO PID: comparison only)
-    feedforward: bool = False
-    instrument: str | None = None  # none | arx | oe | closed-loop; None: oe open-loop, closed-loop otherwise
-    oe: tuple[int, int] = (5, 5)
-    arx: tuple[int, int] = (5, 5)
-    certify: bool = True
-    refine: bool = True
-    inner: LoopReference | None = None  # None: the automatic model
-    outer: LoopReference | None = None
-    inner_weight: tuple[int, float] | None = None  # (Butterworth order, cutoff rad/s)
-    outer_weight: tuple[int, float] | None = None
-    on_search_step: Callable[[int, int, object], None] | None = field(default=None, compare=False)
-
-
-@dataclass(frozen=True)
-class CascadeTuning:
-    """A tuned PX4 loop pair: its gains as PX4 parameters, status and reason, certificates and artefacts.
-
-    ``gains`` maps PX4 names to tuned values, ``previous`` to the values in force (None where the
-    log lacks one), ``gain_loops`` each name to its loop; ``certificate`` summarises both loops'
-    (status, passed, the smaller margin, the larger Δ); ``metrics`` are numbers for the store;
-    ``artefacts`` a JSON document (certificates, reference models, instrument, plant model, search).
-    """
-
-    method: str
-    status: str
-    reason: str
-    gains: dict[str, float] = field(default_factory=dict)
-    previous: dict[str, float | None] = field(default_factory=dict)
-    gain_loops: dict[str, str] = field(default_factory=dict)
-    certificate: dict[str, object] = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    metrics: dict[str, float] = field(default_factory=dict)
-    artefacts: dict[str, object] = field(default_factory=dict)
-
-
-# --------------------------------------------------------------------------- excitation
 def input_excitation(
     signals: Mapping[str, np.ndarray], axis: str, parameters: Mapping[str, float], Ts: float
 ) -> np.ndarray:
@@ -165,117 +85,73 @@ def input_excitation(
 
 def reference_excitation(signals: Mapping[str, np.ndarray], attitude_p: float) -> np.ndarray:
     """The rate-setpoint excitation: PX4's autotuner's logged rate_sp, else r − K_P·(θ_sp − θ)."""
-    s = signals
-    if "excitation" in s:
-        return s["excitation"]
-    if "r_outer" not in s or "r_inner" not in s:
-        raise MissingSignalsError(
-            "no autotune rate_sp, and no rate and attitude setpoints to recover it", ("excitation", "r_outer")
-        )
-    return s["r_inner"] - attitude_p * (s["r_outer"] - s["y_outer"])
+    return recovered_reference_excitation(signals, attitude_p)
 
 
-# --------------------------------------------------------------------------- the plan
-@dataclass(frozen=True)
-class _Plan:
-    """What tuning a record takes: families, instrument, delay, reference settings and PX4 mapping."""
+class _PX4Law:
+    """PX4's side of the policy: its rate law with the D-term filter, C_d from ``MC_*``, its names and ranges."""
 
-    pair: LoopPair
-    inner: object
-    outer: object
-    instrument: object
-    instrument_name: str
-    options: CascadeOptions
-    delay: int
-    Ts: float
-    version: str
-    params: dict[str, float]
+    name = "PX4"
+    closed_loop_identification = "pbsid"
 
-    @property
-    def position(self) -> bool:
-        return self.pair.family == "position"
+    def inner_family(self, pair: LoopPair, params: dict[str, float], Ts: float, options: CascadeOptions):
+        from . import controllers, px4
 
+        if pair.family == "position":
+            return controllers.px4_rate(Ts)
+        return controllers.px4_rate(Ts, feedforward=options.feedforward, d_filter=px4.d_term_cutoff(params, Ts))
 
-def _plan(pair: LoopPair, kind: str, signals, Ts: float, params: dict, version: str, o: CascadeOptions) -> _Plan:
-    from . import controllers, identify, px4, vrft
+    def flown(self, pair: LoopPair, params: dict[str, float], Ts: float, version: str):
+        from . import controllers, px4
 
-    position = pair.family == "position"
-    if position and kind != "open-loop":
-        raise TuningInputError(f"{pair.name}: only open-loop position experiments are tuned so far, not {kind}")
-    cutoff = px4.d_term_cutoff(params, Ts)
-    if o.structure == "pid":
-        inner = controllers.pid(Ts)
-    elif position:
-        inner = controllers.px4_rate(Ts)
-    else:
-        inner = controllers.px4_rate(Ts, feedforward=o.feedforward, d_filter=cutoff)
-    outer = controllers.proportional()
-    nk = identify.estimate_delay(signals["u"], signals["y_inner"], 5, 5)
-    delay = max(nk - 1, 0)
-    choice = o.instrument or ("oe" if kind == "open-loop" else "closed-loop")
-    if choice == "closed-loop" and kind == "open-loop":
-        raise TuningInputError("instrument 'closed-loop' is for closed-loop data; this experiment is open-loop")
-    if choice in ("oe", "arx", "none") and kind != "open-loop":
-        raise TuningInputError(
-            f"instrument {choice!r} on {kind} data is biased by the fed-back noise: use 'closed-loop'"
-        )
-    if choice == "oe":
-        instrument = vrft.OE(*o.oe)
-    elif choice == "arx":
-        instrument = vrft.ARX(o.arx[0], o.arx[1])
-    elif choice == "none":
-        instrument = None
-    else:
         flown = px4.gains_from_parameters(pair.inner, params, version=version)
         missing = {"kp", "ki", "kd"} - set(flown)
         if missing:
             raise TuningInputError(f"the log lacks the rate gains in force ({sorted(missing)}) that C_d needs")
-        cd_family = controllers.px4_rate(Ts, d_filter=cutoff)
-        att_p = px4.attitude_gain(params, pair.axis)
-        theta_d = [flown["kp"], flown["ki"], flown["kd"]]
-        cd = ((cd_family, theta_d), (outer, [att_p])) if att_p > 0 else (cd_family, theta_d)
-        if kind == "closed-loop-input":
-            excitation, where = input_excitation(signals, pair.axis, params, Ts), "input"
+        family = controllers.px4_rate(Ts, d_filter=px4.d_term_cutoff(params, Ts))
+        return family, [flown["kp"], flown["ki"], flown["kd"]]
+
+    def attitude_gain(self, params: dict[str, float], axis: str) -> float:
+        from . import px4
+
+        return px4.attitude_gain(params, axis)
+
+    def input_excitation(self, signals, pair: LoopPair, params, Ts: float) -> np.ndarray:
+        return input_excitation(signals, pair.axis, params, Ts)
+
+    def reference_excitation(self, signals, attitude_p: float) -> np.ndarray:
+        return reference_excitation(signals, attitude_p)
+
+    def parameters(self, result, pair: LoopPair, params: dict[str, float], version: str):
+        """Rate gains divided by the log's ``MC_*RATE_K``; velocity gains in PX4's m/s² per m/s (or thrust
+        units before v1.11, by ``MPC_THR_HOVER``)."""
+        from . import px4
+
+        inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
+        if pair.family == "position":
+            # x and y: the thesis's tilt units (pitch for x, roll for y: tilt_from_acceleration's a_y = +g·φ)
+            units = "pitch" if pair.axis in ("x", "y") else "acceleration"
+            gains = px4.parameters(
+                pair.inner, inner_gains, version=version, units=units, hover_thrust=px4.hover_thrust(params)
+            )
         else:
-            excitation, where = reference_excitation(signals, att_p), "reference"
-        instrument = vrft.ClosedLoop(excitation, cd, where=where, delay=delay)
-    name = choice if instrument is None else instrument.describe()
-    return _Plan(pair, inner, outer, instrument, name, o, delay, Ts, version, params)
+            rate_k = px4.RateGains.from_parameters(pair.axis, params).k
+            gains = px4.parameters(pair.inner, inner_gains, version=version, rate_k=rate_k)
+        loops = dict.fromkeys(gains, pair.inner)
+        outer = px4.parameters(pair.outer, {"kp": result.outer.gains["kp"]}, version=version)
+        gains.update(outer)
+        loops.update(dict.fromkeys(outer, pair.outer))
+        return gains, loops
+
+    def violations(self, gains, version: str) -> list:
+        from . import px4_ranges
+
+        return px4_ranges.violations(gains, version)
 
 
-def _auto_reference(family: str, which: str) -> LoopReference:
-    if which == "outer":
-        return LoopReference(None, 0.7)
-    if family == "position":
-        return LoopReference(None, 0.7, zero_ratio=_VELOCITY_ZERO_RATIO)
-    return LoopReference(None, 0.5)
+PX4_LAW = _PX4Law()
 
 
-def _model(ref: LoopReference, wn: float, plan: _Plan):
-    from . import reference
-
-    d = plan.delay if ref.delay is None else round(ref.delay / plan.Ts)
-    return reference.second_order(wn, ref.zeta, plan.Ts, delay=d, pole=ref.pole, zero=ref.zero_at(wn))
-
-
-def _outer_wn(ref_o: LoopReference, wn_i: float) -> float:
-    return AUTO_OUTER_RATIO * wn_i if ref_o.wn is None else float(ref_o.wn)
-
-
-def _weight(w: tuple[int, float] | None, Ts: float):
-    from . import reference
-
-    return None if w is None else reference.butterworth(w[0], w[1], Ts)
-
-
-def _default_outer_weight(family: str, Ts: float):
-    """Thesis tables 6.1 and 6.9: W_o a 9th-order Butterworth at 200 rad/s (attitude), 80 rad/s (position)."""
-    from . import reference
-
-    return reference.butterworth(9, 200.0 if family == "attitude" else 80.0, Ts)
-
-
-# --------------------------------------------------------------------------- tuning
 def tune(
     loop: str,
     kind: str,
@@ -328,367 +204,4 @@ def tune(
     >>> run.certificate["passed"], run.status, round(run.gains["MC_PITCHRATE_D"], 4)
     (True, 'out of range', 0.0015)
     """
-    o = options or CascadeOptions()
-    pair = loop_pair(loop)
-    params = {k: float(v) for k, v in parameters.items()}
-    version = version or "v1.14.0"
-    started = time.perf_counter()
-    try:
-        if not pair.tuned:
-            raise TuningInputError(f"{pair.name}: {pair.not_tuned}")
-        plan = _plan(pair, kind, signals, Ts, params, version, o)
-        result, models, trace = _tune_cascade(signals, plan)
-    except (TuningInputError, NonMinimumPhaseError, ValueError) as exc:
-        return CascadeTuning(method=o.method, status="failed", reason=str(exc))
-    return _outcome(plan, result, models, trace, time.perf_counter() - started)
-
-
-def _tune_cascade(signals, plan: _Plan):
-    """Cascade VRFT (or CbT) at the given reference models, or at the automatic ones."""
-    from . import cascade, reference
-
-    o, Ts, family = plan.options, plan.Ts, plan.pair.family
-
-    def run(Mi, Mo):
-        kwargs = dict(
-            inner=plan.inner,
-            outer=plan.outer,
-            Wi=_weight(o.inner_weight, Ts),
-            Wo=_weight(o.outer_weight, Ts) if o.outer_weight else _default_outer_weight(family, Ts),
-            method=o.method,
-            certify=o.certify,
-        )
-        if o.method == "vrft":
-            kwargs["instrument"] = plan.instrument
-            # PX4's filtered D term keeps VRFT's criterion off J_MR: close the gap on the data's model
-            kwargs["refine"] = o.refine and plan.inner.px4_flyable and not plan.position
-        if plan.position:
-            kwargs.update(inner_plant_integrates=True, inner_output_rate=signals.get("y_inner_dot"))
-        return cascade.tune(signals["u"], signals["y_inner"], signals["y_outer"], Mi, Mo, **kwargs)
-
-    def at(wn_i: float):
-        return run(_model(ref_i, wn_i, plan), _model(ref_o, _outer_wn(ref_o, wn_i), plan))
-
-    ref_i = o.inner or _auto_reference(family, "inner")
-    ref_o = o.outer or _auto_reference(family, "outer")
-    trace = ()
-    if ref_i.wn is None:
-        lo, hi = ref_i.bounds or AUTO_BOUNDS[family]
-
-        def attempt(wn: float):
-            result = at(wn)
-            _within_ranges_above(result, plan)
-            return result
-
-        expected = 2 + int(np.ceil(np.log2(np.log(hi / lo) / np.log(1.0 + _SEARCH_RTOL))))  # the bisection's steps
-        made = iter(range(1, 1000))
-
-        def shown(step) -> None:
-            if o.on_search_step is not None:
-                o.on_search_step(next(made), expected, step)
-
-        search = reference.search_bandwidth(attempt, bounds=(lo, hi), rtol=_SEARCH_RTOL, on_step=shown)
-        trace = search.trace
-        if search.wn is None:
-            raise ValueError(_nothing_certified(search.trace, lo, hi))
-        wn_i = AUTO_FRACTION * search.wn
-    else:
-        wn_i = float(ref_i.wn)
-    wn_o = _outer_wn(ref_o, wn_i)
-    return at(wn_i), {"inner": (ref_i, wn_i), "outer": (ref_o, wn_o)}, trace
-
-
-def _nothing_certified(trace, lo: float, hi: float) -> str:
-    """Why the search found no ω_n: the verdict at the slowest ω_n tried, and what would change it."""
-    slowest = min(trace, key=lambda s: s.wn) if trace else None
-    if slowest is None:
-        return f"no ω_n in {lo:g}–{hi:g} rad/s was tried: give the reference models in a spec"
-    why = slowest.reason or slowest.status
-    if "resolve" in why or "below" in why:
-        advice = "a longer experiment, or more low-frequency excitation (a longer PRBS hold)"
-    elif "crossover" in why or "fewer than three" in why:
-        advice = "excitation up to the loop's crossover (a shorter PRBS hold) and a longer experiment"
-    elif "PX4's documented range" in why:
-        advice = "a reference model that needs gains inside PX4's ranges (a spec with its ω_n)"
-    else:
-        advice = "a longer experiment with more low-frequency excitation, or reference models in a spec"
-    return (
-        f"no ω_n in {lo:g}–{hi:g} rad/s gives a cascade that passes both certificates; at the slowest tried, "
-        f"ω_n = {slowest.wn:.3g} rad/s: {why}. What would change it: {advice}; or give the reference models in "
-        "a spec ([experiment.tuning] inner.reference = { wn = …, zeta = … })"
-    )
-
-
-def _within_ranges_above(result, plan: _Plan) -> None:
-    """Raise ValueError when a gain exceeds PX4's documented maximum (the search then counts ω_n as too fast).
-
-    Only the upper bounds: gains grow with ω_n, so an attempt above a maximum is too fast, while one
-    below a minimum is left to the run's status (the bisection needs "fails above, passes below").
-    """
-    from . import px4_ranges
-
-    if not result.inner.family.px4_flyable:
-        return
-    gains, _ = _px4_gains(result, plan)
-    above = [
-        v for v in px4_ranges.violations(gains, plan.version) if v.range.high is not None and v.value > v.range.high
-    ]
-    if above:
-        raise ValueError("; ".join(v.describe() for v in above))
-
-
-# --------------------------------------------------------------------------- the outcome
-def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTuning:
-    from . import px4_ranges
-
-    params = plan.params
-    certs = {"inner": result.inner.certificate, "outer": result.outer.certificate}
-    statuses = {c.status for c in certs.values()}
-    flyable = result.inner.family.px4_flyable
-    if not flyable:
-        status = "comparison only"
-        reason = "the SISO PID differentiates the setpoint: stock PX4 cannot fly it"
-    elif statuses == {"pass"}:
-        status, reason = "recommended", "both loops certified: " + "; ".join(c.reason for c in certs.values())
-    elif "fail" in statuses:
-        status = "rejected"
-        reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status == "fail")
-    else:
-        status = "uncertified"
-        reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
-    gains, gain_loops = _px4_gains(result, plan) if flyable else ({}, {})
-    figures = _against_flown(result, plan) if status == "recommended" else None
-    if figures is not None and figures["slower"]:
-        status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"])
-    out_of_range = px4_ranges.violations(gains, plan.version)
-    if status == "recommended" and out_of_range:
-        status = "out of range"
-        reason = (
-            "; ".join(v.describe() for v in out_of_range)
-            + ": both loops certified, but PX4 does not accept the value as documented (export refuses it "
-            "unless --force); give a slower or faster reference model in a spec"
-        )
-    previous = {name: (float(params[name]) if name in params else None) for name in gains}
-    margins = [float(c.margin) for c in certs.values() if np.isfinite(c.margin)]
-    deltas = [float(c.delta) for c in certs.values() if np.isfinite(c.delta)]
-    certificate = {
-        "status": "pass" if statuses == {"pass"} else ("fail" if "fail" in statuses else "uncertified"),
-        "passed": sum(c.status == "pass" for c in certs.values()) == 2,
-        "margin": min(margins) if margins else None,
-        "delta": max(deltas) if deltas else None,
-    }
-    metrics = {"cost_inner": result.inner.cost, "cost_outer": result.outer.cost, "seconds": seconds}
-    predicted = _predicted_cost(result, models, plan)
-    if predicted is not None:
-        metrics["predicted_jmr_inner"] = predicted
-    for k, c in certs.items():
-        if np.isfinite(c.delta):
-            metrics[f"certificate_delta_{k}"] = float(c.delta)
-            metrics[f"certificate_margin_{k}"] = float(c.margin)
-    for k, (_, wn) in models.items():
-        metrics[f"wn_{k}"] = float(wn)
-    if figures is not None:
-        metrics.update({k: v for k, v in figures.items() if k != "slower" and np.isfinite(v)})
-    warnings = tuple(f"inner: {w}" for w in result.inner.warnings) + tuple(f"outer: {w}" for w in result.outer.warnings)
-    artefacts = {
-        "warnings": list(warnings),
-        "certificates": {k: _certificate_document(c) for k, c in certs.items()},
-        "reference_models": {
-            k: {
-                "wn": wn,
-                "zeta": ref.zeta,
-                "delay_s": plan.delay * plan.Ts if ref.delay is None else ref.delay,
-                "zero": ref.zero_at(wn),
-                "pole": ref.pole,
-            }
-            for k, (ref, wn) in models.items()
-        },
-        "instrument": plan.instrument_name,
-        "plant_model": _model_document(result.plant_model),
-        "predicted_closed_loop": _predicted_closed_loop(result, plan),
-        "gains_tuned": {"inner": result.inner.gains, "outer": result.outer.gains},
-        "bandwidth_search": [
-            {"wn": s.wn, "passed": s.passed, "status": s.status, "margin": _finite(s.margin), "reason": s.reason}
-            for s in trace
-        ],
-    }
-    return CascadeTuning(
-        method=f"{plan.options.method} ({plan.instrument_name})",
-        status=status,
-        reason=reason,
-        gains=gains,
-        previous=previous,
-        gain_loops=gain_loops,
-        certificate=certificate,
-        warnings=warnings,
-        metrics=metrics,
-        artefacts=artefacts,
-    )
-
-
-def _certificate_document(c) -> dict:
-    return {
-        "status": c.status,
-        "reason": c.reason,
-        "assumptions": list(c.assumptions),
-        "delta": _finite(c.delta),
-        "margin": _finite(c.margin),
-        "band": [_finite(x) for x in c.band],
-        "binding_frequency": _finite(c.binding_frequency),
-        "curve": {"w": [round(w, 4) for w, _ in c.curve], "delta": [round(d, 5) for _, d in c.curve]},
-    }
-
-
-def _against_flown(result, plan: _Plan) -> dict | None:
-    """The tuned and the flown rate loop on the certificates' model: crossovers, phase margins, "slower"."""
-    from . import px4, validate
-
-    model = result.plant_model
-    if model is None or plan.position:
-        return None
-    flown = px4.gains_from_parameters(plan.pair.inner, plan.params, version=plan.version)
-    family = result.inner.family
-    if not {"kp", "ki", "kd"} <= set(flown):
-        return None
-    theta_flown = family.theta({"kff": 0.0, **flown})
-    new = validate.loop_figures(model, family, result.inner.theta)
-    old = validate.loop_figures(model, family, theta_flown)
-    slower = (
-        old.stable
-        and old.phase_margin >= KEEP_CURRENT_PHASE_MARGIN
-        and new.crossover < KEEP_CURRENT_CROSSOVER * old.crossover
-    )
-    return {
-        "crossover_inner": new.crossover,
-        "phase_margin_inner": new.phase_margin,
-        "crossover_inner_flown": old.crossover,
-        "phase_margin_inner_flown": old.phase_margin,
-        "slower": bool(slower),
-    }
-
-
-def _keep_current_reason(figures: dict, models: dict, inner_certificate) -> str:
-    wn_i = models["inner"][1]
-    reach = inner_certificate.band[1]
-    return (
-        f"the tuned rate loop crosses over at {figures['crossover_inner']:.3g} rad/s (phase margin "
-        f"{figures['phase_margin_inner']:.0f}°), the gains in force at {figures['crossover_inner_flown']:.3g} rad/s "
-        f"({figures['phase_margin_inner_flown']:.0f}°) on the data's model: the new gains would make the aircraft "
-        f"slower, so keep the current ones. These data certified ω_n = {wn_i:.3g} rad/s and excite up to "
-        f"{reach:.3g} rad/s; an experiment exciting up to {2 * figures['crossover_inner_flown']:.3g} rad/s (shorter "
-        "steps or PRBS hold, more amplitude, a longer record) would allow gains at least as fast"
-    )
-
-
-def _px4_gains(result, plan: _Plan) -> tuple[dict[str, float], dict[str, str]]:
-    """The tuned cascade as PX4 parameters {name: value}, and the loop each belongs to."""
-    from . import px4
-
-    pair, params = plan.pair, plan.params
-    inner_gains = {k: v for k, v in result.inner.gains.items() if k in ("kp", "ki", "kd", "kff")}
-    if plan.position:
-        # x and y: the thesis's tilt units (pitch for x, roll for y: tilt_from_acceleration's a_y = +g·φ)
-        units = "pitch" if pair.axis in ("x", "y") else "acceleration"
-        gains = px4.parameters(
-            pair.inner, inner_gains, version=plan.version, units=units, hover_thrust=px4.hover_thrust(params)
-        )
-    else:
-        rate_k = px4.RateGains.from_parameters(pair.axis, params).k
-        gains = px4.parameters(pair.inner, inner_gains, version=plan.version, rate_k=rate_k)
-    gain_loops = dict.fromkeys(gains, pair.inner)
-    outer_gains = px4.parameters(pair.outer, {"kp": result.outer.gains["kp"]}, version=plan.version)
-    gains.update(outer_gains)
-    gain_loops.update(dict.fromkeys(outer_gains, pair.outer))
-    return gains, gain_loops
-
-
-def _model_document(model) -> dict | None:
-    """The certificates' plant model u → y_i as JSON: (num, den) of a transfer function, or (A, B, C, D)
-    of a state-space one (a velocity loop's acceleration model followed by its integrator)."""
-    import control
-
-    if model is None:
-        return None
-    if isinstance(model, control.TransferFunction):
-        return {
-            "num": np.asarray(model.num[0][0], float).tolist(),
-            "den": np.asarray(model.den[0][0], float).tolist(),
-            "dt": float(model.dt),
-            "structure": getattr(model, "structure", None),
-        }
-    return {"state_space": [np.asarray(m, float).tolist() for m in (model.A, model.B, model.C, model.D)]}
-
-
-def model_from_document(document: dict):
-    """The model an artefact keeps (``plant_model``, ``predicted_closed_loop``'s loops), as python-control's object.
-
-    Examples
-    --------
-    >>> T = model_from_document({"num": [0.5], "den": [1.0, -0.5], "dt": 0.004})
-    >>> float(T.dt), round(float(T.dcgain()), 6)
-    (0.004, 1.0)
-    """
-    import control
-
-    if "state_space" in document:
-        return control.ss(*document["state_space"])
-    return control.tf(document["num"], document["den"], document["dt"])
-
-
-def reference_from_document(document: dict, Ts: float):
-    """An artefact's reference model (``reference_models[role]``: ω_n, ζ, delay in s, zero, pole) at ``Ts``.
-
-    Examples
-    --------
-    >>> M = reference_from_document({"wn": 56.0, "zeta": 0.33, "delay_s": 0.02, "zero": None, "pole": None}, 0.004)
-    >>> [round(float(c), 4) for c in M.num[0][0]]
-    [0.0238, 0.0227]
-    """
-    from . import reference
-
-    return reference.second_order(
-        document["wn"], document["zeta"], Ts, delay=round(document["delay_s"] / Ts), pole=document.get("pole"),
-        zero=document.get("zero"),
-    )  # fmt: skip
-
-
-def _predicted_cost(result, models, plan: _Plan) -> float | None:
-    """J_MR of the tuned inner loop on the certificates' model against M_i (mean |T − M|², uniform grid)."""
-    import control
-
-    from . import validate
-
-    model = result.plant_model
-    if not isinstance(model, control.TransferFunction):
-        return None
-    ref, wn = models["inner"]
-    T = validate.closed_loop(model, result.inner.family, result.inner.theta)
-    if not validate.is_stable(T):
-        return None
-    return float(validate.model_matching_cost(T, _model(ref, wn, plan)))
-
-
-def _predicted_closed_loop(result, plan: _Plan) -> dict | None:
-    """The tuned loops predicted on the certificates' model, as transfer functions: what a field check expects.
-
-    {"inner": T_i (rate setpoint → rate), "outer": T_o (attitude setpoint → attitude, the whole
-    cascade)}, each as {"num", "dt", "den"}, unstable ones too (a report shows their poles); None
-    for a position pair or a state-space model.
-    """
-    import control
-
-    from . import px4, validate
-
-    model = result.plant_model
-    if plan.position or not isinstance(model, control.TransferFunction):
-        return None
-    Ti, To = validate.cascade_closed_loop(
-        model, px4.integrator(plan.Ts), result.inner.family, result.inner.theta, result.outer.family,
-        result.outer.theta,
-    )  # fmt: skip
-    return {k: _model_document(T) for k, T in (("inner", Ti), ("outer", To))}
-
-
-def _finite(x) -> float | None:
-    x = float(x)
-    return x if np.isfinite(x) else None
+    return tune_with(PX4_LAW, loop, kind, signals, Ts, parameters, version or "v1.14.0", options)

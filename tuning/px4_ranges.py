@@ -11,48 +11,15 @@ recommendation for the firmware as documented.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 
 from .px4 import parse_version
+from .ranges import ParameterRange, Violation
 
 __all__ = ["ParameterRange", "Violation", "parameter_range", "violations"]
 
 
-@dataclass(frozen=True)
-class ParameterRange:
-    """One parameter's documented range: ``low`` ≤ value ≤ ``high`` (None: unbounded), shown to ``decimals``."""
-
-    name: str
-    low: float | None
-    high: float | None
-    decimals: int
-
-    def contains(self, value: float) -> bool:
-        return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
-
-    def describe(self) -> str:
-        low = "−∞" if self.low is None else f"{self.low:g}"
-        high = "∞" if self.high is None else f"{self.high:g}"
-        return f"[{low}, {high}]"
-
-
-@dataclass(frozen=True)
-class Violation:
-    """A value outside its parameter's range."""
-
-    range: ParameterRange
-    value: float
-
-    def describe(self) -> str:
-        side = "above" if self.range.high is not None and self.value > self.range.high else "below"
-        return (
-            f"{self.range.name} = {self.value:.{max(self.range.decimals + 1, 3)}g} is {side} PX4's documented "
-            f"range {self.range.describe()}"
-        )
-
-
 def _ranges(*rows: tuple[str, float | None, float | None, int]) -> dict[str, ParameterRange]:
-    return {name: ParameterRange(name, low, high, dec) for name, low, high, dec in rows}
+    return {name: ParameterRange(name, low, high, dec, "PX4") for name, low, high, dec in rows}
 
 
 # (name, @min, @max, @decimal) as PX4's definitions give them

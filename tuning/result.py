@@ -64,6 +64,6 @@ class TuningResult:
             return "uncertified"
         if c.status == "fail":
             return "rejected"
-        if self.family is not None and not self.family.px4_flyable:
+        if self.family is not None and not self.family.autopilot_law:
             return "comparison only"
         return "recommended"
