@@ -11,7 +11,7 @@ PLANNED_COMMANDS: dict[str, str] = {}
 AVAILABLE: dict[str, str] = {
     "commands": "list the commands, available and still to come",
     "demo": "simulate a small fleet, ingest, tune, certify and store every loop pair, export .params, write reports",
-    "ingest": "ingest PX4 ULogs, ROS 2 MCAP pose bags and Motive/Vicon CSV takes into the lake and the store",
+    "ingest": "ingest PX4 ULogs, ArduPilot .bin logs, ROS 2 MCAP bags, Motive/Vicon CSV takes into the lake and store",
     "tune": "tune every experiment of the logs (ingesting them first), certify, store and print the runs",
     "backfill": "a fleet's folder of logs: ingest each once (duplicates and bad files listed), tune, store; resumable",
     "retune": "the logs that arrived since each aircraft's last retune: tune, compare with the last gains (drift)",
@@ -24,7 +24,7 @@ AVAILABLE: dict[str, str] = {
     "show": "one run in full: certificates (band, binding frequency), warnings, instrument, search trace",
     "gains": "gains versus aircraft configuration over time, from the results store",
     "sql": "analyst SQL (DuckDB) over the lake and the store, read-only",
-    "export": "write a QGroundControl .params file or PX4 shell lines for a recommended tuning run",
+    "export": "write a QGroundControl .params file, PX4 shell lines or an ArduPilot .parm for a recommended run",
 }
 
 
@@ -88,6 +88,7 @@ def parser() -> argparse.ArgumentParser:
     gains.add_argument("--param", help="a PX4 parameter name, as `ddtune gains` lists them")
     gains.add_argument("--since", help="only logs that started at or after this UTC date (YYYY-MM-DD or ISO 8601)")
     gains.add_argument("--status", default="recommended", help="run status to show, or 'all'")
+    gains.add_argument("--autopilot", choices=["px4", "ardupilot"], help="only runs of this autopilot's logs")
     runs = sub.add_parser("runs", help=AVAILABLE["runs"], parents=[common, output])
     runs.add_argument("--aircraft", help="stable aircraft id or name")
     runs.add_argument("--status", help="only runs with this status (e.g. rejected)")
@@ -112,13 +113,19 @@ def parser() -> argparse.ArgumentParser:
         default="auto",
         help="ULog reader: ddtune's fast decoder, pyulog, or auto (fast from 16 MB; the lake is the same)",
     )
-    from simulate.scenarios import SCENARIOS
+    from simulate.scenarios import SCENARIOS, SYSTEMID_SCENARIOS
 
     simulate = sub.add_parser("simulate", help=AVAILABLE["simulate"], parents=[common])
-    simulate.add_argument("scenario", choices=sorted(SCENARIOS), help="the experiment to simulate")
-    simulate.add_argument("--out", required=True, help="folder for <scenario>.ulg, .mcap and .truth.json")
+    simulate.add_argument(
+        "scenario", choices=sorted(SCENARIOS) + sorted(SYSTEMID_SCENARIOS), help="the experiment to simulate"
+    )
+    simulate.add_argument(
+        "--out", required=True, help="folder for <scenario>.ulg (.bin: ArduCopter), .mcap and .truth.json"
+    )
     simulate.add_argument("--seed", type=int, default=0, help="seeds the excitation and the noise (default 0)")
-    simulate.add_argument("--duration", type=float, help="seconds of excitation (default the scenario's)")
+    simulate.add_argument(
+        "--duration", type=float, help="seconds of excitation (default the scenario's; ArduCopter: SID_T_REC)"
+    )
     simulate.add_argument(
         "--profile", choices=["high-rate", "default"], default="high-rate", help="SDLOG_PROFILE to log with"
     )
@@ -133,13 +140,26 @@ def parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--lead", type=float, default=2.0, help="seconds of hover before and after the excitation (0: all experiment)"
     )
-    simulate.add_argument("--params", metavar="FILE", help="fly these parameters: a QGroundControl .params file "
-                          "(e.g. what ddtune export wrote), over the simulator's defaults")  # fmt: skip
-    simulate.add_argument("--sys-uuid", metavar="HEX", help="the aircraft's sys_uuid (24 hex digits; default from the "
-                          "seed): the same aircraft as an earlier simulated flight")  # fmt: skip
+    simulate.add_argument(
+        "--params",
+        metavar="FILE",
+        help="fly these parameters: a QGroundControl .params file or an ArduPilot .parm (e.g. what ddtune export "
+        "wrote), over the simulator's defaults",
+    )
+    simulate.add_argument(
+        "--sys-uuid",
+        metavar="HEX",
+        help="the aircraft's sys_uuid, or an ArduCopter's board UID (24 hex digits; default from the seed): the "
+        "same aircraft as an earlier simulated flight",
+    )
     export = sub.add_parser("export", help=AVAILABLE["export"], parents=[common])
     export.add_argument("run_id", type=int)
-    export.add_argument("--format", choices=["qgc", "px4-shell"], default="qgc")
+    export.add_argument(
+        "--format",
+        choices=["qgc", "px4-shell", "ardupilot"],
+        help="qgc (.params), px4-shell (param set lines) or ardupilot (.parm NAME,VALUE for Mission Planner and "
+        "MAVProxy); default: the run's autopilot's (ardupilot for an ArduPilot log, or an --out ending .parm/.param)",
+    )
     export.add_argument("--vehicle-id", type=int, default=1, help="MAVLink system id, 1–255")
     export.add_argument("--out", help="write to this file instead of standard output")
     export.add_argument("--force", action="store_true", help="export a run that is not 'recommended'")

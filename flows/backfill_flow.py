@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ingest.discover import distinct_files
+from ingest.discover import FLIGHT_FORMATS, distinct_files
 from ingest.meta import read_log_meta
 from ingest.remote import Mirror, is_url
 
@@ -122,7 +122,7 @@ def backfill_flow(
     # duplicate of a log an interrupted earlier backfill ingested but never tuned is still tuned)
     flights: dict[str, str | None] = {}
     for d in done["ingested"]:
-        if d["format"] == "ulog" and d["log_id"] not in flights:
+        if d["format"] in FLIGHT_FORMATS and d["log_id"] not in flights:
             flights[d["log_id"]] = work.spec_path_for(d["path"], spec)
     runs, failed = tune_logs(list(flights.items()), lake, home, store_url)
     _advance_watermarks(lake, home, store_url, list(flights))

@@ -128,6 +128,7 @@ def _gains(args: argparse.Namespace, settings) -> int:
         parameter=args.param,
         since=args.since,
         status=None if args.status == "all" else args.status,
+        autopilot=args.autopilot,
     )
     return _emit(rows, queries.GAIN_COLUMNS, args)
 
@@ -176,7 +177,8 @@ def _export(args: argparse.Namespace, settings) -> int:
     if args.out:
         output_file(args.out)
     engine = settings.engine()
-    text = export.export_run(engine, args.run_id, args.format, vehicle_id=args.vehicle_id, force=args.force)
+    fmt = args.format or export.default_format(engine, args.run_id, args.out)
+    text = export.export_run(engine, args.run_id, fmt, vehicle_id=args.vehicle_id, force=args.force)
     if args.out:
         write_text(args.out, text)
     if args.json:
@@ -184,7 +186,7 @@ def _export(args: argparse.Namespace, settings) -> int:
             json.dumps(
                 {
                     "run": args.run_id,
-                    "format": args.format,
+                    "format": fmt,
                     "out": args.out,
                     "parameters": dict(export.changed_gains(engine, args.run_id)),
                 }
@@ -193,7 +195,7 @@ def _export(args: argparse.Namespace, settings) -> int:
     elif args.out:
         changed = export.changed_gains(engine, args.run_id)
         print(
-            f"wrote {args.out}: run {args.run_id}, {len(changed)} parameters ({args.format}): "
+            f"wrote {args.out}: run {args.run_id}, {len(changed)} parameters ({fmt}): "
             + ", ".join(f"{p} {export.float32_text(v)}" for p, v in changed)
         )
     else:
@@ -346,13 +348,18 @@ def _simulate(args: argparse.Namespace, settings) -> int:
         return _fail(args.json, f"ddtune simulate: --sys-uuid {args.sys_uuid}: give 24 hex digits (PX4's sys_uuid)")
     parameters = None
     if args.params:
-        from store.export import parse_qgc
+        from store.export import parse_parm, parse_qgc
 
+        parse = parse_parm if args.params.lower().endswith((".parm", ".param")) else parse_qgc
         try:
-            parameters = parse_qgc(Path(args.params).read_text(encoding="utf-8"))
+            parameters = parse(Path(args.params).read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             return _fail(args.json, f"ddtune simulate: --params {args.params}: {getattr(exc, 'strerror', None) or exc}")
     output_folder(Path(args.out))
+    from simulate.scenarios import SYSTEMID_SCENARIOS
+
+    if args.scenario in SYSTEMID_SCENARIOS:
+        return _simulate_arducopter(args, parameters)
     logs = write_scenario(
         args.scenario,
         args.out,
@@ -375,6 +382,26 @@ def _simulate(args: argparse.Namespace, settings) -> int:
     return 0
 
 
+def _simulate_arducopter(args: argparse.Namespace, parameters: dict[str, float] | None) -> int:
+    """An ArduCopter SYSTEMID flight as a DataFlash log (``--duration``: SID_T_REC; ``--sys-uuid``: the board UID)."""
+    from simulate.arducopter import write_systemid_log
+
+    overrides = dict(parameters or {})
+    if args.duration is not None:
+        overrides["SID_T_REC"] = args.duration
+    log, truth = write_systemid_log(
+        args.scenario, args.out, seed=args.seed, parameters=overrides, lead=max(args.lead, 0.0),
+        board_id=args.sys_uuid,
+    )  # fmt: skip
+    written = {"dataflash": str(log), "truth": str(truth)}
+    if args.json:
+        print(json.dumps(written))
+    else:
+        for kind, path in written.items():
+            print(f"{kind}: {path}")
+    return 0
+
+
 # a simulated hour at 250 Hz is ~1 GB of ULog; 1e9 s would ask for hundreds of GiB
 MAX_SIMULATED_SECONDS = 3600.0
 
@@ -382,7 +409,8 @@ MAX_SIMULATED_SECONDS = 3600.0
 def _emit(rows: list[dict], columns: list[str], args: argparse.Namespace) -> int:
     """Rows as a table, CSV, Parquet or JSON (``--format``, ``--json``), to ``--out`` or standard output."""
     if not rows and not args.json and args.format == "table" and args.command == "gains":
-        filters = {k: getattr(args, k) for k in ("aircraft", "config", "param", "since", "status") if getattr(args, k)}
+        names = ("aircraft", "config", "param", "since", "status", "autopilot")
+        filters = {k: getattr(args, k) for k in names if getattr(args, k, None)}
         shown = ", ".join(f"--{k} {v}" for k, v in filters.items()) or "none"
         print(f"no gains match (filters: {shown}); `ddtune runs` lists every run and why it ended so", file=sys.stderr)
         return 0

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ingest.datasets import DatasetError, LakeLog, extract, span
+from ingest.discover import FLIGHT_FORMATS
 from ingest.meta import read_log_meta
 from tuning.loops import LOOP_PAIRS
 
@@ -149,7 +150,7 @@ def check_paths(paths, settings, aircraft_id: str | None = None) -> dict:
     done, failed = work.ingest_paths(paths, settings.lake, engine, aircraft_id=aircraft_id)
     checks = []
     for d in done:
-        if d["format"] != "ulog":
+        if d["format"] not in FLIGHT_FORMATS:
             continue
         try:
             found = check_log(d["log_id"], settings.lake, engine)

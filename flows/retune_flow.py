@@ -6,6 +6,7 @@ import contextlib
 import re
 from datetime import UTC, datetime
 
+from ingest.discover import FLIGHT_FORMATS
 from ingest.meta import read_log_meta
 
 from . import steps, work
@@ -49,7 +50,8 @@ def retune_flow(
 
     done, _, mirror = ingest_fleet(source, pattern, home, lake, store_url, {})
     engine = Settings.resolve(home=home, store=store_url).engine()
-    metas = {d["log_id"]: read_log_meta(lake, d["log_id"]) for d in done["ingested"] if d["format"] == "ulog"}
+    flights = [d["log_id"] for d in done["ingested"] if d["format"] in FLIGHT_FORMATS]
+    metas = {log_id: read_log_meta(lake, log_id) for log_id in flights}
     names = aircraft_names(engine, {m.aircraft_id for m in metas.values()})
     if aircraft is not None:
         metas = {k: m for k, m in metas.items() if aircraft in (m.aircraft_id, names.get(m.aircraft_id))}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ingest.discover import FLIGHT_FORMATS
 from ingest.meta import read_log_meta
 
 from . import progress, work
@@ -30,7 +31,7 @@ def tune_flow(
         options = {"aircraft_id": aircraft_id, "spec": spec}
         ingested = ingest_flow([str(p) for p in files], home, lake, store_url, options)
         failed += ingested["failed"]
-        flights = [d for d in ingested["ingested"] if d["format"] == "ulog"]
+        flights = [d for d in ingested["ingested"] if d["format"] in FLIGHT_FORMATS]
         targets = [(d["log_id"], work.spec_path_for(d["path"], spec)) for d in flights] + targets
     runs, bad = tune_logs(targets, lake, home, store_url)
     return work.with_names(store_url, home, runs, failed + bad)

@@ -11,7 +11,7 @@ from pathlib import Path
 from ingest import IngestError, discover
 from ingest import lake as lake_io
 from ingest.datasets import DatasetError
-from ingest.discover import MOCAP_SUFFIXES, same_stem_flight_log
+from ingest.discover import FLIGHT_FORMATS, FLIGHT_SUFFIXES, MOCAP_SUFFIXES, same_stem_flight_log
 from ingest.meta import LogMeta, read_log_meta
 
 from . import experiments, progress, steps
@@ -36,8 +36,8 @@ __all__ = [
 
 
 def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) -> str:
-    """The lake log id of a flight log given as a .ulg path (ingested if needed) or as a log id."""
-    if Path(ref).suffix.lower() == ".ulg":
+    """The lake log id of a flight log given as a .ulg or .bin path (ingested if needed) or as a log id."""
+    if Path(ref).suffix.lower() in FLIGHT_SUFFIXES:
         return steps.ingest_and_register(ref, lake, engine, aircraft_id=aircraft_id)["log_id"]
     try:
         found = lake_io.resolve_log_id(lake, ref)
@@ -98,9 +98,10 @@ def ingest_paths(
                 )
                 continue
         try:
-            found_spec = _spec_for(path if path.suffix.lower() == ".ulg" else path.with_suffix(".ulg"), spec)
+            flight = path.suffix.lower() in FLIGHT_SUFFIXES
+            found_spec = _spec_for(path if flight else path.with_suffix(".ulg"), spec)
             extra = _mocap_keys(found_spec, path) if path.suffix.lower() in MOCAP_SUFFIXES else {}
-            flight_spec = found_spec if path.suffix.lower() == ".ulg" else None
+            flight_spec = found_spec if flight else None
             report = steps.ingest_and_register(
                 path,
                 lake,
@@ -125,7 +126,7 @@ def with_mocap_beside(found: list[Path]) -> list[Path]:
     partners = [
         q
         for p in found
-        if p.suffix.lower() == ".ulg"
+        if p.suffix.lower() in FLIGHT_SUFFIXES
         for q in (p.with_suffix(s) for s in MOCAP_SUFFIXES)
         if q.is_file()
     ]
@@ -237,7 +238,8 @@ def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | N
     for p in files:
         done, bad = ingest_paths([p], settings.lake, engine, aircraft_id=aircraft_id, spec=spec)
         failed += bad
-        targets += [(d["log_id"], spec_path_for(d["path"], spec), d["path"]) for d in done if d["format"] == "ulog"]
+        flights = [d for d in done if d["format"] in FLIGHT_FORMATS]
+        targets += [(d["log_id"], spec_path_for(d["path"], spec), d["path"]) for d in flights]
     targets += [(log_id, spec, None) for log_id in log_ids]
     for log_id, spec_file, path in targets:
         try:

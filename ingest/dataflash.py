@@ -133,7 +133,7 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
     formats: dict[str, object] = {}
     said = io.StringIO()
     try:
-        with _QUIET, contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+        with _QUIET, contextlib.redirect_stdout(said), contextlib.redirect_stderr(said), _python_indexer():
             reader = DFReader.DFReader_binary(str(p), zero_time_base=True)
             while (m := reader.recv_msg()) is not None:
                 fmt = m.fmt
@@ -169,6 +169,7 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
         "messages": int(sum(len(v) for v in rows.values())),
         "skipped_bytes": skipped,
         "truncated": truncated,
+        "truncated_bytes": int(left) if truncated else 0,
         "file_corruption": skipped > 0,
     }
     return DataFlashLog(
@@ -185,6 +186,21 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
         quality=quality,
         warnings=warnings,
     )
+
+
+@contextlib.contextmanager
+def _python_indexer():
+    """DFReader's Python indexer instead of its C one: the C one prints to the process's file descriptors,
+    past any redirect, so its complaints about a damaged file would reach the user's terminal raw."""
+    before = os.environ.get("PYMAVLINK_FAST_INDEX")
+    os.environ["PYMAVLINK_FAST_INDEX"] = "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PYMAVLINK_FAST_INDEX", None)
+        else:
+            os.environ["PYMAVLINK_FAST_INDEX"] = before
 
 
 def _order(item) -> tuple[str, int]:

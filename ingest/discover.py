@@ -12,6 +12,7 @@ from .pipeline import IngestResult, ingest_dataflash, ingest_mcap, ingest_mocap_
 from .ulog import IngestError
 
 __all__ = [
+    "FLIGHT_FORMATS",
     "FLIGHT_SUFFIXES",
     "LOG_SUFFIXES",
     "MOCAP_SUFFIXES",
@@ -22,6 +23,7 @@ __all__ = [
 ]
 
 FLIGHT_SUFFIXES = (".ulg", ".bin")
+FLIGHT_FORMATS = ("ulog", "dataflash")  # an ingest report's ``format`` of a flight log (PX4's, ArduPilot's)
 MOCAP_SUFFIXES = (".mcap", ".csv")
 LOG_SUFFIXES = FLIGHT_SUFFIXES + MOCAP_SUFFIXES
 
@@ -98,13 +100,15 @@ def distinct_files(paths: Iterable[Path]) -> tuple[list[Path], list[tuple[Path, 
 
 
 def same_stem_flight_log(path: Path, candidates: Iterable[Path] = ()) -> Path | None:
-    """The flight log a mocap file belongs with by name: ``<stem>.ulg`` among ``candidates`` or beside it."""
+    """The flight log a mocap file belongs with by name: ``<stem>.ulg`` (``.bin``) among ``candidates`` or beside it."""
     stem = path.stem
     for c in candidates:
         if c.suffix.lower() in FLIGHT_SUFFIXES and c.stem == stem:
             return c
-    beside = path.with_suffix(".ulg")
-    return beside if beside.is_file() else None
+    for suffix in FLIGHT_SUFFIXES:
+        if (beside := path.with_suffix(suffix)).is_file():
+            return beside
+    return None
 
 
 def ingest_file(
@@ -130,7 +134,7 @@ def ingest_file(
     if suffix not in LOG_SUFFIXES:
         raise IngestError(f"{p}: {_not_a_log(p)}")
     if suffix == ".bin":
-        return ingest_dataflash(p, lake, aircraft_id=aircraft_id, attributes=attributes)
+        return replace(ingest_dataflash(p, lake, aircraft_id=aircraft_id, attributes=attributes), format="dataflash")
     if suffix in FLIGHT_SUFFIXES:
         res = ingest_ulog(p, lake, aircraft_id=aircraft_id, attributes=attributes, decoder=decoder)
         return replace(res, format="ulog")

@@ -42,7 +42,7 @@ class LogMeta:
     log_id: str
     sha256: str
     aircraft_id: str
-    format: str  # "ulog", "mcap", "vicon-csv", "motive-csv"
+    format: str  # "ulog", "dataflash", "mcap", "vicon-csv", "motive-csv"
     source_path: str
     start_timestamp_us: int = 0
     start_utc: datetime | None = None
@@ -56,6 +56,11 @@ class LogMeta:
     changed_parameters: list = field(default_factory=list)
     dropouts: list = field(default_factory=list)
     details: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def autopilot(self) -> str | None:
+        """``"px4"`` (a ULog), ``"ardupilot"`` (a DataFlash log), None (a mocap file)."""
+        return {"ulog": "px4", "dataflash": "ardupilot"}.get(self.format)
 
     def document(self) -> dict[str, Any]:
         """The JSON object of ``meta.json``."""

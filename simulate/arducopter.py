@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -29,8 +28,9 @@ from scipy import signal
 from tuning import ardupilot, px4
 
 from .dataflash_writer import DataFlashWriter, MessageType
+from .scenarios import SYSTEMID_SCENARIOS
 
-__all__ = ["ARDUCOPTER_PARAMETERS", "SYSTEMID_SCENARIOS", "SystemIdScenario", "write_systemid_log"]
+__all__ = ["ARDUCOPTER_PARAMETERS", "SYSTEMID_SCENARIOS", "write_systemid_log"]
 
 BOOT_US = 20_000_000
 _GPS_EPOCH = datetime(1980, 1, 6, tzinfo=UTC)
@@ -58,34 +58,6 @@ ARDUCOPTER_PARAMETERS: dict[str, float] = {
     "SID_T_REC": 70.0, "SID_T_FADE_OUT": 2.0,
 }  # fmt: skip
 
-
-@dataclass(frozen=True)
-class SystemIdScenario:
-    """One SYSTEMID flight: the ``SID_AXIS`` flown and its chirp magnitude (in the axis's units)."""
-
-    name: str
-    description: str
-    sid_axis: int  # 0: no SYSTEMID (an ordinary hover)
-    magnitude: float
-
-    @property
-    def loop(self) -> str:
-        return "pitch-attitude"
-
-    @property
-    def kind(self) -> str:
-        return ardupilot.SID_AXES[self.sid_axis].tuned_kind if self.sid_axis else "ordinary"
-
-
-SYSTEMID_SCENARIOS: dict[str, SystemIdScenario] = {
-    s.name: s
-    for s in (
-        SystemIdScenario("systemid-mixer", "ArduCopter SYSTEMID, SID_AXIS 11: a chirp at the pitch mixer", 11, 0.05),
-        SystemIdScenario("systemid-rate", "ArduCopter SYSTEMID, SID_AXIS 8: a chirp on the pitch-rate target", 8, 30),
-        SystemIdScenario("systemid-angle", "ArduCopter SYSTEMID, SID_AXIS 5: a chirp on the pitch angle", 5, 3.0),
-        SystemIdScenario("arducopter-hover", "ArduCopter hovering in ALT_HOLD, no SYSTEMID", 0, 0.0),
-    )
-}
 
 _MESSAGES = (
     MessageType("PARM", "QNf", ("TimeUS", "Name", "Value"), "s--", "F--"),
@@ -156,8 +128,7 @@ def write_systemid_log(
     params = {**ARDUCOPTER_PARAMETERS, **(parameters or {})}
     if sc.sid_axis:
         params["SID_AXIS"] = sc.sid_axis
-        params.setdefault("SID_MAGNITUDE", sc.magnitude)
-        if not parameters or "SID_MAGNITUDE" not in parameters:
+        if "SID_MAGNITUDE" not in (parameters or {}):
             params["SID_MAGNITUDE"] = sc.magnitude
     Ts = ardupilot.loop_sample_time(params)
     G = px4.thesis_pitch_plant(Ts)

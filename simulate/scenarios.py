@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["SCENARIOS", "Scenario"]
+__all__ = ["SCENARIOS", "SYSTEMID_SCENARIOS", "Scenario", "SystemIdScenario"]
 
 
 @dataclass(frozen=True)
@@ -112,3 +112,37 @@ SCENARIOS: dict[str, Scenario] = {
     )
 }
 
+
+
+@dataclass(frozen=True)
+class SystemIdScenario:
+    """One ArduCopter SYSTEMID flight (:mod:`simulate.arducopter`): the ``SID_AXIS`` flown, its chirp
+    magnitude (in the axis's units: normalised at the mixer, deg/s on the rate target, degrees on the
+    angle), and the experiment kind ddtune tunes it as."""
+
+    name: str
+    description: str
+    sid_axis: int  # 0: no SYSTEMID (an ordinary hover)
+    magnitude: float
+    kind: str
+    loop: str = "pitch-attitude"
+
+
+SYSTEMID_SCENARIOS: dict[str, SystemIdScenario] = {
+    s.name: s
+    for s in (
+        SystemIdScenario(
+            "systemid-mixer", "ArduCopter SYSTEMID, SID_AXIS 11: a chirp at the pitch mixer", 11, 0.05,
+            "closed-loop-input",
+        ),
+        SystemIdScenario(
+            "systemid-rate", "ArduCopter SYSTEMID, SID_AXIS 8: a chirp on the pitch-rate target", 8, 30.0,
+            "closed-loop-reference",
+        ),
+        SystemIdScenario(
+            "systemid-angle", "ArduCopter SYSTEMID, SID_AXIS 5: a chirp on the pitch angle (recovery, no FF)", 5,
+            3.0, "closed-loop-reference",
+        ),
+        SystemIdScenario("arducopter-hover", "ArduCopter hovering in ALT_HOLD, no SYSTEMID", 0, 0.0, "ordinary"),
+    )
+}  # fmt: skip

@@ -1,4 +1,4 @@
-"""Parameter files of a run's gains: QGroundControl ``.params`` and PX4 shell ``param set`` lines."""
+"""Parameter files of a run's gains: QGroundControl ``.params``, PX4 shell ``param set`` lines, ArduPilot ``.parm``."""
 
 from __future__ import annotations
 
@@ -6,9 +6,20 @@ import numpy as np
 import sqlalchemy as sa
 
 from .queries import StoreQueryError
-from .schema import gain, tuning_run
+from .schema import dataset, gain, log, tuning_run
 
-__all__ = ["changed_gains", "export_run", "float32_text", "parse_qgc"]
+__all__ = [
+    "FORMATS",
+    "changed_gains",
+    "default_format",
+    "export_run",
+    "float32_text",
+    "parse_parm",
+    "parse_qgc",
+    "run_autopilot",
+]
+
+FORMATS = ("qgc", "px4-shell", "ardupilot")
 
 _REAL32 = 9  # MAVLink MAV_PARAM_TYPE_REAL32
 
@@ -32,6 +43,30 @@ def changed_gains(engine: sa.Engine, run_id: int) -> list[tuple[str, float]]:
     return [(p, float(v)) for p, v, old in rows if old is None or np.float32(v) != np.float32(old)]
 
 
+def run_autopilot(engine: sa.Engine, run_id: int) -> str | None:
+    """``"ardupilot"`` or ``"px4"``: whose log the run tuned (None: no such run)."""
+    with engine.connect() as conn:
+        row = conn.execute(
+            sa.select(log.c.format)
+            .select_from(
+                tuning_run.join(dataset, dataset.c.id == tuning_run.c.dataset_id).join(
+                    log, log.c.id == dataset.c.log_id
+                )
+            )
+            .where(tuning_run.c.id == run_id)
+        ).first()
+    if row is None:
+        return None
+    return "ardupilot" if row[0] == "dataflash" else "px4"
+
+
+def default_format(engine: sa.Engine, run_id: int, out: str | None = None) -> str:
+    """The format a run exports to when none is asked for: its autopilot's (``--out x.parm`` asks for ArduPilot's)."""
+    if out is not None and str(out).lower().endswith((".parm", ".param")):
+        return "ardupilot"
+    return "ardupilot" if run_autopilot(engine, run_id) == "ardupilot" else "qgc"
+
+
 def export_run(
     engine: sa.Engine,
     run_id: int,
@@ -41,7 +76,9 @@ def export_run(
     *,
     force: bool = False,
 ) -> str:
-    """The run's changed gains as a QGroundControl ``.params`` file (``"qgc"``) or ``"px4-shell"`` lines.
+    """The run's changed gains as a QGroundControl ``.params`` file (``"qgc"``), ``"px4-shell"`` lines, or an
+    ArduPilot parameter file (``"ardupilot"``: ``NAME,VALUE`` lines after ``#`` comments, which Mission
+    Planner and MAVProxy load). A run's gains export only to its own autopilot's formats.
 
     QGC lines are ``vehicle_id<TAB>component_id<TAB>NAME<TAB>value<TAB>9`` (9 = REAL32), after
     ``#`` comment lines (REFERENCES.md section 4). Only a ``recommended`` run is exported unless
@@ -66,7 +103,17 @@ def export_run(
     forced = []
     if status != "recommended":
         forced = [f"# NOT RECOMMENDED: run {run_id} is {status!r}, exported with --force"]
-    if fmt == "qgc":
+    if fmt not in FORMATS:
+        raise StoreQueryError(f"export format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    autopilot = run_autopilot(engine, run_id)
+    if (fmt == "ardupilot") != (autopilot == "ardupilot"):
+        names = "ArduPilot's ATC_*" if autopilot == "ardupilot" else "PX4's"
+        fits = "ardupilot (.parm)" if autopilot == "ardupilot" else "qgc or px4-shell"
+        raise StoreQueryError(f"run {run_id} tuned {names} parameters: export it as {fits}, not {fmt}")
+    if fmt == "ardupilot":
+        lines = [f"# ArduPilot parameters tuned by ddtune run {run_id}", *forced]
+        lines += [f"{p},{float32_text(v)}" for p, v in params]
+    elif fmt == "qgc":
         lines = [
             f"# Onboard parameters for Vehicle {vehicle_id}, tuned by ddtune run {run_id}",
             *forced,
@@ -76,8 +123,6 @@ def export_run(
         lines += [f"{vehicle_id}\t{component_id}\t{p}\t{float32_text(v)}\t{_REAL32}" for p, v in params]
     elif fmt == "px4-shell":
         lines = [f"# ddtune run {run_id}", *forced] + [f"param set {p} {float32_text(v)}" for p, v in params]
-    else:
-        raise StoreQueryError(f"export format must be 'qgc' or 'px4-shell', got {fmt!r}")
     return "\n".join(lines) + "\n"
 
 
@@ -91,4 +136,18 @@ def parse_qgc(text: str) -> dict[str, float]:
         if len(fields) != 5:
             raise ValueError(f"line {number}: expected 5 TAB-separated fields, got {len(fields)}: {line!r}")
         out[fields[2]] = float(np.float32(fields[3]))
+    return out
+
+
+def parse_parm(text: str) -> dict[str, float]:
+    """{NAME: value} from an ArduPilot parameter file (``NAME,VALUE`` or ``NAME VALUE`` lines; ``#`` comments)."""
+    out: dict[str, float] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.replace(",", " ").split()
+        if len(fields) != 2:
+            raise ValueError(f"line {number}: expected NAME,VALUE, got {line!r}")
+        out[fields[0]] = float(np.float32(fields[1]))
     return out

@@ -38,6 +38,8 @@ __all__ = [
     "watermarks",
 ]
 
+# which log formats each autopilot writes (a run's autopilot is its log's)
+AUTOPILOT_FORMATS = {"px4": ("ulog",), "ardupilot": ("dataflash",)}
 GAIN_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
 
 
@@ -112,13 +114,15 @@ def gains_over_time(
     parameter: str | None = None,
     since: str | datetime | None = None,
     status: str | None = "recommended",
+    autopilot: str | None = None,
 ) -> pd.DataFrame:
     """Every stored gain, with the UTC start of the log its run tuned, oldest first.
 
     ``aircraft`` is the stable id or the name; ``configuration`` the fingerprint; ``status`` None
-    for every run. Columns: time, aircraft, configuration, loop, parameter, value, run, status.
+    for every run; ``autopilot`` ``"px4"`` or ``"ardupilot"`` (the runs of that autopilot's logs).
+    Columns: time, aircraft, configuration, loop, parameter, value, run, status.
     """
-    return _frame(gain_rows(engine, aircraft, configuration, parameter, since, status), GAIN_COLUMNS)
+    return _frame(gain_rows(engine, aircraft, configuration, parameter, since, status, autopilot), GAIN_COLUMNS)
 
 
 def _frame(rows: list[dict], columns: list[str]) -> pd.DataFrame:
@@ -137,6 +141,7 @@ def gain_rows(
     parameter: str | None = None,
     since: str | datetime | None = None,
     status: str | None = "recommended",
+    autopilot: str | None = None,
 ) -> list[dict]:
     """The rows of :func:`gains_over_time` as dicts (``time`` a UTC datetime), without pandas.
 
@@ -159,6 +164,10 @@ def gain_rows(
         if status is not None:
             _check_status(status)
             stmt = stmt.where(tuning_run.c.status == status)
+        if autopilot is not None:
+            if autopilot not in AUTOPILOT_FORMATS:
+                raise StoreQueryError(f"autopilot {autopilot!r}: expected one of {', '.join(AUTOPILOT_FORMATS)}")
+            stmt = stmt.where(log.c.format.in_(AUTOPILOT_FORMATS[autopilot]))
         order = stmt.order_by(log.c.start_utc, tuning_run.c.id, gain.c.loop, gain.c.parameter)
         rows = [dict(r) for r in conn.execute(order).mappings()]
     for r in rows:

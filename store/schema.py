@@ -48,7 +48,7 @@ log = sa.Table(
     sa.Column("aircraft_id", sa.String(64), sa.ForeignKey("aircraft.id"), nullable=False),
     sa.Column("configuration_id", sa.Integer, sa.ForeignKey("configuration.id"), nullable=True),
     sa.Column("px4_version", sa.String(40), nullable=True),
-    sa.Column("format", sa.String(100), nullable=True, comment="ulog, mcap, motive-csv or vicon-csv"),
+    sa.Column("format", sa.String(100), nullable=True, comment="ulog, dataflash, mcap, motive-csv or vicon-csv"),
     sa.Column("start_utc", sa.DateTime(timezone=True), nullable=True),
     sa.Column("start_utc_source", sa.String(40), nullable=True),
     sa.Column("quality", sa.JSON, nullable=False),
