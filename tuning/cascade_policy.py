@@ -64,6 +64,7 @@ AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.5, 2.0)}
 KEEP_CURRENT_CROSSOVER = 0.5
 KEEP_CURRENT_PHASE_MARGIN = 30.0  # degrees
 _SEARCH_RTOL = 0.05
+_COLLAPSED = 1e-6  # a rate gain at or below this has hit the refinement's bound at 0
 # the velocity reference's zero, as a multiple of its ω_n (thesis 6.3)
 _VELOCITY_ZERO_RATIO = 1.4
 
@@ -416,9 +417,18 @@ def _within_ranges_above(result, plan: _Plan) -> None:
 
     Only the upper bounds: gains grow with ω_n, so an attempt above a maximum is too fast, while one
     below a minimum is left to the run's status (the bisection needs "fails above, passes below").
+    One exception, also too fast: the rate loop's P or I driven to zero (the refinement's bound), the
+    sign that M lies beyond what the family reaches on these data — seen on a sweep at 105–150 rad/s,
+    where P and I collapse, D alone remains, and the certificates still pass on the excited band.
     """
     if not result.inner.family.autopilot_law:
         return
+    collapsed = [n for n in ("kp", "ki") if n in result.inner.gains and result.inner.gains[n] <= _COLLAPSED]
+    if collapsed and plan.pair.family == "attitude":
+        raise ValueError(
+            f"the rate loop's {' and '.join(n[1].upper() for n in collapsed)} fell to zero: the reference model "
+            "is beyond what the rate law reaches on these data"
+        )
     gains, _ = _autopilot_gains(result, plan)
     above = [v for v in plan.law.violations(gains, plan.version) if v.above]
     if above:

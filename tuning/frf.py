@@ -23,6 +23,7 @@ import numpy as np
 from scipy import signal
 
 from ._lti import check_signals
+from ._memo import Memo, record_key
 from .exceptions import NotIdentifiableError
 
 __all__ = ["FrequencyResponse", "closed_loop_frequency_response", "fit_frequency_response", "sweep_model"]
@@ -139,6 +140,14 @@ def sweep_model(
     (5, 5) fit trades numerator terms for delay (nk 4 instead of 6) and misplaces the slow modes
     below the band, where the closed loop's slowest pole lives.
     """
+    key = record_key(excitation, u, y, Ts=float(Ts), orders=tuple(orders))
+    return _SWEEP_MODELS.get_or_make(key, lambda: _sweep_model(excitation, u, y, Ts, orders))
+
+
+_SWEEP_MODELS = Memo(8)  # a bandwidth search certifies one record a dozen times: one fit serves them
+
+
+def _sweep_model(excitation, u, y, Ts: float, orders: tuple[int, int]) -> control.TransferFunction:
     g = closed_loop_frequency_response(excitation, u, y, Ts)
     nb, nf = orders
     model = None
