@@ -144,7 +144,13 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
                 formats[fmt.name] = fmt
             left = reader.data_len - reader.offset
     except Exception as exc:  # DFReader raises bare Exceptions on formats it cannot read
-        raise IngestError(f"{p}: DataFlash log unreadable ({type(exc).__name__}: {exc})") from None
+        what = str(exc)
+        if "Unsupported format char" in what:
+            raise IngestError(
+                f"{p}: the log defines a message pymavlink cannot decode ({what}): a newer firmware's format; "
+                "upgrade pymavlink (pip install -U pymavlink) and ingest it again"
+            ) from None
+        raise IngestError(f"{p}: DataFlash log unreadable ({type(exc).__name__}: {what})") from None
     data_types = {name for name, _ in rows} - {"FMT", "FMTU", "UNIT", "MULT"}
     if not data_types:
         raise IngestError(f"{p}: no message could be read besides format definitions ({size} bytes)")

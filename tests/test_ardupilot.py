@@ -63,7 +63,7 @@ def test_parameters_round_trip_and_refuse_what_arducopter_lacks():
     assert ardupilot.parameters("yaw-attitude", {"kp": 5.0}) == {"ATC_ANG_YAW_P": 5.0}
     with pytest.raises(TuningInputError, match=r"gains \['kd'\] do not exist for ArduPilot's 'pitch-attitude'"):
         ardupilot.parameters("pitch-attitude", {"kp": 5.0, "kd": 1.0})
-    with pytest.raises(TuningInputError, match="expected <roll|pitch|yaw>-<rate|attitude>"):
+    with pytest.raises(TuningInputError, match=r"expected <roll\|pitch\|yaw>-<rate\|attitude>"):
         ardupilot.parameters("x-velocity", {"kp": 1.0})
 
 

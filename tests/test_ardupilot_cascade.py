@@ -53,7 +53,7 @@ def test_mixer_sweeps_are_recommended_for_every_seed_and_fly_the_true_plant():
         family = ardupilot.rate_family("pitch", FLOWN, TS)
         p, i, d, a = tuned[-1]
         figures = validate.loop_figures(G, family, [p, i, d])
-        Ti, To = validate.cascade_closed_loop(G, px4.integrator(TS), family, [p, i, d], controllers.proportional(), [a])
+        _, To = validate.cascade_closed_loop(G, px4.integrator(TS), family, [p, i, d], controllers.proportional(), [a])
         assert figures.stable and figures.phase_margin > 40, (seed, figures)
         assert validate.is_stable(To)
     spread = np.ptp(tuned, axis=0) / np.mean(tuned, axis=0)
