@@ -196,7 +196,7 @@ def parser() -> argparse.ArgumentParser:
                        "(default [retune] source in <home>/ddtune.toml)")  # fmt: skip
     serve.add_argument("--cron", default="0 3 * * *", help="when retune runs (default every night at 03:00 UTC)")
     demo = sub.add_parser("demo", help=AVAILABLE["demo"], parents=[common])
-    demo.add_argument("--out", help="folder for the simulated flights and .params files (default <home>/demo)")
+    demo.add_argument("--out", help="folder for the simulated flights and parameter files (default <home>/demo)")
     for name, text in PLANNED_COMMANDS.items():
         sub.add_parser(name, help=f"(not yet available) {text}", add_help=False)
     return parser

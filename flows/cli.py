@@ -317,7 +317,7 @@ def _demo(args: argparse.Namespace, settings) -> int:
         result = demo_flow(str(out), str(settings.home), str(settings.lake), settings.store_url)
     _print_runs(result, args.json, hint=False)  # the demo writes the reports itself
     if not args.json and result.get("exports"):
-        print("\n.params files (ddtune export RUN --out FILE):")
+        print("\nparameter files (ddtune export RUN --out FILE):")
         for run_id, path in result["exports"].items():
             print(f"  run {run_id}: {path}")
     if not args.json and result.get("reports"):

@@ -1,6 +1,6 @@
 """Demo flow, ddtune's main job on the embedded defaults: simulate a small fleet, ingest, tune, certify,
-store every loop pair, export a QGroundControl .params file for each recommended run, and write
-every run's report and the fleet's page."""
+store every loop pair, export a parameter file for each recommended run (QGroundControl's .params,
+an ArduPilot .parm), and write every run's report and the fleet's page."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ from .tasks import export_task, report_task, simulate_task
 from .tune_flow import tune_flow
 
 __all__ = ["demo_flow"]
+
+_SUFFIX = {"px4": "params", "ardupilot": "parm"}  # QGroundControl's parameter file, ArduPilot's
 
 
 @flow(name="ddtune-demo")
@@ -36,7 +38,7 @@ def demo_flow(out: str, home: str, lake: str, store_url: str) -> dict:
     result = tune_flow([str(root / "flights")], home, lake, store_url)
     exports = {
         r["run_id"]: export_task.submit(
-            r["run_id"], str(root / "params" / f"run-{r['run_id']}.params"), home, lake, store_url
+            r["run_id"], str(root / "params" / f"run-{r['run_id']}.{_SUFFIX[r['autopilot']]}"), home, lake, store_url
         )
         for r in result["runs"]
         if r["status"] == "recommended"

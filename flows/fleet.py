@@ -10,7 +10,7 @@ __all__ = ["DEMO_FLEET", "DemoFlight", "write_specs"]
 
 @dataclass(frozen=True)
 class DemoFlight:
-    """One simulated flight of the demo: aircraft, day, scenario (``simulate.flight.SCENARIOS``), seed."""
+    """One simulated flight of the demo: aircraft, day, scenario (``simulate.scenarios``: PX4's, ArduCopter's), seed."""
 
     aircraft: str
     sys_uuid: str
@@ -24,9 +24,9 @@ class DemoFlight:
         return root / "flights" / self.aircraft / self.day
 
 
-# Three aircraft: a test-bed rig (open loop), a quad that flies an input-excited pitch experiment on
-# two days and carries a camera on the second (a new configuration), and one that ran PX4's
-# autotuner and a mocap-tracked position experiment.
+# Four aircraft: a test-bed rig (open loop), a quad that flies an input-excited pitch experiment on
+# two days and carries a camera on the second (a new configuration), one that ran PX4's autotuner
+# and a mocap-tracked position experiment, and an ArduCopter that flew SYSTEMID.
 DEMO_FLEET: tuple[DemoFlight, ...] = (
     # the rig's log is experiment from its first sample (no rest before the PRBS), gyro noise 0.01 rad/s:
     # as hard as the held-out test-bed logs of the thesis's plant
@@ -42,6 +42,8 @@ DEMO_FLEET: tuple[DemoFlight, ...] = (
     DemoFlight("bravo", "00000000000000000b7a0002", "2026-06-02", "inflight-torque", 13, payload="camera"),
     DemoFlight("charlie", "000000000000000000c4a003", "2026-06-01", "inflight-rate-setpoint", 14),
     DemoFlight("charlie", "000000000000000000c4a003", "2026-06-02", "position-open-loop", 15),
+    # an ArduCopter (its board's UID as the id) that flew SYSTEMID with the chirp at the pitch mixer
+    DemoFlight("delta", "00000000000000000de1a004", "2026-06-01", "systemid-mixer", 16, options=(("SID_T_REC", 40.0),)),
 )
 
 

@@ -148,6 +148,7 @@ class TunedRun(CascadeTuning):
     window: tuple[float, float]
     sample_time: float
     spec: dict[str, object] = field(default_factory=dict)
+    autopilot: str = "px4"  # whose log it tuned, and whose parameters the gains are: "px4" | "ardupilot"
 
 
 def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: LogMeta, chosen: str | None = None) -> TunedRun:
@@ -192,6 +193,7 @@ def tune_dataset(data: Dataset, experiment: ExperimentSpec, meta: LogMeta, chose
         window=data.window,
         sample_time=data.sample_time,
         spec=_spec_dict(experiment),
+        autopilot=meta.autopilot or "px4",
     )
 
 

@@ -92,9 +92,21 @@ def simulate_task(scenario: str, out_dir: str, seed: int, options: dict) -> dict
     from datetime import datetime
 
     from simulate.logs import write_scenario
+    from simulate.scenarios import SYSTEMID_SCENARIOS
 
     if isinstance(options.get("start_utc"), str):
         options = {**options, "start_utc": datetime.fromisoformat(options["start_utc"])}
+    if scenario in SYSTEMID_SCENARIOS:
+        from simulate.arducopter import write_systemid_log
+
+        # ArduPilot parameters (upper case) override the simulator's; the rest are its options
+        parameters = {k: v for k, v in options.items() if k.isupper()}
+        rest = {k: v for k, v in options.items() if not k.isupper()}
+        log, truth = write_systemid_log(
+            scenario, out_dir, seed=seed, parameters=parameters, board_id=rest.get("sys_uuid"),
+            start_utc=rest.get("start_utc"), lead=rest.get("lead", 3.0),
+        )  # fmt: skip
+        return {"ulog": None, "dataflash": str(log), "mcap": None, "truth": str(truth)}
     logs = write_scenario(scenario, out_dir, seed=seed, **options)
     return {"ulog": str(logs.ulog), "mcap": str(logs.mcap) if logs.mcap else None, "truth": str(logs.truth)}
 
@@ -173,14 +185,17 @@ def tune_task(
 
 @task(name="export params", result_serializer="json", **RETRY_TRANSIENT)
 def export_task(run_id: int, out: str, home: str, lake: str, store_url: str) -> str:
-    """A recommended run's QGroundControl .params file (``store.export``); its path."""
+    """A recommended run's parameter file in its autopilot's format (``store.export``: QGroundControl's
+    .params, ArduPilot's .parm), written whole; its path."""
+    from ingest.lake import write_text_atomic
     from store import export
 
     s = _settings(home, lake, store_url)
-    text = export.export_run(_engine(store_url, s.default_store), run_id, "qgc")
+    engine = _engine(store_url, s.default_store)
+    text = export.export_run(engine, run_id, export.default_format(engine, run_id, out))
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+    write_text_atomic(path, text)
     return str(path)
 
 

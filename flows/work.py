@@ -139,6 +139,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
         "run_id": run_id,
         "aircraft": run.aircraft_id,
         "aircraft_name": aircraft_name,
+        "autopilot": run.autopilot,
         "log_id": run.log_id,
         "loop": run.loop,
         "kind": run.kind,
@@ -202,6 +203,7 @@ def nothing_to_tune(log_id: str, survey: dict) -> dict:
 
 def stored_entry(engine, run_id: int, sha256: str) -> dict:
     """A stored run as :func:`tune_experiment` returns it: {"run": entry} or, for a failed run, {"failed": …}."""
+    from store.export import run_autopilot
     from store.queries import run_details
 
     d = run_details(engine, run_id)
@@ -225,6 +227,7 @@ def stored_entry(engine, run_id: int, sha256: str) -> dict:
         window=tuple(d["window"]),
         sample_time=d["sample_time"],
         spec=d["spec"],
+        autopilot=run_autopilot(engine, run_id) or "px4",
     )
     return _result(run, run_id, d["aircraft_name"])
 

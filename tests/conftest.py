@@ -119,6 +119,7 @@ RUN_KEYS = frozenset(
         "run_id",
         "aircraft",
         "aircraft_name",
+        "autopilot",
         "log_id",
         "loop",
         "kind",

@@ -75,7 +75,8 @@ def test_a_truncated_log_keeps_what_was_written(mixer_log, tmp_path):
     log = read_dataflash(cut)
     assert log.quality["truncated"] and 0 < log.quality["truncated_bytes"] < 60
     whole = read_dataflash(mixer_log)
-    assert 0.4 < log.tables[("RATE", None)]["timestamp_us"].size / whole.tables[("RATE", None)]["timestamp_us"].size < 0.6
+    kept = log.tables[("RATE", None)]["timestamp_us"].size / whole.tables[("RATE", None)]["timestamp_us"].size
+    assert 0.4 < kept < 0.6
     assert any("cut off" in w for w in log.warnings)
 
 

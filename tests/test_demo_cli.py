@@ -28,17 +28,19 @@ def test_the_demo_ends_clean_and_every_line_of_its_output_is_ddtunes(tmp_path):
     lines = out.stdout.splitlines()
     assert lines[0].split()[:4] == ["run", "aircraft", "loop", "pair"] and set(lines[1]) == {"-"}
     rows = [line for line in lines[2:] if line[:4].strip().isdigit()]
-    assert len(rows) == 5 and all(" recommended " in r for r in rows)
+    assert len(rows) == 6 and all(" recommended " in r for r in rows)
+    assert sum(" ATC_RAT_PIT_P " in r for r in rows) == 1  # the ArduCopter, with ArduPilot's names
     legend = lines.index(next(line for line in lines if line.startswith("margin:")))
     assert lines[legend - 1] == "" and "cost J_i" in lines[legend] and "ω_n i/o" in lines[legend]
-    assert lines[legend + 1 :][:2] == ["", ".params files (ddtune export RUN --out FILE):"]
-    params = lines[legend + 3 : legend + 8]
-    assert len(params) == 5 and all(p.startswith("  run ") and p.endswith(".params") for p in params)
+    assert lines[legend + 1 :][:2] == ["", "parameter files (ddtune export RUN --out FILE):"]
+    params = lines[legend + 3 : legend + 9]
+    assert len(params) == 6 and all(p.startswith("  run ") for p in params)
+    assert sorted(p.rsplit(".", 1)[1] for p in params) == ["parm"] + ["params"] * 5
     assert all(Path(p.split(": ", 1)[1]).is_file() for p in params)
-    assert lines[legend + 8] == "" and lines[legend + 9].startswith("reports (ddtune report RUN --out FILE): ")
-    assert len(lines) == legend + 10
+    assert lines[legend + 9] == "" and lines[legend + 10].startswith("reports (ddtune report RUN --out FILE): ")
+    assert len(lines) == legend + 11
     reports = sorted((tmp_path / "demo" / "reports").iterdir())
-    assert [p.name for p in reports] == ["fleet.html"] + [f"run-{k}.html" for k in range(1, 6)]
+    assert [p.name for p in reports] == ["fleet.html"] + [f"run-{k}.html" for k in range(1, 7)]
     for page in reports:  # open-loop, closed-loop, autotune-style and position runs, and the fleet: all drawn
         figures = _figures(page.read_text())
         assert figures and all(f["drawn"] for f in figures), page.name
