@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .ulog import IngestError, file_sha256
+from .ulog import IngestError, file_head, file_sha256
 
 __all__ = ["DATAFLASH_MAGIC", "DataFlashLog", "SystemIdRun", "read_dataflash"]
 
@@ -114,14 +114,7 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
     IngestError
         The file is missing, empty, not a DataFlash log, or holds no message; the message says which.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise IngestError(f"{p}: no such file")
-    size = p.stat().st_size
-    if size == 0:
-        raise IngestError(f"{p}: the file is empty")
-    with open(p, "rb") as f:
-        head = f.read(3)
+    p, size, head = file_head(path, 3)
     if head != DATAFLASH_MAGIC:
         raise IngestError(
             f"{p}: not a DataFlash log (its first bytes are {head!r}; a .bin log starts with "

@@ -26,6 +26,7 @@ __all__ = [
     "IngestError",
     "TopicInstance",
     "ULogFile",
+    "file_head",
     "file_sha256",
     "gps_start_utc_us",
     "parse_version",
@@ -117,6 +118,18 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def file_head(path: str | os.PathLike, n: int) -> tuple[Path, int, bytes]:
+    """(path, size, its first ``n`` bytes) of a log file; IngestError when it is missing or empty."""
+    p = Path(path)
+    if not p.is_file():
+        raise IngestError(f"{p}: no such file")
+    size = p.stat().st_size
+    if size == 0:
+        raise IngestError(f"{p}: the file is empty")
+    with open(p, "rb") as f:
+        return p, size, f.read(n)
+
+
 def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str = "auto") -> ULogFile:
     """Parse a ULog; damaged files give what can be trusted plus their recorded damage.
 
@@ -139,14 +152,7 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str =
     """
     if decoder not in ("auto", "fast", "pyulog"):
         raise ValueError(f"decoder {decoder!r}: expected 'auto', 'fast' or 'pyulog'")
-    p = Path(path)
-    if not p.is_file():
-        raise IngestError(f"{p}: no such file")
-    size = p.stat().st_size
-    if size == 0:
-        raise IngestError(f"{p}: the file is empty")
-    with open(p, "rb") as f:
-        magic = f.read(7)
+    p, size, magic = file_head(path, 7)
     if magic != b"ULog\x01\x12\x35":
         raise IngestError(
             f"{p}: not a ULog file (its first bytes are {magic!r}, a ULog starts with b'ULog\\x01\\x12\\x35')"

@@ -203,3 +203,27 @@ def consistent(home) -> dict[str, int]:
         assert (home / "lake" / "logs" / log_id / "meta.json").is_file(), f"store log {log_id} missing in the lake"
     assert counts["dataset"] == datasets and counts["tuning_run"] == distinct_runs
     return {"logs": len(logs), **counts}
+
+
+# --------------------------------------------------------------------------- ArduCopter sweeps
+SWEEP_FLOWN = {"ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001, "ATC_ANG_PIT_P": 4.5}
+
+
+def sweep_experiment(seed: int, where: str, amplitude: float | None = None, Ts: float = 0.004):
+    """(plant, chirp, experiment): plant (6.5) flown by AC_PID (SWEEP_FLOWN) in closed loop, SYSTEMID's chirp
+    at the mixer (``where="input"``, 0.05) or the rate target (``"reference"``, 0.5 rad/s), 0.2–40 Hz over
+    70 s, gyro noise 0.003 rad/s fed back and a 0.005 torque disturbance."""
+    from tuning import ardupilot, controllers, px4, simulation
+
+    G = px4.thesis_pitch_plant(Ts)
+    flown = (ardupilot.rate_family("pitch", SWEEP_FLOWN, Ts), [0.05, 0.1, 0.001])
+    t = np.arange(17500) * Ts
+    amplitude = amplitude if amplitude is not None else 0.05 if where == "input" else 0.5
+    chirp, _ = ardupilot.systemid_waveform(t, amplitude, 0.2, 40.0, 5.0, 70.0, 2.0)
+    rng = np.random.default_rng(seed)
+    exp = simulation.closed_loop_experiment(
+        G, flown, chirp, where=where, outer_plant=px4.integrator(Ts) * G, outer=(controllers.proportional(), [4.5]),
+        outer_input="u", noise_inner=0.003 * rng.standard_normal(t.size),
+        input_disturbance=0.005 * rng.standard_normal(t.size),
+    )  # fmt: skip
+    return G, chirp, exp

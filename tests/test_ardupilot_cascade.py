@@ -3,12 +3,13 @@
 import control
 import numpy as np
 import pytest
+from conftest import SWEEP_FLOWN as FLOWN
+from conftest import sweep_experiment
 
-from tuning import ardupilot, ardupilot_cascade, controllers, px4, reference, simulation, validate, vrft
+from tuning import ardupilot, ardupilot_cascade, controllers, px4, reference, validate, vrft
 from tuning.cascade_policy import CascadeOptions, LoopReference
 
 TS = 0.004
-FLOWN = {"ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001, "ATC_ANG_PIT_P": 4.5}
 
 
 def test_vrft_recovers_an_ideal_ac_pid_exactly():
@@ -25,16 +26,7 @@ def test_vrft_recovers_an_ideal_ac_pid_exactly():
 
 
 def _sweep_record(seed: int, where: str, amplitude: float):
-    G = px4.thesis_pitch_plant(TS)
-    flown = (ardupilot.rate_family("pitch", FLOWN, TS), [0.05, 0.1, 0.001])
-    t = np.arange(17500) * TS
-    chirp, _ = ardupilot.systemid_waveform(t, amplitude, 0.2, 40.0, 5.0, 70.0, 2.0)
-    rng = np.random.default_rng(seed)
-    exp = simulation.closed_loop_experiment(
-        G, flown, chirp, where=where, outer_plant=px4.integrator(TS) * G, outer=(controllers.proportional(), [4.5]),
-        outer_input="u", noise_inner=0.003 * rng.standard_normal(t.size),
-        input_disturbance=0.005 * rng.standard_normal(t.size),
-    )  # fmt: skip
+    G, chirp, exp = sweep_experiment(seed, where, amplitude)
     signals = {"u": exp.u, "y_inner": exp.y_inner, "y_outer": exp.y_outer, "r_inner": exp.r_inner}
     signals["input_excitation" if where == "input" else "excitation"] = chirp
     return G, signals

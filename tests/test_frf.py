@@ -3,8 +3,9 @@
 import control
 import numpy as np
 import pytest
+from conftest import sweep_experiment
 
-from tuning import ardupilot, controllers, frf, px4, simulation
+from tuning import frf, px4
 from tuning.exceptions import NotIdentifiableError
 
 TS = 0.004
@@ -21,22 +22,6 @@ def test_exact_response_gives_the_exact_model():
     np.testing.assert_allclose(m.den[0][0][:4], [1.0, -2.82, 2.643, -0.8228], atol=1e-8)
 
 
-def _sweep_experiment(seed: int, where: str):
-    G = px4.thesis_pitch_plant(TS)
-    params = {"ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001}
-    flown = (ardupilot.rate_family("pitch", params, TS), [0.05, 0.1, 0.001])
-    t = np.arange(17500) * TS
-    amplitude = 0.05 if where == "input" else 0.5
-    chirp, _ = ardupilot.systemid_waveform(t, amplitude, 0.2, 40.0, 5.0, 70.0, 2.0)
-    rng = np.random.default_rng(seed)
-    exp = simulation.closed_loop_experiment(
-        G, flown, chirp, where=where, outer_plant=px4.integrator(TS) * G, outer=(controllers.proportional(), [4.5]),
-        outer_input="u", noise_inner=0.003 * rng.standard_normal(t.size),
-        input_disturbance=0.005 * rng.standard_normal(t.size),
-    )  # fmt: skip
-    return G, chirp, exp
-
-
 @pytest.mark.parametrize("where", ["input", "reference"])
 def test_closed_loop_sweep_recovers_the_plant_for_every_seed(where):
     """Noisy closed-loop data (gyro noise fed back, torque disturbance), 10 seeds: the delay exactly, the
@@ -44,7 +29,7 @@ def test_closed_loop_sweep_recovers_the_plant_for_every_seed(where):
     a stable model."""
     w = np.array([3.0, 10.0, 30.0, 60.0, 120.0, 200.0])
     for seed in range(10):
-        G, chirp, exp = _sweep_experiment(seed, where)
+        G, chirp, exp = sweep_experiment(seed, where)
         m = frf.sweep_model(chirp, exp.u, exp.y_inner, TS)
         error = np.abs(m(np.exp(1j * w * TS)) - G(np.exp(1j * w * TS))) / np.abs(G(np.exp(1j * w * TS)))
         assert m.nk == 6, seed
