@@ -181,7 +181,7 @@ def _gains(run: dict) -> str:
         before, after = g.get("log_value"), g["value"]
         change = f"{(after - before) / abs(before):+.0%}" if before not in (None, 0) else ""
         rows.append((g["parameter"], g["loop"], before, after, change))
-    return section("Gains", table(["PX4 parameter", "loop", "in the log", "tuned", "change"], rows))
+    return section("Gains", table(["parameter", "loop", "in the log", "tuned", "change"], rows))
 
 
 def _words(run: dict, documents: dict) -> str:

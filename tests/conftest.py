@@ -206,7 +206,9 @@ def consistent(home) -> dict[str, int]:
 
 
 # --------------------------------------------------------------------------- ArduCopter sweeps
-SWEEP_FLOWN = {"ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001, "ATC_ANG_PIT_P": 4.5}
+SWEEP_FLOWN = {
+    "ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001, "ATC_ANG_PIT_P": 4.5, "SCHED_LOOP_RATE": 250,
+}  # fmt: skip
 
 
 def sweep_experiment(seed: int, where: str, amplitude: float | None = None, Ts: float = 0.004):

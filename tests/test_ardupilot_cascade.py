@@ -78,6 +78,14 @@ def test_a_mixer_record_without_its_injection_fails_naming_it():
     assert "SYSTEMID injection (SIDD.Targ)" in run.reason
 
 
+def test_a_record_off_the_main_loop_is_refused():
+    """SCHED_LOOP_RATE 400 but the record at 250 Hz (RATE logged at another rate): AC_PID's filters would be wrong."""
+    _, signals = _sweep_record(4, "input", 0.05)
+    run = ardupilot_cascade.tune("pitch-attitude", "closed-loop-input", signals, TS, {**FLOWN, "SCHED_LOOP_RATE": 400})
+    assert run.status == "failed"
+    assert "not the main loop's 2.50 ms (SCHED_LOOP_RATE 400 Hz): log RATE and ATT every loop" in run.reason
+
+
 def test_position_pairs_are_refused():
     _, signals = _sweep_record(3, "input", 0.05)
     run = ardupilot_cascade.tune("x-position", "open-loop", signals, TS, FLOWN)

@@ -48,6 +48,13 @@ class _ArduPilotLaw:
 
         if pair.family != "attitude":
             raise TuningInputError(f"{pair.name}: ArduPilot's position loops are not tuned yet (attitude pairs only)")
+        loop = ardupilot.loop_sample_time(params)
+        if abs(Ts - loop) > 0.05 * loop:
+            # AC_PID's filters and its D are the loop's: a record on another grid is another law
+            raise TuningInputError(
+                f"the record's sample time {1e3 * Ts:.2f} ms is not the main loop's {1e3 * loop:.2f} ms "
+                f"(SCHED_LOOP_RATE {1 / loop:g} Hz): log RATE and ATT every loop (LOG_BITMASK with ATTITUDE_FAST)"
+            )
         return ardupilot.rate_family(pair.axis, params, Ts, feedforward=options.feedforward)
 
     def flown(self, pair: LoopPair, params: dict[str, float], Ts: float, version: str):
@@ -135,7 +142,8 @@ def tune(
     >>> import numpy as np
     >>> from tuning import ardupilot, ardupilot_cascade, controllers, px4, simulation
     >>> Ts, rng = 0.004, np.random.default_rng(1)
-    >>> params = {"ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001, "ATC_ANG_PIT_P": 4.5}
+    >>> params = {"ATC_RAT_PIT_P": 0.05, "ATC_RAT_PIT_I": 0.1, "ATC_RAT_PIT_D": 0.001, "ATC_ANG_PIT_P": 4.5,
+    ...           "SCHED_LOOP_RATE": 250}
     >>> flown = (ardupilot.rate_family("pitch", params, Ts), [0.05, 0.1, 0.001])
     >>> t = np.arange(15000) * Ts
     >>> chirp = 0.05 * np.sin(2 * np.pi * 0.5 * t[-1] / np.log(40) * (np.exp(np.log(40) * t / t[-1]) - 1))
