@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -22,6 +23,7 @@ __all__ = [
     "arrow_table",
     "channel_path",
     "derived_path",
+    "folder_name",
     "log_folder",
     "log_id_of",
     "meta_path",
@@ -49,8 +51,23 @@ def channel_path(
 
     A log's own channels are ``part-0``; streams added to it later (a paired mocap log) get their own part.
     """
-    root = Path(lake) / ("raw" if raw else "channels") / group
+    root = Path(lake) / ("raw" if raw else "channels") / folder_name(group)
     return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / f"part-{part}.parquet"
+
+
+def folder_name(name: str) -> str:
+    """A name that comes from the data (a ULog topic, a DataFlash message) as one folder inside the lake.
+
+    Characters other than letters, digits, ``_``, ``.`` and ``-`` become ``_``, and a leading dot
+    gets a ``_`` before it, so no name climbs out (``..``), lands elsewhere (``/tmp``) or hides.
+
+    Examples
+    --------
+    >>> [folder_name(n) for n in ("vehicle_attitude", "IMU_1", "/tmp", "..", "a b")]
+    ['vehicle_attitude', 'IMU_1', '_tmp', '_..', 'a_b']
+    """
+    safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
+    return f"_{safe}" if safe.startswith(".") else safe
 
 
 _LOGS = "logs"  # the lake's folder of per-log folders
@@ -226,7 +243,7 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None,
 
 
 def _group_folder(lake: str | os.PathLike, group: str, raw: bool) -> Path:
-    return Path(lake) / ("raw" if raw else "channels") / group
+    return Path(lake) / ("raw" if raw else "channels") / folder_name(group)
 
 
 def _log_parts(root: Path, log_id: str) -> list[Path]:

@@ -137,3 +137,23 @@ def test_a_file_of_formats_only_is_refused(mixer_log, tmp_path):
     path.write_bytes(mixer_log.read_bytes()[:1200])
     with pytest.raises(IngestError, match="no message could be read besides format definitions"):
         read_dataflash(path)
+
+
+def test_hostile_message_names_stay_inside_the_lake(tmp_path):
+    """A DataFlash message name becomes a raw/<NAME> folder: '/tmp' or '..' must not climb out of the lake."""
+    from ingest import ingest_file
+
+    w = DataFlashWriter()
+    w.define(MessageType("MSG", "QZ", ("TimeUS", "Message")))
+    w.define(MessageType("/tmp", "Qf", ("TimeUS", "A")))
+    w.define(MessageType("..", "Qf", ("TimeUS", "A")))
+    w.add("MSG", [1], [b"ArduCopter V4.5.7"])
+    w.add("/tmp", [2], [1.0])
+    w.add("..", [3], [2.0])
+    path = tmp_path / "hostile.bin"
+    w.save(path)
+    lake = tmp_path / "lake"
+    ingest_file(path, lake, aircraft_id="copter-1")
+    written = sorted(p.relative_to(tmp_path).parts[:3] for p in tmp_path.rglob("*.parquet"))
+    assert all(parts[0] == "lake" for parts in written)
+    assert ("lake", "raw", "_tmp") in written and ("lake", "raw", "_..") in written

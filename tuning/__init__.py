@@ -1,4 +1,4 @@
-"""ddtune's numerics: data-driven tuning of cascaded PID loops, certified from data, mapped to PX4.
+"""ddtune's numerics: data-driven tuning of cascaded PID loops, certified from data, mapped to PX4 and ArduPilot.
 
 Pure numerics on numpy, scipy and python-control: no files, no database, no orchestration.
 VRFT (``vrft``, ``cascade``), correlation-based tuning (``cbt``), controller unfalsification
