@@ -11,22 +11,20 @@ GPS time, and what went wrong (bytes skipped, a cut-off last message).
 from __future__ import annotations
 
 import contextlib
-import io
 import os
 import re
-import threading
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 
+from .console import captured
 from .ulog import IngestError, file_head, file_sha256
 
 __all__ = ["DATAFLASH_MAGIC", "DataFlashLog", "SystemIdRun", "read_dataflash"]
 
 DATAFLASH_MAGIC = b"\xa3\x95\x80"  # a message header, then FMT's type: how every DataFlash log starts
-_QUIET = threading.Lock()  # DFReader prints to the process-wide stdout and stderr
 _FIRMWARE = re.compile(r"^(ArduCopter|ArduPlane|ArduRover|ArduSub|Blimp|AntennaTracker|ArduHeli)\s+V?(\S+)")
 _BOARD = re.compile(r"^(\S+)\s+([0-9A-Fa-f]{8})\s+([0-9A-Fa-f]{8})\s+([0-9A-Fa-f]{8})$")
 _GPS_EPOCH = datetime(1980, 1, 6, tzinfo=UTC)
@@ -124,9 +122,8 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
 
     rows: dict[tuple[str, int | None], list[list]] = {}
     formats: dict[str, object] = {}
-    said = io.StringIO()
     try:
-        with _QUIET, contextlib.redirect_stdout(said), contextlib.redirect_stderr(said), _python_indexer():
+        with captured(stderr=True) as said, _python_indexer():
             reader = DFReader.DFReader_binary(str(p), zero_time_base=True)
             while (m := reader.recv_msg()) is not None:
                 fmt = m.fmt

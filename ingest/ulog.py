@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import io
 import mmap
 import os
 import re
 import struct
 import sys
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -18,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .console import captured
 from .ulog_framing import bytes_missing
 
 __all__ = [
@@ -36,7 +35,6 @@ __all__ = [
 ]
 
 
-_STDOUT_SWAP = threading.Lock()
 # Below this size pyulog reads a log faster than a fresh process loads the fast path's compiled
 # scan (numba, ≈ 0.6 s the first time in a process; benchmarks/ingest_throughput.py measures both).
 FAST_PATH_MIN_BYTES = 16 << 20
@@ -211,12 +209,8 @@ def _from_fast(p: Path, sha256: str, fast) -> ULogFile:
 def _from_pyulog(p: Path, sha256: str, size: int, reason: str | None) -> ULogFile:
     from pyulog import ULog
 
-    out = io.StringIO()
     try:
-        # redirect_stdout swaps the process-wide sys.stdout: two threads doing it at once (a flow's
-        # parallel ingest tasks) restore each other's buffers and leave sys.stdout a StringIO, which
-        # swallowed the demo's JSON. One parse at a time holds the swap (parsing holds the GIL anyway).
-        with _STDOUT_SWAP, contextlib.redirect_stdout(out):
+        with captured() as out:  # pyulog prints its warnings: they become the log's (ingest.console)
             ulog = ULog(str(p), None, True)
     except Exception as exc:  # pyulog raises bare exceptions on headers it cannot read
         raise IngestError(f"{p}: pyulog could not read it ({type(exc).__name__}: {exc})") from exc

@@ -157,3 +157,32 @@ def test_hostile_message_names_stay_inside_the_lake(tmp_path):
     written = sorted(p.relative_to(tmp_path).parts[:3] for p in tmp_path.rglob("*.parquet"))
     assert all(parts[0] == "lake" for parts in written)
     assert ("lake", "raw", "_tmp") in written and ("lake", "raw", "_..") in written
+
+
+def test_every_reader_captures_its_prints_under_the_one_lock(mixer_log, tmp_path):
+    """pyulog and DFReader both print, and a flow reads logs in parallel threads: their captures swap the
+    process's sys.stdout, so they must share one lock (two locks once left sys.stdout a StringIO and the
+    demo printed nothing). While the lock is held, neither reader gets to swap the streams."""
+    import sys
+    import threading
+
+    from ingest import console
+    from ingest.ulog import read_ulog
+    from simulate.flight import simulate_flight
+    from simulate.logs import write_flight_ulog
+
+    ulog = write_flight_ulog(simulate_flight("inflight-torque", duration=1.0, lead=0.2), tmp_path / "f.ulg")
+    before = sys.stdout, sys.stderr
+    readers = [
+        threading.Thread(target=read_dataflash, args=(mixer_log,)),
+        threading.Thread(target=read_ulog, args=(ulog,), kwargs={"decoder": "pyulog"}),
+    ]
+    with console._SWAP:
+        for t in readers:
+            t.start()
+        for t in readers:
+            t.join(timeout=1.5)
+        assert all(t.is_alive() for t in readers)  # both wait for the one lock
+    for t in readers:
+        t.join()
+    assert (sys.stdout, sys.stderr) == before
