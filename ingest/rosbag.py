@@ -93,14 +93,16 @@ def read_mcap_poses(path: str | os.PathLike, frame_pair: tuple[str, str] | None 
             rows.setdefault(source, []).append((message.log_time, stamp, *pos, *quat, frame))
 
     try:
-        with open(p, "rb") as f:
-            reader = make_reader(f, validate_crcs=True)
+        with open(p, "rb") as raw:
+            reader = make_reader(_Bounded(raw), validate_crcs=True)
             if reader.get_summary() is None:
                 raise McapError("no summary")
             for schema, channel, message in reader.iter_messages():
                 handle(schema, channel, message)
-    except (McapError, EOFError, ValueError, OSError) as exc:
-        out.warnings.append(f"indexed read failed ({exc}): read linearly up to the first damaged record")
+    except Exception as exc:  # the mcap, zstd and lz4 readers raise their own types on damage
+        out.warnings.append(
+            f"indexed read failed ({type(exc).__name__}: {exc}): read linearly up to the first damaged record"
+        )
         out.quality["truncated"] = True
         decoders.clear()
         rows.clear()
@@ -119,13 +121,44 @@ def read_mcap_poses(path: str | os.PathLike, frame_pair: tuple[str, str] | None 
     return out
 
 
+_LOOKAHEAD = 1 << 20
+
+
+class _Bounded:
+    """A bag file whose reads may not ask for more than it holds: a damaged length field (one flipped bit
+    makes a record claim gigabytes) is a damaged record, not a gigabyte allocation (found by fuzzing)."""
+
+    def __init__(self, f) -> None:
+        self._f = f
+        self._size = os.fstat(f.fileno()).st_size
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def read(self, n: int = -1) -> bytes:
+        left = self._size - self._f.tell()
+        # a short read near the end is a reader's look-ahead; a read far past the end is a damaged length
+        if n is not None and n > left and n > _LOOKAHEAD:
+            raise McapError(f"a record claims {n} bytes where the file has {max(left, 0)} left: the bag is damaged")
+        return self._f.read(n)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+
 def _linear(path: Path, handle, out: McapPoses) -> None:
     from mcap.records import Channel, Message, Schema
 
     schemas, channels = {}, {}
-    with open(path, "rb") as f:
+    with open(path, "rb") as raw:
         try:
-            for record in StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True).records:
+            for record in StreamReader(_Bounded(raw), skip_magic=False, emit_chunks=False, validate_crcs=True).records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):

@@ -206,12 +206,47 @@ def _from_fast(p: Path, sha256: str, fast) -> ULogFile:
     )
 
 
+class _LoopingError(RuntimeError):
+    """pyulog went round in circles (not one of the errors it catches, so it escapes its loops)."""
+
+
+class _Watched:
+    """The file pyulog reads, stopped once it has read it several times over.
+
+    pyulog skips a damaged definition by seeking back 2 + its claimed size after the read; when the read
+    hit the end of the file, that lands *before* the header and it reads the same bytes for ever (found
+    by fuzzing a ULog with a flipped byte near its end). A whole read is about one pass (two with
+    appended data); more than ``_PASSES`` is a loop.
+    """
+
+    _PASSES = 6
+
+    def __init__(self, f, size: int) -> None:
+        self._f = f
+        self._budget = self._PASSES * size + (1 << 20)
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        self._budget -= max(len(data), 1)
+        if self._budget < 0:
+            raise _LoopingError(
+                "pyulog kept re-reading a damaged stretch of the file (a message whose size runs past the end): "
+                "the log is corrupt there; re-copy it from the vehicle, or cut it before the damage"
+            )
+        return data
+
+    def __getattr__(self, name: str):  # seek, tell, close, …: the file's own
+        return getattr(self._f, name)
+
+
 def _from_pyulog(p: Path, sha256: str, size: int, reason: str | None) -> ULogFile:
     from pyulog import ULog
 
     try:
-        with captured() as out:  # pyulog prints its warnings: they become the log's (ingest.console)
-            ulog = ULog(str(p), None, True)
+        with captured() as out, open(p, "rb") as raw:  # pyulog prints its warnings: they become the log's
+            ulog = ULog(_Watched(raw, size), None, True)
+    except _LoopingError as exc:
+        raise IngestError(f"{p}: {exc}") from None
     except Exception as exc:  # pyulog raises bare exceptions on headers it cannot read
         raise IngestError(f"{p}: pyulog could not read it ({type(exc).__name__}: {exc})") from exc
     warnings = [line for line in out.getvalue().splitlines() if line.strip()]

@@ -118,3 +118,17 @@ def test_a_bag_cut_before_its_first_chunk_says_it_is_truncated(tmp_path):
     cut.write_bytes(bag.read_bytes()[:400])
     with pytest.raises(IngestError, match=r"truncated or damaged and no complete chunk .* re-copy the bag"):
         ingest_mcap(cut, tmp_path / "lake", aircraft_id="x")
+
+
+@needs_data
+def test_a_length_field_claiming_gigabytes_is_a_damaged_record(tmp_path):
+    """Fuzzing found it: one flipped bit (byte 95 of the talker bag) made a record claim gigabytes, and the
+    reader tried to allocate them (MemoryError). Now a read far past the end is a damaged record."""
+    data = bytearray((DATA / "rosbag2_talker.mcap").read_bytes())
+    data[95] ^= 1
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    try:
+        ingest_mcap(bad, tmp_path / "lake", aircraft_id="x")
+    except IngestError as exc:
+        assert "flipped.mcap" in str(exc)

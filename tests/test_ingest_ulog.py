@@ -149,3 +149,26 @@ def test_parallel_parses_leave_stdout_alone(tmp_path):
     with ThreadPoolExecutor(8) as pool:
         list(pool.map(lambda _: read_ulog(DATA / "pyulog_sample.ulg"), range(16)))
     assert sys.stdout is before
+
+
+def test_a_damaged_definition_at_the_end_does_not_hang_pyulog(tmp_path):
+    """Fuzzing found it: a corrupt header at the end of the definitions, whose claimed size makes pyulog seek
+    back onto an earlier message after its short read, sent pyulog round the same bytes for ever (`ddtune
+    ingest` hung). Now it is one IngestError, in well under a second; the fast path hands over the same way."""
+    import time
+
+    from simulate.flight import simulate_flight
+    from simulate.logs import write_flight_ulog
+
+    flight = simulate_flight("inflight-torque", duration=1.0, lead=0.2)
+    data = write_flight_ulog(flight, tmp_path / "f.ulg").read_bytes()
+    pos, last = 16, 16
+    while chr(data[pos + 2]) != "A":  # walk the definitions to the first subscription
+        last, pos = pos, pos + 3 + int.from_bytes(data[pos : pos + 2], "little")
+    bad = tmp_path / "looping.ulg"
+    bad.write_bytes(data[:pos] + (pos + 1 - last).to_bytes(2, "little") + b"\x00")
+    for decoder in ("pyulog", "fast"):
+        started = time.perf_counter()
+        with pytest.raises(IngestError, match=r"looping.ulg: .*kept re-reading a damaged stretch|no data message"):
+            read_ulog(bad, decoder=decoder)
+        assert time.perf_counter() - started < 5.0
