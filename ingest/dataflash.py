@@ -144,7 +144,14 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
     data_types = {name for name, _ in rows} - {"FMT", "FMTU", "UNIT", "MULT"}
     if not data_types:
         raise IngestError(f"{p}: no message could be read besides format definitions ({size} bytes)")
-    tables = {key: _columns(formats[key[0]], values) for key, values in sorted(rows.items(), key=_order)}
+    # a type redefined mid-log with other columns (a damaged FMT) keeps the rows of its last layout
+    mismatched = 0
+    for key, values in rows.items():
+        width = len(formats[key[0]].columns)
+        kept = [v for v in values if len(v) == width]
+        mismatched += len(values) - len(kept)
+        rows[key] = kept
+    tables = {key: _columns(formats[key[0]], values) for key, values in sorted(rows.items(), key=_order) if values}
     units = {
         name: dict(zip(fmt.columns, fmt.units or [""] * len(fmt.columns), strict=False))
         for name, fmt in formats.items()
@@ -159,14 +166,17 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
     parameters, changed = _parameters(tables.get(("PARM", None), {}))
     modes = _modes(tables.get(("MODE", None), {}))
     warnings = list(notes)
+    if mismatched:
+        warnings.append(f"{mismatched} messages of a type redefined with other columns (a damaged FMT) were dropped")
     if truncated:
         warnings.append(f"the file ends {left} bytes into a message: the log was cut off (a lost battery, a full card)")
     quality = {
         "messages": int(sum(len(v) for v in rows.values())),
         "skipped_bytes": skipped,
+        "mismatched_messages": mismatched,
         "truncated": truncated,
         "truncated_bytes": int(left) if truncated else 0,
-        "file_corruption": skipped > 0,
+        "file_corruption": skipped > 0 or mismatched > 0,
     }
     return DataFlashLog(
         path=p,

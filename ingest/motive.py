@@ -64,6 +64,11 @@ def read_motive_csv(path: str | os.PathLike, *, units: str | None = None, up: st
         kind = kinds[j].strip() if j < len(kinds) else ""
         if kind not in ("Rotation", "Position"):
             continue
+        if j >= len(names) or j >= len(ids):
+            raise IngestError(
+                f"{p}: line {header - 2}: the Name/ID header rows are shorter than the column header (column {j + 1} "
+                "has no rigid body name): the export is damaged; export the take again"
+            )
         body = names[j].strip() or ids[j].strip()
         columns.setdefault(body, {})[f"{kind[0]}{axes[j].strip()}"] = j
     if not columns:

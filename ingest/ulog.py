@@ -239,6 +239,17 @@ class _Watched:
         return getattr(self._f, name)
 
 
+def _numeric_changes(changes, warnings: list[str]) -> list[tuple[int, str, float]]:
+    """pyulog's parameter changes as numbers; one whose value is not a number (a damaged message) is dropped, said."""
+    out = []
+    for t, name, value in changes:
+        try:
+            out.append((int(t), str(name), float(value)))
+        except (TypeError, ValueError):
+            warnings.append(f"a change of parameter {str(name)[:40]!r} has no numeric value (a damaged message)")
+    return out
+
+
 def _from_pyulog(p: Path, sha256: str, size: int, reason: str | None) -> ULogFile:
     from pyulog import ULog
 
@@ -279,7 +290,7 @@ def _from_pyulog(p: Path, sha256: str, size: int, reason: str | None) -> ULogFil
         quality=quality,
         info=_info(ulog.msg_info_dict),
         parameters=dict(ulog.initial_parameters),
-        changed_parameters=[(int(t), str(n), float(v)) for t, n, v in ulog.changed_parameters],
+        changed_parameters=_numeric_changes(ulog.changed_parameters, warnings),
         start_us=int(ulog.start_timestamp),
         topics=tuple(
             TopicInstance(d.name, d.multi_id, tuple(d.data), len(next(iter(d.data.values())))) for d in ulog.data_list

@@ -198,3 +198,29 @@ def test_spec_files(data, tmp_path_factory):
         load_spec(path)
     except SpecError:
         pass
+
+
+# ---------------------------------------------------------------------------- what fuzzing found, kept
+def test_found_a_chunk_duplicated_into_a_parameter_change():
+    """('duplicate', 2688, 153) on the simulated ULog: pyulog returned a parameter change whose value was bytes,
+    and float() raised ValueError out of read_ulog."""
+    blob = mutate(_seeds()["sim.ulg"], [("duplicate", 2688, 153)])
+    root = Path(tempfile.mkdtemp())
+    try:
+        (root / "m.ulg").write_bytes(blob)
+        try:
+            read_ulog(root / "m.ulg", decoder="pyulog")
+        except IngestError:
+            pass
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_found_a_flipped_fmt_bit_in_a_dataflash_log():
+    """('flip', 128, 6): a message type redefined with other columns; its rows no longer matched (IndexError)."""
+    _ingest_or_refuse(mutate(_seeds()["sim.bin"], [("flip", 128, 6)]), ".bin", aircraft_id="fuzz")
+
+
+def test_found_a_short_name_row_in_a_motive_take():
+    """('flip', 250, 0) on the Motive take: a name row shorter than the column header (IndexError)."""
+    _ingest_or_refuse(mutate(MOTIVE.encode(), [("flip", 250, 0)]), ".csv", aircraft_id="fuzz")

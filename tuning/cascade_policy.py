@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -254,6 +254,43 @@ def _plan(
     return _Plan(law, pair, inner, outer, instrument, name, o, delay, Ts, version, params)
 
 
+MIN_SAMPLES = 500  # 2 s at 250 Hz: fewer cannot show a rate loop's dynamics and its slow modes
+SATURATION_REFUSED = 0.05  # of the record's samples with |u| at the normalised output's limit
+SATURATION_WARNED = 0.005
+
+
+def _check_record(signals: Mapping[str, np.ndarray], Ts: float, pair: LoopPair) -> tuple[str, ...]:
+    """Refuse a record no tuning can use (too short, constant, saturated), naming why; warnings for the rest.
+
+    ``u`` of an attitude pair is the normalised torque (−1..1 on PX4 and ArduPilot): a record that sits
+    at ±1 was clipped by the mixer, so the plant saw less than the log says.
+    """
+    names = [r for r in ("u", "y_inner", "y_outer") if r in signals]
+    n = min(np.asarray(signals[r]).size for r in names)
+    if n < MIN_SAMPLES:
+        raise TuningInputError(
+            f"the record has {n} samples ({n * Ts:.2f} s): a tuning needs {MIN_SAMPLES} at least "
+            f"({MIN_SAMPLES * Ts:.1f} s at this rate); choose a longer window"
+        )
+    for role in names:
+        values = np.asarray(signals[role], dtype=float)
+        if np.all(np.isfinite(values)) and np.ptp(values) == 0:
+            raise TuningInputError(
+                f"{role} is constant over the window ({values[0]:g}): nothing excites the loop there; choose the "
+                "experiment's window (or check that the log records the channel)"
+            )
+    if pair.family != "attitude":
+        return ()
+    u = np.asarray(signals["u"], dtype=float)
+    clipped = float(np.mean(np.abs(u[np.isfinite(u)]) >= 0.999)) if np.isfinite(u).any() else 0.0
+    what = f"the torque setpoint sits at its limit (±1) in {100 * clipped:.1f} % of the record"
+    if clipped > SATURATION_REFUSED:
+        raise TuningInputError(
+            f"{what}: the mixer clipped it, so the plant saw less than the log says; fly a smaller excitation"
+        )
+    return (f"{what}: those samples are not what the plant saw",) if clipped > SATURATION_WARNED else ()
+
+
 def _closed_loop_delay(signals, excitation: np.ndarray, Ts: float, identification: str) -> int:
     """The plant's input delay in samples, less the one a ZOH adds, from closed-loop data.
 
@@ -328,11 +365,15 @@ def tune_with(
     try:
         if not pair.tuned:
             raise TuningInputError(f"{pair.name}: {pair.not_tuned}")
+        warnings = _check_record(signals, Ts, pair)
         plan = _plan(law, pair, kind, signals, Ts, params, version, o)
         result, models, trace = _tune_cascade(signals, plan)
     except (TuningInputError, NonMinimumPhaseError, ValueError) as exc:
         return CascadeTuning(method=o.method, status="failed", reason=str(exc))
-    return _outcome(plan, result, models, trace, time.perf_counter() - started)
+    out = _outcome(plan, result, models, trace, time.perf_counter() - started)
+    if warnings:
+        out = replace(out, warnings=(*warnings, *out.warnings))
+    return out
 
 
 def _tune_cascade(signals, plan: _Plan):
