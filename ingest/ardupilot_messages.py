@@ -94,10 +94,16 @@ def to_si(values: np.ndarray, unit: str | None, documented: str) -> np.ndarray:
 
 
 def canonical_groups(
-    tables: dict[tuple[str, int | None], dict[str, np.ndarray]], units: dict[str, dict[str, str]]
+    tables: dict[tuple[str, int | None], dict[str, np.ndarray]],
+    units: dict[str, dict[str, str]],
+    warnings: list[str] | None = None,
 ) -> dict[str, tuple[str, dict[str, np.ndarray]]]:
     """{group: (the message it came from, its SI columns with ``timestamp_us``)}: the first rule of each
-    group whose message the log has, with every column the rule needs."""
+    group whose message the log has, with every column the rule needs.
+
+    A column whose logged unit has no conversion here (a damaged UNIT/MULT record) leaves its rule out,
+    said in ``warnings``: a value in an unknown unit is never taken for SI.
+    """
     out: dict[str, tuple[str, dict[str, np.ndarray]]] = {}
     for group in _GROUPS:
         for rule in (r for r in RULES if r.group == group):
@@ -105,7 +111,12 @@ def canonical_groups(
             if table is None or not all(c in table for c in rule.columns.values()):
                 continue
             logged = units.get(rule.message, {})
-            columns = {k: to_si(table[c], logged.get(c), rule.unit) for k, c in rule.columns.items()}
+            try:
+                columns = {k: to_si(table[c], logged.get(c), rule.unit) for k, c in rule.columns.items()}
+            except ValueError as exc:
+                if warnings is not None:
+                    warnings.append(f"{rule.message} → {group} left out: {exc} (the log's unit metadata is damaged)")
+                continue
             if rule.euler:
                 columns = _with_quaternion(columns, rule.suffix)
             out[group] = (rule.message, {"timestamp_us": table["timestamp_us"], **columns})

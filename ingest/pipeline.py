@@ -184,7 +184,7 @@ def ingest_dataflash(
         return _reconfigured(done, lake_root, attributes)
     log = read_dataflash(path, sha256=sha or None)
     aid = _ardupilot_aircraft(log, aircraft_id)
-    groups = canonical_groups(log.tables, log.units)
+    groups = canonical_groups(log.tables, log.units, log.warnings)
     sysid = system_id_group(log.tables.get(("SIDD", None), {}), log.systemid)
     if sysid is not None:
         groups["system_id"] = ("SIDD", sysid)

@@ -224,3 +224,8 @@ def test_found_a_flipped_fmt_bit_in_a_dataflash_log():
 def test_found_a_short_name_row_in_a_motive_take():
     """('flip', 250, 0) on the Motive take: a name row shorter than the column header (IndexError)."""
     _ingest_or_refuse(mutate(MOTIVE.encode(), [("flip", 250, 0)]), ".csv", aircraft_id="fuzz")
+
+
+def test_found_a_damaged_unit_in_a_dataflash_log():
+    """('flip', 1380, 0): a MULT/UNIT record damaged into '1 deg/s', which had no conversion (ValueError)."""
+    _ingest_or_refuse(mutate(_seeds()["sim.bin"], [("flip", 1380, 0)]), ".bin", aircraft_id="fuzz")

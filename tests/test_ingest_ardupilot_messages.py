@@ -58,3 +58,14 @@ def test_the_injection_lands_in_its_axis_column():
     np.testing.assert_allclose(g["rate_sp_y"], np.radians([1.0, 2.0, 3.0, 0, 0, 0]))  # deg/s → rad/s
     np.testing.assert_allclose(g["tau_y"], [0, 0, 0, 0.1, 0.2, 0.3])
     assert system_id_group({}, runs) is None
+
+
+def test_a_unit_ddtune_cannot_convert_leaves_its_group_out_and_says_so():
+    t = np.array([1, 2], dtype=np.int64)
+    tables = {("RATE", None): {"timestamp_us": t, **{c: np.zeros(2) for c in ("R", "P", "Y", "RDes", "PDes", "YDes",
+                                                                               "ROut", "POut", "YOut")}}}  # fmt: skip
+    said: list[str] = []
+    groups = canonical_groups(tables, {"RATE": {"R": "1 deg/s"}}, said)
+    assert "angular_velocity" not in groups and "rates_setpoint" in groups
+    assert said == ["RATE → angular_velocity left out: unit '1 deg/s' has no conversion to SI here (the log's unit "
+                    "metadata is damaged)"]  # fmt: skip
