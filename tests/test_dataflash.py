@@ -64,8 +64,8 @@ def test_reader_gathers_a_systemid_flight(mixer_log):
     assert np.median(np.diff(rate["timestamp_us"])) == 4000  # SCHED_LOOP_RATE 250
     assert log.units["RATE"]["P"] == "deg/s" and log.units["ATT"]["Pitch"] == "deg"
     assert ("IMU", 0) in log.tables and ("GPS", 0) in log.tables  # instanced messages by instance
-    assert log.quality == {"messages": log.quality["messages"], "skipped_bytes": 0, "truncated": False,
-                           "truncated_bytes": 0, "file_corruption": False}  # fmt: skip
+    assert log.quality == {"messages": log.quality["messages"], "skipped_bytes": 0, "mismatched_messages": 0,
+                           "truncated": False, "truncated_bytes": 0, "file_corruption": False}  # fmt: skip
 
 
 def test_a_truncated_log_keeps_what_was_written(mixer_log, tmp_path):
