@@ -35,7 +35,7 @@ def test_the_demo_ends_clean_and_every_line_of_its_output_is_ddtunes(tmp_path):
     assert lines[legend + 1 :][:2] == ["", "parameter files (ddtune export RUN --out FILE):"]
     params = lines[legend + 3 : legend + 9]
     assert len(params) == 6 and all(p.startswith("  run ") for p in params)
-    assert sorted(p.rsplit(".", 1)[1] for p in params) == ["parm"] + ["params"] * 5
+    assert sorted(p.rsplit(".", 1)[1] for p in params) == ["params"] * 5 + ["parm"]
     assert all(Path(p.split(": ", 1)[1]).is_file() for p in params)
     assert lines[legend + 9] == "" and lines[legend + 10].startswith("reports (ddtune report RUN --out FILE): ")
     assert len(lines) == legend + 11

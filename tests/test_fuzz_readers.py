@@ -125,30 +125,29 @@ def test_ulog_both_decoders_and_the_hand_over(data):
         shutil.rmtree(root, ignore_errors=True)
 
 
+def _ingest_mutated(data, seed: str, suffix: str) -> None:
+    seeds = _seeds()
+    if seed not in seeds:
+        pytest.skip(f"no {seed} seed in ../shared/data")
+    _ingest_or_refuse(mutate(seeds[seed], data.draw(mutations(len(seeds[seed])))), suffix, aircraft_id="fuzz")
+
+
 @FUZZ
 @given(data=st.data())
 def test_ulog_ingest(data):
-    seeds = _seeds()
-    blob = mutate(seeds["sim.ulg"], data.draw(mutations(len(seeds["sim.ulg"]))))
-    _ingest_or_refuse(blob, ".ulg", aircraft_id="fuzz")
+    _ingest_mutated(data, "sim.ulg", ".ulg")
 
 
 @FUZZ
 @given(data=st.data())
 def test_dataflash_ingest(data):
-    seeds = _seeds()
-    blob = mutate(seeds["sim.bin"], data.draw(mutations(len(seeds["sim.bin"]))))
-    _ingest_or_refuse(blob, ".bin", aircraft_id="fuzz")
+    _ingest_mutated(data, "sim.bin", ".bin")
 
 
 @FUZZ
 @given(data=st.data())
 def test_mcap_ingest(data):
-    seeds = _seeds()
-    if "talker.mcap" not in seeds:
-        pytest.skip("no MCAP seed in ../shared/data")
-    blob = mutate(seeds["talker.mcap"], data.draw(mutations(len(seeds["talker.mcap"]))))
-    _ingest_or_refuse(blob, ".mcap", aircraft_id="fuzz")
+    _ingest_mutated(data, "talker.mcap", ".mcap")
 
 
 MOTIVE = (
