@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import os
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["UNITS", "DataFlashWriter", "MessageType", "parameter_rows"]
+__all__ = ["UNITS", "DataFlashWriter", "MessageType"]
 
 _HEAD = b"\xa3\x95"
 _FMT_ID = 128
@@ -162,8 +162,3 @@ def _stored(char: str, column: Sequence | np.ndarray) -> list:
         return values.astype(float).tolist()
     return np.round(values.astype(float) * scale).astype(np.int64).tolist()
 
-
-def parameter_rows(parameters: Mapping[str, float]) -> tuple[list[bytes], list[float]]:
-    """(names, values) of ``PARM`` messages, sorted by name as ArduPilot writes them."""
-    names = sorted(parameters)
-    return [n.encode() for n in names], [float(parameters[n]) for n in names]
