@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 import time
 from collections.abc import Callable
@@ -27,9 +28,10 @@ def open_engine(url: str, *, create: bool = True, create_parent: bool = True, fo
     ``for_upgrade``; one ahead of it always is. ``create_parent`` creates a SQLite file's folder
     (for the default store in ddtune's home; a folder named in a user's URL must exist).
 
-    SQLite gets WAL journaling (readers never block the writer), a 60 s busy timeout, foreign
-    keys, and ``BEGIN IMMEDIATE`` for every transaction, so that two writers queue on the lock
-    instead of failing to upgrade a read lock ("database is locked").
+    SQLite gets WAL journaling (readers never block the writer), a busy timeout (60 s, or
+    ``$DDTUNE_SQLITE_BUSY_TIMEOUT`` seconds), foreign keys, and ``BEGIN IMMEDIATE`` for every
+    transaction, so that two writers queue on the lock instead of failing to upgrade a read lock
+    ("database is locked").
     """
     if url.startswith("sqlite:///") and not url.startswith("sqlite:///:memory:"):
         folder = Path(url.removeprefix("sqlite:///")).parent
@@ -39,8 +41,9 @@ def open_engine(url: str, *, create: bool = True, create_parent: bool = True, fo
             raise StoreSchemaError(f"the store's folder {folder} does not exist: create it or give another --store")
     try:
         if url.startswith("sqlite"):
-            engine = sa.create_engine(url, connect_args={"timeout": 60})
-            _tune_sqlite(engine)
+            busy = sqlite_busy_timeout()
+            engine = sa.create_engine(url, connect_args={"timeout": busy})
+            _tune_sqlite(engine, busy)
         else:
             engine = sa.create_engine(url, pool_pre_ping=True)
         rev = migrate.verify(engine, allow_behind=True)
@@ -70,13 +73,25 @@ def open_engine(url: str, *, create: bool = True, create_parent: bool = True, fo
     return engine
 
 
-def _tune_sqlite(engine: sa.Engine) -> None:
+def sqlite_busy_timeout() -> float:
+    """Seconds a SQLite writer waits for the lock: ``$DDTUNE_SQLITE_BUSY_TIMEOUT``, default 60."""
+    raw = os.environ.get("DDTUNE_SQLITE_BUSY_TIMEOUT", "60")
+    try:
+        value = float(raw)
+    except ValueError:
+        raise StoreSchemaError(f"DDTUNE_SQLITE_BUSY_TIMEOUT={raw!r}: give seconds, e.g. 60") from None
+    if not value >= 0:
+        raise StoreSchemaError(f"DDTUNE_SQLITE_BUSY_TIMEOUT={raw!r}: give seconds ≥ 0")
+    return value
+
+
+def _tune_sqlite(engine: sa.Engine, busy: float = 60.0) -> None:
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_connection, _record) -> None:
         dbapi_connection.isolation_level = None  # let the "begin" hook below issue BEGIN
         cur = dbapi_connection.cursor()
         cur.execute("PRAGMA journal_mode=WAL")
-        cur.execute("PRAGMA busy_timeout=60000")
+        cur.execute(f"PRAGMA busy_timeout={round(busy * 1000)}")
         cur.execute("PRAGMA foreign_keys=ON")
         cur.close()
 
