@@ -15,7 +15,7 @@ attitude target; plus ``f_hz``, the chirp's frequency, and ``axis``), and ``flig
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,7 +40,6 @@ class MessageRule:
     suffix: str = ""
     instance: int | None = None
     generations: str = ""
-    optional: tuple[str, ...] = field(default_factory=tuple)
 
 
 RULES: tuple[MessageRule, ...] = (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sqlalchemy as sa
 
-from .queries import StoreQueryError
+from .queries import AUTOPILOT_FORMATS, StoreQueryError
 from .schema import dataset, gain, log, tuning_run
 
 __all__ = [
@@ -57,7 +57,7 @@ def run_autopilot(engine: sa.Engine, run_id: int) -> str | None:
         ).first()
     if row is None:
         return None
-    return "ardupilot" if row[0] == "dataflash" else "px4"
+    return next((a for a, formats in AUTOPILOT_FORMATS.items() if row[0] in formats), "px4")
 
 
 def default_format(engine: sa.Engine, run_id: int, out: str | None = None) -> str:
