@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -151,23 +152,57 @@ def write_table(path: Path, table: pa.Table) -> None:
 
 
 class TableWriter:
-    """Writes Parquet files (:func:`write_table`) on a background thread while the caller builds the next.
+    """Writes Parquet files on a background thread while the caller builds the next table.
 
-    pyarrow's encoder and fsync release the GIL, so on two cores writing overlaps decoding. At most
-    ``pending`` tables wait, which bounds the memory they hold. Leaving the ``with`` block waits for
-    every write and raises the first error; files written before an error stay (meta.json, written
+    A file may be written a row group at a time: ``put(path, table, more=True)`` until its last
+    table. Each file is written under a temporary name in its folder and renamed once whole and
+    fsynced, so readers see all of it or nothing. pyarrow's encoder and fsync release the GIL, so
+    on two cores writing overlaps decoding. At most ``pending`` tables wait, which bounds the
+    memory they hold. Leaving the ``with`` block waits for every write and raises the first error,
+    removing files left unfinished; files finished before an error stay (meta.json, written
     after, is what marks a log complete).
     """
 
-    def __init__(self, pending: int = 0) -> None:
+    def __init__(self, pending: int = 1) -> None:
         self._pending = pending
         self._futures: deque[Future] = deque()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ddtune-parquet")
+        self._open: dict[Path, tuple[pq.ParquetWriter, str]] = {}  # touched by the pool's thread only
 
-    def put(self, path: Path, table: pa.Table) -> None:
+    def put(self, path: Path, table: pa.Table, more: bool = False) -> None:
+        """Write ``table`` to ``path`` (after the tables put there before); ``more``: others follow."""
         while len(self._futures) > self._pending:
             self._futures.popleft().result()
-        self._futures.append(self._pool.submit(write_table, path, table))
+        self._futures.append(self._pool.submit(self._write, path, table, more))
+
+    def _write(self, path: Path, table: pa.Table, more: bool) -> None:
+        if path not in self._open:
+            if not more:
+                write_table(path, table)
+                return
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            os.close(fd)
+            try:
+                self._open[path] = (pq.ParquetWriter(tmp, table.schema, **parquet_options(table.schema)), tmp)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+        writer, tmp = self._open[path]
+        writer.write_table(table)
+        if not more:
+            del self._open[path]
+            writer.close()
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+
+    def _discard(self) -> None:
+        for writer, tmp in self._open.values():
+            with contextlib.suppress(Exception):
+                writer.close()
+            Path(tmp).unlink(missing_ok=True)
+        self._open.clear()
 
     def __enter__(self) -> TableWriter:
         return self
@@ -178,6 +213,7 @@ class TableWriter:
                 self._futures.popleft().result()
         finally:
             self._pool.shutdown(wait=True, cancel_futures=True)
+            self._discard()  # a file whose last table never came (an error) is not left behind
 
 
 def write_text_atomic(path: Path, text: str) -> None:

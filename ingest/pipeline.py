@@ -103,17 +103,22 @@ def ingest_ulog(
                 chosen[group] = rule
                 break
     gps: dict[str, int | None] = {}
-    with lake.TableWriter() as writer:  # Parquet is written while the next topic is decoded
+    read: dict[str, int] = {}  # rows of each topic instance so far: its chunks come one after another
+    with lake.TableWriter() as writer:  # Parquet is written while the next chunk is decoded
         for topic, data in log.iter_topics():
+            read[topic.raw_name] = read.get(topic.raw_name, 0) + len(next(iter(data.values()), ()))
+            more = read[topic.raw_name] < topic.rows  # row groups of one file until the topic's last chunk
             times = _times(log, data)  # shared by the raw table and the groups the topic fills
             raw_columns = {k.replace("[", "_").replace("]", ""): v for k, v in data.items() if k != "timestamp"}
-            writer.put(lake.channel_path(lake_root, topic.raw_name, aid, log_id, raw=True), _table(times, raw_columns))
+            raw_path = lake.channel_path(lake_root, topic.raw_name, aid, log_id, raw=True)
+            writer.put(raw_path, _table(times, raw_columns), more)
             for group, rule in chosen.items():
                 if (rule.topic, 0) == (topic.name, topic.multi_id):
-                    writer.put(lake.channel_path(lake_root, group, aid, log_id), _table(times, map_topic(rule, data)))
-            if topic.multi_id == 0 and topic.name in GPS_TOPICS:
-                gps[topic.name] = gps_start_utc_us(data, log.start_us)
-            del data, raw_columns  # their views of the batch buffer: it goes before the next batch is gathered
+                    group_path = lake.channel_path(lake_root, group, aid, log_id)
+                    writer.put(group_path, _table(times, map_topic(rule, data)), more)
+            if topic.multi_id == 0 and topic.name in GPS_TOPICS and gps.get(topic.name) is None:
+                gps[topic.name] = gps_start_utc_us(data, log.start_us)  # the first chunk with a valid fix gives it
+            del data, raw_columns  # the chunk's arrays go before the next chunk is decoded
     groups = {group: rule.topic for group, rule in chosen.items()}
     raw = [t.raw_name for t in log.topics]
     start, source = start_time_utc(log, start_utc, gps)

@@ -8,7 +8,6 @@ import mmap
 import os
 import re
 import struct
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -17,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from .console import captured
+from .ulog_decode import CHUNK_ROWS, FastULog, NotFramable
 from .ulog_framing import bytes_missing
 
 __all__ = [
-    "FAST_PATH_MIN_BYTES",
     "GPS_TOPICS",
     "IngestError",
     "TopicInstance",
@@ -35,9 +34,6 @@ __all__ = [
 ]
 
 
-# Below this size pyulog reads a log faster than a fresh process loads the fast path's compiled
-# scan (numba, ≈ 0.6 s the first time in a process; benchmarks/ingest_throughput.py measures both).
-FAST_PATH_MIN_BYTES = 16 << 20
 _LEVELS = dict(enumerate(("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG"), 48))
 
 
@@ -85,17 +81,20 @@ class ULogFile:
     decoder_reason: str | None = None
     _source: object = None
 
-    def iter_topics(self) -> Iterator[tuple[TopicInstance, dict[str, np.ndarray]]]:
-        """Every topic instance with its fields (pyulog's names: ``x[0]``, ``a.b``), in (name, instance) order.
+    def iter_topics(self, rows: int = CHUNK_ROWS) -> Iterator[tuple[TopicInstance, dict[str, np.ndarray]]]:
+        """Every topic instance's fields (pyulog's names: ``x[0]``, ``a.b``), in (name, instance) order.
 
-        Drop each item's arrays before taking the next, or the batches they belong to add up.
+        A topic comes as consecutive chunks of at most ``rows`` records (at least one), whose lengths
+        add up to its ``rows``; drop each chunk's arrays before taking the next, or they add up.
         """
         if self.decoder == "fast":
-            for topic, (_, columns) in zip(self.topics, self._source.iter_topics(), strict=True):
-                yield topic, columns
+            topics = {(t.name, t.multi_id): t for t in self.topics}
+            for sub, columns in self._source.iter_topics(rows):
+                yield topics[(sub.name, sub.multi_id)], columns
         else:
             for topic, d in zip(self.topics, self._source.data_list, strict=True):
-                yield topic, d.data
+                for a in range(0, max(topic.rows, 1), rows):  # views of pyulog's arrays, which it holds whole
+                    yield topic, {k: v[a : a + rows] for k, v in d.data.items()}
 
     def dataset(self, name: str, multi_id: int = 0) -> dict[str, np.ndarray]:
         """One topic instance's fields (KeyError when the log has none)."""
@@ -134,8 +133,7 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str =
     ``decoder``: ``"fast"`` reads the file with ddtune's own decoder (:mod:`ingest.ulog_decode`)
     unless it cannot read it exactly as pyulog would (corruption, unknown flags, ...: then pyulog
     reads it and ``decoder_reason`` says why); ``"pyulog"`` always uses pyulog; ``"auto"`` (the
-    default) is ``"fast"`` for files of at least :data:`FAST_PATH_MIN_BYTES`, or when the fast
-    path is already loaded in this process, and ``"pyulog"`` otherwise. The facts are the same.
+    default) is ``"fast"``, quicker than pyulog at every size. The facts are the same.
 
     pyulog prints its warnings to standard output: they are captured into ``warnings``.
     ``quality`` records ``file_corruption`` (pyulog skipped messages), ``dropouts`` (count and
@@ -156,20 +154,13 @@ def read_ulog(path: str | os.PathLike, sha256: str | None = None, decoder: str =
             f"{p}: not a ULog file (its first bytes are {magic!r}, a ULog starts with b'ULog\\x01\\x12\\x35')"
         )
     reason = None
-    if decoder == "auto" and size < FAST_PATH_MIN_BYTES and "ingest.ulog_scan" not in sys.modules:
-        reason = f"{size} bytes: below {FAST_PATH_MIN_BYTES} pyulog is quicker than loading the compiled scan"
-    elif decoder != "pyulog":
+    if decoder != "pyulog":
         try:
-            from .ulog_decode import FastULog, NotFramable
-        except ImportError as exc:  # numba missing or unusable on this platform
-            reason = f"the fast path is unavailable ({exc})"
-        else:
-            try:
-                return _from_fast(p, sha256 or file_sha256(p), FastULog.read(p))
-            except NotFramable as exc:
-                reason = str(exc)
-            except Exception as exc:  # the fast path's own fault, or a file it cannot map: pyulog reads it
-                reason = f"the fast path failed ({type(exc).__name__}: {exc})"
+            return _from_fast(p, sha256 or file_sha256(p), FastULog.read(p))
+        except NotFramable as exc:
+            reason = str(exc)
+        except Exception as exc:  # the fast path's own fault, or a file it cannot map: pyulog reads it
+            reason = f"the fast path failed ({type(exc).__name__}: {exc})"
     return _from_pyulog(p, sha256 or file_sha256(p), size, reason)
 
 

@@ -1,4 +1,4 @@
-"""ddtune's own ULog reader (the fast path): the definitions in Python, the data section by compiled walks.
+"""ddtune's own ULog reader (the fast path): the definitions in Python, the data section framed by numpy.
 
 It reads what ingest writes and gives exactly what pyulog gives for it (pyulog ≥ 1.3 is the
 reference, kept equal by tests on every shared log and on simulated ones): the header's start
@@ -13,8 +13,10 @@ message before its subscription or of the wrong size), unknown flags or file ver
 subscribed twice, a format it cannot parse, a file cut inside its definitions. Appended data is
 read as pyulog reads it: segments ending at each appended offset, subscriptions per segment.
 
-Memory: the file is mapped, walked in chunks whose pages are released behind the walk, and the
-topics are decoded in batches of bounded size (:meth:`FastULog.iter_topics`), never all at once.
+Memory: the file is mapped and its pages are released behind each forward walk (framing, the
+records' checks, each topic's copy); a topic is decoded in chunks of :data:`CHUNK_ROWS` records
+(:meth:`FastULog.iter_topics`), never whole, and the offsets of the data messages are kept
+(8 bytes a message) so that a topic's records are copied straight out of the map.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import numpy as np
 from . import ulog_scan as scan
 from .ulog_framing import bytes_missing
 
-__all__ = ["FastULog", "NotFramable", "Subscription"]
+__all__ = ["CHUNK_ROWS", "FastULog", "NotFramable", "Subscription"]
 
 # ULog field types: (struct code, the numpy type pyulog gives the field)
 _TYPES: dict[str, tuple[str, type]] = {
@@ -52,7 +54,8 @@ _TYPES: dict[str, tuple[str, type]] = {
 }
 _MAGIC = b"ULog\x01\x12\x35"
 _PAGE = mmap.PAGESIZE
-_CHUNK = 8 << 20  # bytes walked between releases of the walked pages
+_MESSAGE_CHUNK = 1 << 18  # data messages checked at once
+CHUNK_ROWS = 1 << 17  # records of a topic decoded at once: a Parquet row group
 _MAX_FORMAT_ARRAY = 0xFFFF
 
 
@@ -114,6 +117,8 @@ class FastULog:
     # appended-data offset; a segment's messages are those that fit before its end
     segments: list[tuple[int, int, int]] = field(default_factory=list)
     missing_bytes: int = 0  # how many bytes the file's last message lacks (0: it is whole)
+    # (segment, msg_id) → the offsets of its data messages, in file order: what iter_topics copies out
+    _records: dict[tuple[int, int], np.ndarray] = field(default_factory=dict, repr=False)
 
     @classmethod
     def read(cls, path: str | os.PathLike) -> FastULog:
@@ -131,30 +136,22 @@ class FastULog:
             log._read_data_section(m, formats)
         return log
 
-    def iter_topics(self, batch_bytes: int | None = None) -> Iterator[tuple[Subscription, dict[str, np.ndarray]]]:
+    def iter_topics(self, rows: int = CHUNK_ROWS) -> Iterator[tuple[Subscription, dict[str, np.ndarray]]]:
         """Each subscription's fields as contiguous numpy columns (pyulog's names and types), by (name, multi_id).
 
-        Topics are gathered in batches of at most ``batch_bytes`` of records (default a quarter of
-        the file, at least 32 MB; a larger topic is a batch of its own): one walk of the file per
-        batch, each field copied straight into its own column.
+        A topic comes in consecutive chunks of at most ``rows`` records (at least one chunk), so
+        that memory holds a chunk, never a topic; its chunks' lengths add up to ``count``.
         """
-        budget = batch_bytes or max(32 << 20, self.size // 4)
-        batches: list[list[Subscription]] = []
-        for sub in self.subscriptions:
-            if batches and sum(s.nbytes for s in batches[-1]) + sub.nbytes <= budget:
-                batches[-1].append(sub)
-            else:
-                batches.append([sub])
         with _Mapped(self.path, self.size) as m:
-            for batch in batches:
-                yield from self._gather(m, batch)
+            for sub in self.subscriptions:
+                yield from ((sub, chunk) for chunk in self._gather(m, sub, rows))
 
     def columns(self, name: str, multi_id: int = 0) -> dict[str, np.ndarray]:
-        """One topic instance's fields, as :meth:`iter_topics` gives them."""
+        """One topic instance's fields, whole."""
         for sub in self.subscriptions:
             if (sub.name, sub.multi_id) == (name, multi_id):
                 with _Mapped(self.path, self.size) as m:
-                    return next(iter(self._gather(m, [sub])))[1]
+                    return next(self._gather(m, sub, max(sub.count, 1)))
         raise KeyError(f"{self.path}: no topic {name!r} instance {multi_id}")
 
     # -- definitions -----------------------------------------------------------------------------
@@ -244,56 +241,41 @@ class FastULog:
             raise NotFramable("a topic instance is subscribed under two msg_ids")
 
     def _read_segment(self, m: _Mapped, formats, segment: int, start: int, end: int, last: int):
-        """(subscriptions with data, where the walk stopped, the last timestamp) of one segment."""
+        """(subscriptions with data, where the chain stopped, the last timestamp) of one segment."""
         buf = m.buf
-        state = np.zeros(5, np.int64)
-
-        def list_others(room: int) -> tuple[np.ndarray, int]:
-            out = np.zeros(room, np.int64)
-            state[:] = 0
-            stop = m.walk(
-                lambda a, b: scan.list_other_messages(buf, a, b, end, scan.DATA_SECTION_TYPES, out, state), start, end
+        framing = scan.frame(buf, start, end, m.release)
+        if framing.bad_type:
+            at = framing.stop
+            raise NotFramable(
+                f"a message of type {int(buf[at + 2])} and size {int(buf[at]) | int(buf[at + 1]) << 8} "
+                f"at offset {at} (pyulog treats it as corruption or skips it)"
             )
-            _check(state, buf)
-            return out, stop
-
-        others, stop = list_others(4096)
-        if state[2] > len(others):  # more than the first guess: walk again into a list of the right size
-            others, stop = list_others(int(state[2]))
-        others = others[: int(state[2])]
-
+        others, data = framing.others, framing.data
         subs: dict[int, Subscription] = {}
-        for off in others:
+        subscribed = np.full(1 << 16, np.iinfo(np.int64).max, np.int64)  # a msg_id's records follow its A message
+        for off in others.tolist():
             kind, _, payload = m.message(off)
-            if kind != ord("A"):
+            if kind != scan.SUBSCRIBE:
                 continue
             sub = _subscription(payload, formats, off, segment)
             if sub.msg_id in subs:
                 raise NotFramable(f"msg_id {sub.msg_id} is subscribed twice (offset {off})")
             subs[sub.msg_id] = sub
-        sizes = np.full(1 << 16, -1, np.int64)
-        ts_offsets = np.zeros(1 << 16, np.int64)
-        for sub in subs.values():
-            sizes[sub.msg_id] = sub.dtype.itemsize
-            ts_offsets[sub.msg_id] = sub.timestamp_offset
-        active = np.zeros(1 << 16, np.bool_)
-        counts = np.zeros(1 << 16, np.int64)
-        other_ts = np.zeros(len(others), np.uint64)
-        last_ts = np.array([last], np.uint64)
-        state[:] = 0
-        m.walk(
-            lambda a, b: scan.count_data(buf, a, b, end, sizes, ts_offsets, active, counts, other_ts, last_ts, state),
-            start,
-            end,
-        )
-        _check(state, buf)
-
+            subscribed[sub.msg_id] = off
+        msg_ids, other_ts, last = _read_records(m, data, others, subs.values(), subscribed, end, last)
+        counts = np.bincount(msg_ids, minlength=1 << 16)
+        order = np.argsort(msg_ids, kind="stable")  # each subscription's records, in file order
+        del msg_ids
+        bounds = np.concatenate([[0], np.cumsum(counts)])
+        for msg_id in np.flatnonzero(counts).tolist():
+            self._records[(segment, msg_id)] = data[order[bounds[msg_id] : bounds[msg_id + 1]]]
+        del order, data
         for off, stamp in zip(others.tolist(), other_ts.tolist(), strict=True):
             kind, size, payload = m.message(off)
             with _parsing(kind, off):
                 self._read_data_message(kind, payload, size, stamp)
         with_data = [replace(s, count=int(counts[s.msg_id])) for s in subs.values() if counts[s.msg_id]]
-        return with_data, stop, int(last_ts[0])
+        return with_data, framing.stop, last
 
     def _read_data_message(self, kind: int, payload: bytes, size: int, last_timestamp: int) -> None:
         if kind == ord("L"):
@@ -317,48 +299,17 @@ class FastULog:
         else:
             self._read_common(kind, payload, size)
 
-    def _gather(self, m: _Mapped, batch: list[Subscription]) -> Iterator[tuple[Subscription, dict[str, np.ndarray]]]:
-        slots = np.full(1 << 16, -1, np.int64)
-        first_field, offsets, widths, kinds = [0], [], [], []
-        for sub in batch:
-            for name in sub.dtype.names:
-                kind, offset = sub.dtype.fields[name][:2]
-                offsets.append(offset)
-                widths.append(kind.itemsize)
-                kinds.append(kind)
-            first_field.append(len(offsets))
-        counts = np.repeat([s.count for s in batch], np.diff(first_field))
-        lengths = counts * np.array(widths, np.int64)
-        # each column starts on a multiple of 8 bytes, so that the buffer has one view per width
-        bases = np.concatenate([[0], np.cumsum(-(-lengths // 8) * 8)]).astype(np.int64)
-        rows = np.zeros(len(batch), np.int64)
-        out = np.empty(int(bases[-1]), np.uint8)
-        views = out, out.view(np.uint16), out.view(np.uint32), out.view(np.uint64)
-        buf = m.buf
-        first, offs, wide = (np.array(v, np.int64) for v in (first_field, offsets, widths))
-        for segment, (start, stop, end) in enumerate(self.segments):
-            if not any(s.segment == segment for s in batch):
-                continue
-            slots[:] = -1  # msg_ids name other topics in other segments
-            for k, sub in enumerate(batch):
-                if sub.segment == segment:
-                    slots[sub.msg_id] = k
-            m.walk(
-                lambda a, b, end=end: scan.gather_columns(
-                    buf, a, b, end, slots, first, offs, wide, bases, rows, *views
-                ),
-                start,
-                stop,
-            )
-        for k, sub in enumerate(batch):
-            if rows[k] != sub.count:  # the file changed since it was framed
-                raise NotFramable(f"{sub.name}: {rows[k]} records gathered, {sub.count} counted")
-            fields = range(first_field[k], first_field[k + 1])
-            columns = {
-                name: out[bases[f] : bases[f] + lengths[f]].view(kinds[f])
-                for name, f in zip(sub.dtype.names, fields, strict=True)
-            }
-            yield sub, columns
+    def _gather(self, m: _Mapped, sub: Subscription, rows: int) -> Iterator[dict[str, np.ndarray]]:
+        """A subscription's records in chunks of ``rows``: copied out of the map, then field by field into columns."""
+        records = np.lib.stride_tricks.sliding_window_view(m.buf, sub.dtype.itemsize)
+        offsets = self._records[(sub.segment, sub.msg_id)]
+        m.release(None)
+        for a in range(0, sub.count, rows):
+            at = offsets[a : a + rows]
+            chunk = records[at + 5].view(sub.dtype)[:, 0]  # a record starts after its header and msg_id
+            yield {name: np.ascontiguousarray(chunk[name]) for name in sub.dtype.names}
+            del chunk
+            m.release(int(at[-1]))
 
 
 class _Mapped:
@@ -374,6 +325,7 @@ class _Mapped:
             self.__exit__()
             raise NotFramable("the file changed size since it was read")
         self.buf = np.frombuffer(self.mm, np.uint8)
+        self.released = 0
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -389,21 +341,19 @@ class _Mapped:
         size, kind = struct.unpack_from("<HB", self.mm, offset)
         return kind, size, self.mm[offset + 3 : offset + 3 + size]
 
-    def walk(self, step, pos: int, stop: int | None = None) -> int:
-        """Call ``step(a, b)`` (a kernel walking [a, b), returning where it stopped) chunk by chunk."""
-        stop = len(self.mm) if stop is None else stop
-        released = pos - pos % _PAGE
-        while pos < stop:
-            target = min(pos + _CHUNK, stop)
-            new = step(pos, target)
-            done = new - new % _PAGE
-            if done > released:
-                self.mm.madvise(mmap.MADV_DONTNEED, released, done - released)
-                released = done
-            if new < target:  # a message that does not fit, or a kernel that stopped on an error
-                return new
-            pos = new
-        return pos
+    def release(self, upto: int | None) -> None:
+        """Let the pages before ``upto`` go from this process's memory (``None``: a new walk from the top).
+
+        Walks go forward, so what lies behind is not read again soon; the pages stay in the page
+        cache and a later read maps them back.
+        """
+        if upto is None:
+            self.released = 0
+            return
+        done = upto - upto % _PAGE
+        if done > self.released:
+            self.mm.madvise(mmap.MADV_DONTNEED, self.released, done - self.released)
+            self.released = done
 
 
 @contextlib.contextmanager
@@ -417,17 +367,42 @@ def _parsing(kind: int, offset: int) -> Iterator[None]:
         raise NotFramable(f"a {chr(kind)!r} message at offset {offset} does not parse ({exc})") from exc
 
 
-def _check(state: np.ndarray, buf: np.ndarray) -> None:
-    code, at = int(state[0]), int(state[1])
-    if code == scan.BAD_TYPE:
-        raise NotFramable(
-            f"a message of type {int(buf[at + 2])} and size {int(buf[at]) | int(buf[at + 1]) << 8} "
-            f"at offset {at} (pyulog treats it as corruption or skips it)"
-        )
-    if code == scan.UNSUBSCRIBED:
-        raise NotFramable(f"a data message for an unsubscribed msg_id at offset {at}")
-    if code == scan.BAD_SIZE:
-        raise NotFramable(f"a data message of the wrong size at offset {at}")
+def _read_records(m: _Mapped, data, others, subs, subscribed, end: int, last: int):
+    """(msg_id of each data message, the running last timestamp at each other message, the last timestamp).
+
+    NotFramable at the first data message pyulog would not read as a record: shorter than its
+    msg_id, before its subscription, or not its format's size. Read in chunks, so that the
+    temporary arrays stay small whatever the number of messages.
+    """
+    buf = m.buf
+    expected = np.full(1 << 16, -1, np.int64)
+    stamp_at = np.zeros(1 << 16, np.int64)
+    for sub in subs:
+        expected[sub.msg_id] = sub.dtype.itemsize
+        stamp_at[sub.msg_id] = sub.timestamp_offset
+    msg_ids = np.empty(len(data), np.uint16)
+    before = np.searchsorted(data, others)  # how many data messages precede each other message
+    other_ts = np.full(len(others), last, np.uint64)
+    m.release(None)  # a walk from the segment's start
+    for a in range(0, len(data), _MESSAGE_CHUNK):
+        at = data[a : a + _MESSAGE_CHUNK]
+        sizes = scan.u16_at(buf, at)
+        short = sizes < 2
+        ids = scan.u16_at(buf, np.minimum(at + 3, end - 2))  # a short message's are not read
+        unsubscribed = ~short & (at < subscribed[ids])
+        bad = np.flatnonzero(unsubscribed | short | (sizes - 2 != expected[ids]))
+        if len(bad):
+            where = int(at[bad[0]])
+            if unsubscribed[bad[0]]:
+                raise NotFramable(f"a data message for an unsubscribed msg_id at offset {where}")
+            raise NotFramable(f"a data message of the wrong size at offset {where}")
+        msg_ids[a : a + len(at)] = ids
+        running = np.maximum.accumulate(np.maximum(scan.u64_at(buf, at + 5 + stamp_at[ids]), np.uint64(last)))
+        here = (before > a) & (before <= a + len(at))
+        other_ts[here] = running[before[here] - a - 1]
+        last = int(running[-1])
+        m.release(int(at[-1]))
+    return msg_ids, other_ts, last
 
 
 def _info(payload: bytes) -> tuple[str, str, object]:

@@ -1,186 +1,139 @@
-"""Compiled walks over a ULog's data section: framing, counting, and gathering data messages into columns.
+"""Framing a ULog's data section with numpy: every message's offset, found as candidates and verified as a chain.
 
 The ULog format (PX4 docs, "ULog File Format") frames every message with a 3-byte header, a
 little-endian uint16 payload size and a uint8 type; a data message (``D``) starts its payload with
-a uint16 msg_id. Following the chain of sizes is inherently sequential, so it is compiled (numba,
-``cache=True`` into the user's cache folder: a fresh process loads it, never re-compiles). Each walk
-covers ``[pos, stop)`` and returns the offset of the first message starting at or after ``stop``,
-so that callers can walk a large file in chunks and release the pages they have walked.
+a uint16 msg_id. Following the chain of sizes one message at a time is a Python loop (≈ 1 s for
+the 2.4 million messages of a 98 MB log) or compiled code (numba's was ≈ 125 MB of a command's
+memory and 0.5 s to load). Instead, a window of the file is read in a few numpy passes:
 
-Every walk stops at the first message that does not fit the file (a log cut mid-message): its
-start is returned, ``end`` being the file's length. Status codes in ``state[0]``: 0 fine,
-:data:`BAD_TYPE` (a type the fast path does not read), :data:`UNSUBSCRIBED` (a data message before
-its subscription), :data:`BAD_SIZE` (a data message whose size is not its format's); ``state[1]``
-is the offset of the offending message.
+1. every byte offset whose type byte is one the data section may hold, whose message fits the
+   segment, is a candidate (the true message starts, and bytes inside payloads that look alike);
+2. a candidate that no other candidate's end points at is dropped (most of the false ones);
+3. each remaining candidate's end is looked up among the candidates: along the true chain it is
+   almost always the next candidate, and the few false candidates left are jumped over.
+
+The result is exact: every message of the chain is the end of the one before it, from the
+window's first message on. The chain stops at a message that does not fit (``stop``, a log cut
+mid-message) or at one whose type the data section cannot hold or of size zero (``bad_type``).
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+from collections.abc import Callable
+from dataclasses import dataclass
 
-__all__ = [
-    "BAD_SIZE",
-    "BAD_TYPE",
-    "DATA_SECTION_TYPES",
-    "UNSUBSCRIBED",
-    "count_data",
-    "gather_columns",
-    "list_other_messages",
-]
+import numpy as np
 
-BAD_TYPE, UNSUBSCRIBED, BAD_SIZE = 1, 2, 3
+__all__ = ["DATA", "DATA_SECTION_TYPES", "SUBSCRIBE", "Framing", "frame", "u16_at", "u64_at"]
 
-
-def _cache_dir() -> str:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return str(Path(base) / "ddtune" / "numba")
-
-
-# numba reads its cache location when it is first imported; a user's own NUMBA_CACHE_DIR wins
-os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
-
-import numba  # noqa: E402  (after the cache folder is set)
-import numpy as np  # noqa: E402
-
-_D = 68  # ord("D")
-_A = 65  # ord("A")
+DATA, SUBSCRIBE = ord("D"), ord("A")
 # the message types the data section may hold and the fast path reads: A C D I L M O P Q S
 DATA_SECTION_TYPES = np.zeros(256, np.bool_)
 for _t in b"ACDILMOPQS":
     DATA_SECTION_TYPES[_t] = True
+_LOWEST, _SPAN = min(b"ACDILMOPQS"), max(b"ACDILMOPQS") - min(b"ACDILMOPQS")
+_PEELS = 3  # rounds of dropping candidates nothing points at: each leaves fewer false ones to jump over
+_WINDOW = 4 << 20  # bytes of message starts framed at once: bounds the passes' temporary arrays
 
 
-@numba.njit(cache=True, nogil=True)
-def _size(buf, pos):
-    return np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8)
+@dataclass(frozen=True)
+class Framing:
+    """The messages of ``[start, end)`` that fit, in file order, and where and why the chain stopped."""
+
+    data: np.ndarray  # int64: each data message's offset
+    others: np.ndarray  # int64: each other message's offset
+    stop: int  # the first message not in ``offsets`` (``end`` when every message fits)
+    bad_type: bool  # the message at ``stop`` fits but cannot be in a data section (its type, or size 0)
 
 
-@numba.njit(cache=True, nogil=True)
-def _load(buf, at, width):
-    """A little-endian unsigned integer of ``width`` bytes at ``buf[at]`` (compiled to one load)."""
-    v = np.uint64(0)
-    for b in range(width):
-        v |= np.uint64(buf[at + b]) << np.uint64(8 * b)
-    return v
+def u16_at(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The little-endian uint16 at each offset ``at`` of ``buf``, as int64."""
+    return buf[at].astype(np.int64) | (buf[at + 1].astype(np.int64) << 8)
 
 
-@numba.njit(cache=True, nogil=True)
-def _stopped(state, code, pos):
-    """Record why a walk stopped at ``pos`` (``state[0]`` the code, ``state[1]`` the offset)."""
-    state[0] = code
-    state[1] = pos
-    return pos
+def u64_at(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The little-endian uint64 at each offset ``at`` of ``buf``."""
+    rows = np.lib.stride_tricks.sliding_window_view(buf, 8)[at]  # (n, 8) bytes, copied once
+    return rows.view("<u8").reshape(-1)
 
 
-@numba.njit(cache=True, nogil=True)
-def _fitting_size(buf, pos, end):
-    """The payload size of the message at ``pos``, or -1 when its header or payload runs past ``end``."""
-    if pos + 3 > end:
-        return -1
-    size = _size(buf, pos)
-    return size if pos + 3 + size <= end else -1
+def frame(buf: np.ndarray, start: int, end: int, release: Callable[[int], None] | None = None) -> Framing:
+    """The chain of messages from ``start`` that fit before ``end``, with what stopped it.
 
+    ``release(offset)`` is told, window by window, that the bytes before ``offset`` are framed.
 
-@numba.njit(cache=True, nogil=True)
-def list_other_messages(buf, pos, stop, end, read, out, state):  # pragma: no cover - compiled
-    """Offsets of the messages that are not data messages, into ``out`` while it has room.
-
-    ``state[2]`` counts them all (a second call with a larger ``out`` collects the rest);
-    ``state[0]`` is :data:`BAD_TYPE` at a type outside ``read`` or a zero size or type.
+    Examples
+    --------
+    >>> import numpy as np
+    >>> msgs = [b"\\x02\\x00D\\x01\\x00", b"\\x03\\x00L\\x06ab", b"\\x01\\x00O\\x00"]
+    >>> framing = frame(np.frombuffer(b"".join(msgs), np.uint8), 0, 16)
+    >>> framing.data.tolist(), framing.others.tolist(), framing.stop, framing.bad_type
+    ([0], [5, 11], 15, False)
     """
-    n = state[2]
-    while pos < stop:
-        size = _fitting_size(buf, pos, end)
-        if size < 0:
-            break
-        kind = buf[pos + 2]
-        if kind != _D:
-            if size == 0 or not read[kind]:
-                return _stopped(state, BAD_TYPE, pos)
-            if n < out.shape[0]:
-                out[n] = pos
-            n += 1
-        pos += 3 + size
-    state[2] = n
-    return pos
+    data: list[np.ndarray] = []
+    others: list[np.ndarray] = []
+    pos = start
+    while pos < end:
+        stop = min(pos + _WINDOW, end)
+        starts, ends = _candidates(buf, pos, stop, end)
+        if not len(starts) or starts[0] != pos:
+            break  # the message at pos does not fit or cannot be here
+        chain, pos = _chain(starts, ends)
+        is_data = buf[chain + 2] == DATA
+        data.append(chain[is_data])
+        others.append(chain[~is_data])
+        if release is not None:
+            release(pos)
+        if pos < stop:
+            break  # the chain left the window at a message that is not a candidate
+    return Framing(_joined(data), _joined(others), min(pos, end), pos < end and _fits(buf, pos, end))
 
 
-@numba.njit(cache=True, nogil=True)
-def count_data(buf, pos, stop, end, sizes, ts_offsets, active, counts, other_ts, last_ts, state):  # pragma: no cover
-    """Count each subscription's data messages and check them; stamp every other message.
-
-    ``sizes[msg_id]`` is the payload size a subscription's data messages must have (its format's,
-    without the msg_id), ``ts_offsets[msg_id]`` where its uint64 timestamp lies. A subscription is
-    ``active`` from its ``A`` message on. ``other_ts[k]`` receives, for the k-th non-data message
-    (in file order; ``state[3]`` is k), the largest data timestamp before it (the
-    log's running "last timestamp", which changed parameters and dropouts are stamped with);
-    ``other_ts`` (uint64) has room for every non-data message (:func:`list_other_messages` counted
-    them); ``last_ts[0]`` (uint64, as ULog timestamps are) carries that running value between chunks.
-    """
-    k = state[3]
-    last = last_ts[0]
-    while pos < stop:
-        size = _fitting_size(buf, pos, end)
-        if size < 0:
-            break
-        kind = buf[pos + 2]
-        if kind == _D:
-            if size < 2:
-                return _stopped(state, BAD_SIZE, pos)
-            msg_id = _size(buf, pos + 3)
-            if not active[msg_id]:
-                return _stopped(state, UNSUBSCRIBED, pos)
-            if size - 2 != sizes[msg_id]:
-                return _stopped(state, BAD_SIZE, pos)
-            counts[msg_id] += 1
-            at = pos + 5 + ts_offsets[msg_id]
-            ts = _load(buf, at, 8)
-            if ts > last:
-                last = ts
-        else:
-            if kind == _A and size >= 3:
-                active[_size(buf, pos + 4)] = True
-            other_ts[k] = last
-            k += 1
-        pos += 3 + size
-    state[3] = k
-    last_ts[0] = last
-    return pos
+def _joined(pieces: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(pieces) if pieces else np.empty(0, np.int64)
 
 
-@numba.njit(cache=True, nogil=True)
-def gather_columns(
-    buf, pos, stop, end, slots, first_field, offsets, widths, bases, rows, out8, out16, out32, out64
-):  # pragma: no cover
-    """Copy every field of the data messages whose ``slots[msg_id]`` ≥ 0 into its own column.
+def _fits(buf: np.ndarray, pos: int, end: int) -> bool:
+    return pos + 3 <= end and pos + 3 + (int(buf[pos]) | int(buf[pos + 1]) << 8) <= end
 
-    Slot s's fields are ``first_field[s]`` to ``first_field[s + 1]``; field f lies ``offsets[f]``
-    bytes into a record (after the msg_id), is ``widths[f]`` bytes wide (1, 2, 4 or 8), and its
-    column starts ``bases[f]`` bytes into the output buffer, whose ``out8``…``out64`` are views
-    (bases are multiples of 8); ``rows[s]`` counts the records copied so far. Columns come out
-    contiguous, in file order: each is a numpy array of its field's type, read in place.
-    """
-    while pos < stop:
-        size = _fitting_size(buf, pos, end)
-        if size < 0:
-            break
-        if buf[pos + 2] == _D:
-            s = slots[_size(buf, pos + 3)]
-            if s >= 0:
-                row = rows[s]
-                src = pos + 5
-                for f in range(first_field[s], first_field[s + 1]):
-                    w = widths[f]
-                    a = src + offsets[f]
-                    if w == 4:
-                        out32[bases[f] // 4 + row] = np.uint32(_load(buf, a, 4))
-                    elif w == 8:
-                        out64[bases[f] // 8 + row] = _load(buf, a, 8)
-                    elif w == 1:
-                        out8[bases[f] + row] = buf[a]
-                    else:
-                        out16[bases[f] // 2 + row] = np.uint16(_load(buf, a, 2))
-                rows[s] = row + 1
-        pos += 3 + size
-    return pos
+
+def _candidates(buf: np.ndarray, pos: int, stop: int, end: int) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends) of the candidates in ``[pos, stop)``: a data-section type, a message that fits
+    before ``end``, a size other than zero unless it is a data message; those no candidate ends at
+    dropped, ``pos`` (the chain's known message) kept."""
+    last = min(stop, end - 2)  # a header needs three bytes
+    if last <= pos:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    kinds = buf[pos + 2 : last + 2]
+    near = np.flatnonzero(np.less_equal(kinds - np.uint8(_LOWEST), _SPAN))  # one cheap pass over the bytes ...
+    near = near[DATA_SECTION_TYPES[kinds[near]]]  # ... then the type table on the few left
+    starts = near + pos
+    sizes = u16_at(buf, starts)
+    ends = starts + 3 + sizes
+    keep = (ends <= end) & ((sizes > 0) | (kinds[near] == DATA))
+    starts, ends = starts[keep], ends[keep]
+    pointed = np.empty(stop - pos, np.bool_)
+    for _ in range(_PEELS):
+        pointed[:] = False
+        pointed[ends[ends < stop] - pos] = True
+        pointed[0] = True
+        keep = pointed[starts - pos]
+        starts, ends = starts[keep], ends[keep]
+    return starts, ends
+
+
+def _chain(starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, int]:
+    """The chain from ``starts[0]`` through the candidates, and the offset it leaves them at."""
+    n = len(starts)
+    following = np.searchsorted(starts, ends)
+    linked = following < n
+    linked[linked] = starts[following[linked]] == ends[linked]
+    # where the next message is not simply the next candidate (a false one between, or the end)
+    breaks = np.flatnonzero(~linked | (following != np.arange(1, n + 1)))
+    pieces, k = [], 0
+    while True:
+        j = int(breaks[np.searchsorted(breaks, k)])  # the last candidate is always a break
+        pieces.append(starts[k : j + 1])
+        if not linked[j]:
+            return np.concatenate(pieces), int(ends[j])
+        k = int(following[j])

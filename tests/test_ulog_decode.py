@@ -9,7 +9,7 @@ import pytest
 from conftest import shared_data
 
 from ingest import ingest_ulog
-from ingest.ulog import FAST_PATH_MIN_BYTES, read_ulog
+from ingest.ulog import read_ulog
 from ingest.ulog_decode import FastULog, NotFramable
 from simulate.logs import write_scenario
 from simulate.ulog_writer import Topic, write_ulog
@@ -212,64 +212,42 @@ def test_damage_is_handed_to_pyulog_with_the_reason(tmp_path):
             FastULog.read(tmp_path / name)
 
 
-def test_the_fast_path_reads_in_batches(tmp_path):
+def test_the_fast_path_reads_a_topic_in_chunks(tmp_path):
     path = _every_message_log(tmp_path / "all.ulg")
     log = FastULog.read(path)
     whole = [(s.name, s.multi_id, c) for s, c in log.iter_topics()]
-    small = [(s.name, s.multi_id, c) for s, c in log.iter_topics(batch_bytes=1)]  # one topic per walk
-    assert [w[:2] for w in whole] == [s[:2] for s in small] and len(whole) == 3
-    for (*_, a), (*_, b) in zip(whole, small, strict=True):
-        assert list(a) == list(b) and all(a[k].tobytes() == b[k].tobytes() and a[k].flags.c_contiguous for k in a)
+    chunks = [(s.name, s.multi_id, c) for s, c in log.iter_topics(rows=1)]  # one record per chunk
+    assert len(whole) == 3 and [w[:2] for w in whole] == sorted({c[:2] for c in chunks})
+    assert len(chunks) == sum(s.count for s in log.subscriptions) > 3
+    for name, multi_id, columns in whole:
+        pieces = [c for n, m, c in chunks if (n, m) == (name, multi_id)]
+        assert all(len(p["timestamp"]) == 1 for p in pieces)
+        for k, column in columns.items():
+            joined = np.concatenate([p[k] for p in pieces])
+            assert column.flags.c_contiguous and joined.dtype == column.dtype and joined.tobytes() == column.tobytes()
+        assert log.columns(name, multi_id).keys() == columns.keys()
 
 
-def test_auto_reads_small_logs_with_pyulog_unless_the_fast_path_is_loaded(tmp_path):
+def test_auto_reads_every_log_with_the_fast_path(tmp_path):
     path = _every_message_log(tmp_path / "all.ulg")
-    assert path.stat().st_size < FAST_PATH_MIN_BYTES
-    # this test session has loaded the compiled scan already (the tests above), so auto uses it
+    assert path.stat().st_size < 100_000  # small logs too: the fast path has no compiled code to load
     assert read_ulog(path).decoder == "fast"
     assert read_ulog(path, decoder="pyulog").decoder == "pyulog"
     with pytest.raises(ValueError, match="decoder"):
         read_ulog(path, decoder="numba")
 
 
-_PROBE = """
-import sys
-from ingest.ulog import read_ulog
-assert "numba" not in sys.modules  # importing ingest does not load the compiled scan
-log = read_ulog(sys.argv[1], decoder="fast")
-for _ in log.iter_topics():
-    pass
-import ingest.ulog_scan as scan
-kernels = (scan.list_other_messages, scan.count_data, scan.gather_columns)
-print(log.decoder, sum(sum(k.stats.cache_misses.values()) for k in kernels),
-      sum(sum(k.stats.cache_hits.values()) for k in kernels))
-"""
-
-
-def test_the_compiled_scan_is_cached_in_the_users_cache_folder(tmp_path):
-    import os
+def test_reading_a_ulog_loads_no_compiled_code(tmp_path):
     import subprocess
     import sys
 
     path = _every_message_log(tmp_path / "all.ulg")
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"XDG_CACHE_HOME": str(tmp_path / "c")}
-    runs = [
-        subprocess.run([sys.executable, "-c", _PROBE, str(path)], env=env, capture_output=True, text=True, check=True)
-        for _ in range(2)
-    ]
-    (first, first_misses, _), (second, second_misses, second_hits) = (r.stdout.split() for r in runs)
-    assert first == second == "fast"
-    assert int(first_misses) == 3  # compiled once, by the first process ...
-    assert int(second_misses) == 0 and int(second_hits) == 3  # ... loaded by the next
-    assert any((tmp_path / "c" / "ddtune" / "numba").rglob("*.nbi"))
-
-
-def test_commands_that_read_no_ulog_do_not_load_numba():
-    import subprocess
-    import sys
-
-    code = "import sys, flows.cli, ingest, ingest.pipeline, store; assert 'numba' not in sys.modules, 'numba loaded'"
-    subprocess.run([sys.executable, "-c", code], check=True)
+    code = (
+        "import sys; from ingest.ulog import read_ulog; log = read_ulog(sys.argv[1]); "
+        "assert log.decoder == 'fast' and sum(1 for _ in log.iter_topics()) == 3; "
+        "loaded = {'numba', 'llvmlite'} & set(sys.modules); assert not loaded, loaded"
+    )
+    subprocess.run([sys.executable, "-c", code, str(path)], check=True)
 
 
 @pytest.mark.parametrize("decoder", ["fast", "pyulog"])
