@@ -10,12 +10,13 @@ Reproduce: ``python benchmarks/ingest_throughput.py`` (about 5 minutes on 2 core
 
 On each, each in a fresh process: pyulog's parse alone (``ULog(path)``, the floor any pyulog-based
 ingest pays), ``ingest_ulog(decoder="pyulog")`` (the old path) and ``ingest_ulog(decoder="fast")``
-(the fast path) end to end: parse, topic map, raw topics, Parquet, meta.json. Peak memory is the
-process's VmHWM less its VmRSS once the modules are imported (and, for the fast path, its
-compiled scan loaded: the one-off load is printed on its own). Then the fast path's time split:
-sha256, framing (definitions, the walks that list and count messages), decoding (gathering the
-records), Parquet writing (the rest). Then a fleet of 50 one-minute logs with 1 and 2 processes.
-The figures to read are the ratios, measured in the same run.
+(the fast path) end to end: parse, topic map, raw topics, Parquet, meta.json. Peak memory two
+ways: the process's VmHWM less its VmRSS once the modules are imported, and as a user sees it —
+the peak RSS of the whole ``ddtune ingest`` command less that of the same command on a
+one-second log. Then the fast path's time split: sha256, framing (definitions, the data
+section's framing and checks), decoding (copying the records into columns), Parquet writing (the
+rest). Then a fleet of 50 one-minute logs with 1 and 2 processes. The figures to read are the
+ratios, measured in the same run.
 """
 
 from __future__ import annotations
@@ -41,18 +42,12 @@ kind, path, lake = sys.argv[1:4]
 def status(key):
     return next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith(key)) / 1024
 
-load = 0.0
 if kind == "parse":
     import contextlib, io
     from pyulog import ULog
 else:
     from ingest import ingest_ulog
     import pyarrow.parquet, pyulog  # what ingest imports on its way
-    if kind == "fast":
-        t = time.perf_counter()
-        from ingest.ulog_decode import FastULog
-        FastULog.read(sys.argv[4])  # a tiny log: loads the compiled scan (the one-off cost of a process)
-        load = time.perf_counter() - t
 base = status("VmRSS")
 t = time.perf_counter()
 if kind == "parse":
@@ -62,7 +57,7 @@ else:
     ingest_ulog(path, lake, aircraft_id="bench", decoder=kind)
 seconds = time.perf_counter() - t
 # VmHWM belongs to this program's address space (ru_maxrss would carry the parent's over exec)
-print(json.dumps({"seconds": seconds, "peak_mb": status("VmHWM") - base, "load": load}))
+print(json.dumps({"seconds": seconds, "peak_mb": status("VmHWM") - base}))
 """
 
 _SPLIT = """
@@ -70,8 +65,7 @@ import hashlib, json, sys, time
 from ingest.ulog import file_sha256
 from ingest.ulog_decode import FastULog
 from ingest import ingest_ulog
-path, lake, tiny = sys.argv[1:4]
-FastULog.read(tiny)
+path, lake = sys.argv[1:3]
 t0 = time.perf_counter(); file_sha256(path)
 t1 = time.perf_counter(); log = FastULog.read(path)
 t2 = time.perf_counter()
@@ -173,9 +167,35 @@ def small_message_log(path: Path, minutes: float) -> Path:
     return write_ulog(path, topics, info={"sys_name": "PX4", "sys_uuid": "00ddbe4c00000001"}, start_us=int(ts[0]))
 
 
-def measure(kind: str, path: Path, lake: Path, tiny: Path) -> dict:
+_COMMAND = """
+import atexit, os, sys
+
+def report():  # the command's own peak: VmHWM of its address space since exec (ru_maxrss would carry
+    # the benchmark's, inherited over fork and exec)
+    hwm = next(line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM"))
+    with open(os.environ["DDTUNE_BENCH_PEAK"], "w") as f:
+        f.write(hwm)
+
+atexit.register(report)
+from flows.cli import main
+sys.argv[0] = "ddtune"
+main()
+"""
+
+
+def command_peak_mb(path: Path, home: Path) -> float:
+    """Peak RSS of the whole ``ddtune ingest`` command on ``path``, as ``/usr/bin/time -v`` shows it."""
+    peak = home.with_suffix(".peak")
+    command = [sys.executable, "-c", _COMMAND, "--home", str(home), "ingest", str(path), "--aircraft", "bench"]
+    subprocess.run(
+        command, cwd=ROOT, stdout=subprocess.DEVNULL, check=True, env={**os.environ, "DDTUNE_BENCH_PEAK": str(peak)}
+    )
+    return int(peak.read_text()) / 1024  # kB
+
+
+def measure(kind: str, path: Path, lake: Path) -> dict:
     out = subprocess.run(
-        [sys.executable, "-c", _CHILD, kind, str(path), str(lake), str(tiny)],
+        [sys.executable, "-c", _CHILD, kind, str(path), str(lake)],
         capture_output=True,
         text=True,
         check=True,
@@ -197,11 +217,14 @@ def main() -> None:
     minutes, small_minutes, fleet = (1.0, 3.2, 10) if args.quick else (10.0, 32.0, 50)
     from importlib.metadata import version
 
-    libraries = ", ".join(f"{name} {version(name)}" for name in ("numpy", "pyarrow", "pyulog", "numba"))
+    libraries = ", ".join(f"{name} {version(name)}" for name in ("numpy", "pyarrow", "pyulog"))
     print(f"Python {sys.version.split()[0]}, {libraries}; {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        tiny = small_message_log(root / "tiny.ulg", 0.01)
+        one_second = small_message_log(root / "one-second.ulg", 1 / 60)
+        baseline = command_peak_mb(one_second, root / "home-one-second")
+        kb = one_second.stat().st_size / 1e3
+        print(f"ddtune ingest of a one-second log ({kb:.0f} kB): peak RSS {baseline:.0f} MB")
         for name, make, m in (
             ("large-message", large_message_log, minutes),
             ("small-message", small_message_log, small_minutes),
@@ -210,9 +233,7 @@ def main() -> None:
             path = make(root / f"{name}.ulg", m)
             size_mb = path.stat().st_size / 1e6
             print(f"\n{name} log: {size_mb:.1f} MB, written in {time.perf_counter() - t:.1f} s")
-            rows = {
-                kind: measure(kind, path, root / f"lake-{name}-{kind}", tiny) for kind in ("parse", "pyulog", "fast")
-            }
+            rows = {kind: measure(kind, path, root / f"lake-{name}-{kind}") for kind in ("parse", "pyulog", "fast")}
             parse = rows["parse"]
             print(f"{'step':<34}{'seconds':>9}{'MB/s':>8}{'peak MB':>9}{'× file':>8}{'speed ÷ parse':>15}")
             for label, kind in (
@@ -225,13 +246,14 @@ def main() -> None:
                     f"{label:<34}{r['seconds']:>9.2f}{size_mb / r['seconds']:>8.1f}{r['peak_mb']:>9.0f}"
                     f"{r['peak_mb'] * 1.048576 / size_mb:>8.2f}{parse['seconds'] / r['seconds']:>15.2f}"
                 )
-            fast = rows["fast"]
+            peak = command_peak_mb(path, root / f"home-{name}")
+            above = peak - baseline
             print(
-                f"fast path's one-off load of its compiled scan in a fresh process: {fast['load']:.2f} s "
-                f"(with it: {parse['seconds'] / (fast['seconds'] + fast['load']):.2f} × parse speed)"
+                f"as a user sees it: ddtune ingest peaks at {peak:.0f} MB, {above:.0f} MB above the one-second "
+                f"log's = {above * 1.048576 / size_mb:.2f} × the file"
             )
             out = subprocess.run(
-                [sys.executable, "-c", _SPLIT, str(path), str(root / f"split-{name}"), str(tiny)],
+                [sys.executable, "-c", _SPLIT, str(path), str(root / f"split-{name}")],
                 capture_output=True,
                 text=True,
                 check=True,
@@ -257,7 +279,7 @@ def main() -> None:
         timings = []
         for workers in (1, cores):
             t = time.perf_counter()
-            with ProcessPoolExecutor(workers) as pool:  # each worker loads the compiled scan once
+            with ProcessPoolExecutor(workers) as pool:
                 list(pool.map(_ingest_one, [(str(p), str(root / f"fleet-{workers}")) for p in logs]))
             timings.append(time.perf_counter() - t)
         print(

@@ -19,7 +19,9 @@ mid-message) or at one whose type the data section cannot hold or of size zero (
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +63,8 @@ def frame(buf: np.ndarray, start: int, end: int, release: Callable[[int], None] 
     """The chain of messages from ``start`` that fit before ``end``, with what stopped it.
 
     ``release(offset)`` is told, window by window, that the bytes before ``offset`` are framed.
+    The next window's candidates are found on a second thread while this one's chain is read
+    (numpy releases the GIL in its passes).
 
     Examples
     --------
@@ -72,21 +76,49 @@ def frame(buf: np.ndarray, start: int, end: int, release: Callable[[int], None] 
     """
     data: list[np.ndarray] = []
     others: list[np.ndarray] = []
+
+    def found(offsets: np.ndarray) -> None:  # split as found: the offsets are never all held twice
+        is_data = buf[offsets + 2] == DATA
+        data.append(offsets[is_data])
+        others.append(offsets[~is_data])
+
     pos = start
-    while pos < end:
-        stop = min(pos + _WINDOW, end)
-        starts, ends = _candidates(buf, pos, stop, end)
-        if not len(starts) or starts[0] != pos:
-            break  # the message at pos does not fit or cannot be here
-        chain, pos = _chain(starts, ends)
-        is_data = buf[chain + 2] == DATA
-        data.append(chain[is_data])
-        others.append(chain[~is_data])
-        if release is not None:
-            release(pos)
-        if pos < stop:
-            break  # the chain left the window at a message that is not a candidate
+    grid = range(start, end, _WINDOW)
+    with ThreadPoolExecutor(1, thread_name_prefix="ddtune-frame") as pool:  # the next window's candidates
+        ahead = deque(pool.submit(_candidates, buf, g, min(g + _WINDOW, end), end) for g in grid[:2])
+        for k, window in enumerate(grid):
+            stop = min(window + _WINDOW, end)
+            starts, ends = ahead.popleft().result()
+            if k + 2 < len(grid):
+                ahead.append(pool.submit(_candidates, buf, grid[k + 2], min(grid[k + 2] + _WINDOW, end), end))
+            if pos >= stop:
+                continue  # a message spanned the window
+            # the window's first messages may have been peeled (what points at them lies before the
+            # window): they are walked one by one, the rest read off the candidates
+            head = []
+            while len(head) < _PEELS and pos < stop and _fits(buf, pos, end) and _holdable(buf, pos):
+                head.append(pos)
+                pos += 3 + (int(buf[pos]) | int(buf[pos + 1]) << 8)
+            found(np.array(head, np.int64))
+            if len(head) < _PEELS and pos < stop:
+                break  # a message that does not fit or cannot be here
+            i = int(np.searchsorted(starts, pos))
+            if pos < stop:
+                if i == len(starts) or starts[i] != pos:
+                    break
+                chain, pos = _chain(starts[i:], ends[i:])
+                found(chain)
+            if release is not None:
+                release(pos)
+            if pos < stop:
+                break  # the chain left the window at a message that is not a candidate
     return Framing(_joined(data), _joined(others), min(pos, end), pos < end and _fits(buf, pos, end))
+
+
+def _holdable(buf: np.ndarray, pos: int) -> bool:
+    """Whether the message at ``pos`` may be in a data section: its type, and a size unless it is a data message."""
+    kind = int(buf[pos + 2])
+    return bool(DATA_SECTION_TYPES[kind]) and (kind == DATA or (int(buf[pos]) | int(buf[pos + 1])) > 0)
 
 
 def _joined(pieces: list[np.ndarray]) -> np.ndarray:
@@ -99,8 +131,9 @@ def _fits(buf: np.ndarray, pos: int, end: int) -> bool:
 
 def _candidates(buf: np.ndarray, pos: int, stop: int, end: int) -> tuple[np.ndarray, np.ndarray]:
     """(starts, ends) of the candidates in ``[pos, stop)``: a data-section type, a message that fits
-    before ``end``, a size other than zero unless it is a data message; those no candidate ends at
-    dropped, ``pos`` (the chain's known message) kept."""
+    before ``end``, a size other than zero unless it is a data message; then, :data:`_PEELS` times,
+    those no candidate ends at dropped (a true message survives unless it is among the window's
+    first :data:`_PEELS`, whose predecessors lie before the window)."""
     last = min(stop, end - 2)  # a header needs three bytes
     if last <= pos:
         return np.empty(0, np.int64), np.empty(0, np.int64)
@@ -116,7 +149,6 @@ def _candidates(buf: np.ndarray, pos: int, stop: int, end: int) -> tuple[np.ndar
     for _ in range(_PEELS):
         pointed[:] = False
         pointed[ends[ends < stop] - pos] = True
-        pointed[0] = True
         keep = pointed[starts - pos]
         starts, ends = starts[keep], ends[keep]
     return starts, ends

@@ -67,3 +67,24 @@ def test_one_column_reads_as_float64_in_logged_order_with_null_and_nan_rows_drop
         f"lake.read_column({str(tmp_path)!r}, 'g', {log_id!r}, 'rate'); print('pandas' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
+
+
+def test_a_file_written_a_row_group_at_a_time_appears_whole_or_not_at_all(tmp_path):
+    import pyarrow.parquet as pq
+
+    from ingest.lake import TableWriter
+
+    def part(a: int, b: int) -> pa.Table:
+        return pa.table({"t": np.arange(a, b, dtype=np.float64)})
+
+    whole, broken = tmp_path / "g" / "whole.parquet", tmp_path / "g" / "broken.parquet"
+    with TableWriter() as writer:
+        writer.put(whole, part(0, 3), more=True)
+        writer.put(whole, part(3, 5), more=True)
+        writer.put(whole, part(5, 6))
+    file = pq.ParquetFile(whole)
+    assert file.metadata.num_row_groups == 3 and file.read().column("t").to_pylist() == [0, 1, 2, 3, 4, 5]
+    with pytest.raises(ValueError, match="schema"), TableWriter() as writer:
+        writer.put(broken, part(0, 3), more=True)
+        writer.put(broken, pa.table({"other": [1]}), more=True)  # a schema the open file cannot take
+    assert sorted(p.name for p in whole.parent.iterdir()) == ["whole.parquet"]  # no temporary left, nothing half
