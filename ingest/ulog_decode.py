@@ -75,10 +75,6 @@ class Subscription:
     segment: int = 0  # which segment of the data section (appended data adds segments)
     count: int = 0
 
-    @property
-    def nbytes(self) -> int:
-        return self.count * self.dtype.itemsize
-
 
 @dataclass
 class FastULog:
