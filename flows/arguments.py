@@ -111,7 +111,7 @@ def parser() -> argparse.ArgumentParser:
         "--decoder",
         choices=["auto", "fast", "pyulog"],
         default="auto",
-        help="ULog reader: ddtune's fast decoder, pyulog, or auto (fast from 16 MB; the lake is the same)",
+        help="ULog reader: ddtune's fast decoder, pyulog, or auto (fast; pyulog where fast cannot read a file exactly)",
     )
     from simulate.scenarios import SCENARIOS, SYSTEMID_SCENARIOS
 

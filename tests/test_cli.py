@@ -318,7 +318,7 @@ def test_an_unexpected_error_is_one_line_and_its_trace_is_kept(tmp_path, monkeyp
 
 
 @pytest.mark.parametrize(
-    ("flag", "expected"), [((), "pyulog"), (("--decoder", "fast"), "fast"), (("--decoder", "pyulog"), "pyulog")]
+    ("flag", "expected"), [((), "fast"), (("--decoder", "fast"), "fast"), (("--decoder", "pyulog"), "pyulog")]
 )
 def test_ingest_says_which_reader_read_each_log(tmp_path, flag, expected):
     from simulate.ulog_writer import Topic, write_ulog
@@ -328,7 +328,7 @@ def test_ingest_says_which_reader_read_each_log(tmp_path, flag, expected):
         [("uint64_t", "timestamp"), ("float", "pressure")],
         {"timestamp": [1000, 2000], "pressure": [1013.25, 1013.0]},
     )
-    log = write_ulog(tmp_path / "small.ulg", [baro])  # small: auto reads it with pyulog
+    log = write_ulog(tmp_path / "small.ulg", [baro])  # small: auto reads it with the fast path all the same
     out = _ddtune("ingest", str(log), "--aircraft", "x", "--json", *flag, env_home=tmp_path / "home")
     assert out.returncode == 0, out.stderr
     assert [d["decoder"] for d in json.loads(out.stdout)["ingested"]] == [expected]
