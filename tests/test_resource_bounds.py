@@ -62,5 +62,5 @@ def test_a_format_of_a_hundred_thousand_fields(tmp_path):
     # so no data message can match it; the reader refuses the log in bounded time, naming why
     formats = ["inner:float[100] v;", "outer:uint64_t timestamp;inner[1000] a;"]
     body = _subscribe(0, "outer") + _message("D", struct.pack("<HQ", 0, 1000) + bytes(64))
-    with pytest.raises(IngestError, match="no data message|corrupt|could not"):
+    with pytest.raises(IngestError, match=r"no data message|corrupt|could not"):
         read_ulog(_log(tmp_path / "wide.ulg", formats, body))
