@@ -90,17 +90,28 @@ def derived_path(lake: str | os.PathLike, log_id: str, name: str) -> Path:
 
 def write_atomic(path: Path, write) -> None:
     """``write(tmp)`` fills a temporary name in ``path``'s folder; fsync, rename: readers see all or nothing."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = _temporary(path)
     try:
         write(tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        _commit(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _temporary(path: Path) -> str:
+    """A new empty file beside ``path`` (its folder made), hidden by its leading dot, to be renamed to it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return tmp
+
+
+def _commit(tmp: str, path: Path) -> None:
+    """Make the written ``tmp`` durable, then ``path``, in one rename."""
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
@@ -180,9 +191,7 @@ class TableWriter:
             if not more:
                 write_table(path, table)
                 return
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-            os.close(fd)
+            tmp = _temporary(path)
             try:
                 self._open[path] = (pq.ParquetWriter(tmp, table.schema, **parquet_options(table.schema)), tmp)
             except BaseException:
@@ -191,11 +200,9 @@ class TableWriter:
         writer, tmp = self._open[path]
         writer.write_table(table)
         if not more:
-            del self._open[path]
             writer.close()
-            with open(tmp, "rb") as f:
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
+            _commit(tmp, path)
+            del self._open[path]  # only now: a failed commit is discarded on exit, with the others
 
     def _discard(self) -> None:
         for writer, tmp in self._open.values():

@@ -248,7 +248,7 @@ class FastULog:
             )
         others, data = framing.others, framing.data
         subs: dict[int, Subscription] = {}
-        subscribed = np.full(1 << 16, np.iinfo(np.int64).max, np.int64)  # a msg_id's records follow its A message
+        subscribed: dict[int, int] = {}  # msg_id → the offset of its A message: its records follow it
         for off in others.tolist():
             kind, _, payload = m.message(off)
             if kind != scan.SUBSCRIBE:
@@ -363,7 +363,7 @@ def _parsing(kind: int, offset: int) -> Iterator[None]:
         raise NotFramable(f"a {chr(kind)!r} message at offset {offset} does not parse ({exc})") from exc
 
 
-def _read_records(m: _Mapped, data, others, subs, subscribed, end: int, last: int):
+def _read_records(m: _Mapped, data, others, subs, subscribed: dict[int, int], end: int, last: int):
     """(msg_id of each data message, the running last timestamp at each other message, the last timestamp).
 
     NotFramable at the first data message pyulog would not read as a record: shorter than its
@@ -371,9 +371,12 @@ def _read_records(m: _Mapped, data, others, subs, subscribed, end: int, last: in
     temporary arrays stay small whatever the number of messages.
     """
     buf = m.buf
+    # per msg_id: where its subscription is, its records' size, where their timestamp lies
+    after = np.full(1 << 16, np.iinfo(np.int64).max, np.int64)
     expected = np.full(1 << 16, -1, np.int64)
     stamp_at = np.zeros(1 << 16, np.int64)
     for sub in subs:
+        after[sub.msg_id] = subscribed[sub.msg_id]
         expected[sub.msg_id] = sub.dtype.itemsize
         stamp_at[sub.msg_id] = sub.timestamp_offset
     msg_ids = np.empty(len(data), np.uint16)
@@ -385,7 +388,7 @@ def _read_records(m: _Mapped, data, others, subs, subscribed, end: int, last: in
         sizes = scan.u16_at(buf, at)
         short = sizes < 2
         ids = scan.u16_at(buf, np.minimum(at + 3, end - 2))  # a short message's are not read
-        unsubscribed = ~short & (at < subscribed[ids])
+        unsubscribed = ~short & (at < after[ids])
         bad = np.flatnonzero(unsubscribed | short | (sizes - 2 != expected[ids]))
         if len(bad):
             where = int(at[bad[0]])

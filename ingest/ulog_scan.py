@@ -44,7 +44,7 @@ class Framing:
 
     data: np.ndarray  # int64: each data message's offset
     others: np.ndarray  # int64: each other message's offset
-    stop: int  # the first message not in ``offsets`` (``end`` when every message fits)
+    stop: int  # the first message not in ``data`` or ``others`` (``end`` when every message fits)
     bad_type: bool  # the message at ``stop`` fits but cannot be in a data section (its type, or size 0)
 
 
@@ -98,12 +98,12 @@ def frame(buf: np.ndarray, start: int, end: int, release: Callable[[int], None] 
             head = []
             while len(head) < _PEELS and pos < stop and _fits(buf, pos, end) and _holdable(buf, pos):
                 head.append(pos)
-                pos += 3 + (int(buf[pos]) | int(buf[pos + 1]) << 8)
+                pos += 3 + _size(buf, pos)
             found(np.array(head, np.int64))
             if len(head) < _PEELS and pos < stop:
                 break  # a message that does not fit or cannot be here
-            i = int(np.searchsorted(starts, pos))
             if pos < stop:
+                i = int(np.searchsorted(starts, pos))
                 if i == len(starts) or starts[i] != pos:
                     break
                 chain, pos = _chain(starts[i:], ends[i:])
@@ -115,10 +115,15 @@ def frame(buf: np.ndarray, start: int, end: int, release: Callable[[int], None] 
     return Framing(_joined(data), _joined(others), min(pos, end), pos < end and _fits(buf, pos, end))
 
 
+def _size(buf: np.ndarray, pos: int) -> int:
+    """The payload size in the header of the message at ``pos``."""
+    return int(buf[pos]) | int(buf[pos + 1]) << 8
+
+
 def _holdable(buf: np.ndarray, pos: int) -> bool:
     """Whether the message at ``pos`` may be in a data section: its type, and a size unless it is a data message."""
     kind = int(buf[pos + 2])
-    return bool(DATA_SECTION_TYPES[kind]) and (kind == DATA or (int(buf[pos]) | int(buf[pos + 1])) > 0)
+    return bool(DATA_SECTION_TYPES[kind]) and (kind == DATA or _size(buf, pos) > 0)
 
 
 def _joined(pieces: list[np.ndarray]) -> np.ndarray:
@@ -126,7 +131,7 @@ def _joined(pieces: list[np.ndarray]) -> np.ndarray:
 
 
 def _fits(buf: np.ndarray, pos: int, end: int) -> bool:
-    return pos + 3 <= end and pos + 3 + (int(buf[pos]) | int(buf[pos + 1]) << 8) <= end
+    return pos + 3 <= end and pos + 3 + _size(buf, pos) <= end
 
 
 def _candidates(buf: np.ndarray, pos: int, stop: int, end: int) -> tuple[np.ndarray, np.ndarray]:
