@@ -53,7 +53,9 @@ def _common(suppress: bool) -> argparse.ArgumentParser:
     common.add_argument("--json", action="store_true", help="machine-readable output", **kw)
     common.add_argument("--home", help="ddtune's home folder (default $DDTUNE_HOME or ./.ddtune)", **kw)
     common.add_argument("--store", help="store URL (default $DDTUNE_STORE_URL or sqlite:///<home>/store.db)", **kw)
-    common.add_argument("--lake", help="lake folder (default <home>/lake)", **kw)
+    common.add_argument(
+        "--lake", help="lake folder or fsspec URL, e.g. s3://bucket/lake (default $DDTUNE_LAKE or <home>/lake)", **kw
+    )
     return common
 
 

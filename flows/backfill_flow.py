@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ingest.discover import FLIGHT_FORMATS, distinct_files
+from ingest.location import is_url
 from ingest.meta import read_log_meta
-from ingest.remote import Mirror, is_url
+from ingest.remote import Mirror
 
 from . import progress, work
 from ._prefect import flow

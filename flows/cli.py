@@ -101,6 +101,13 @@ def _run(args: argparse.Namespace) -> int:
     from flows.config import Settings
 
     settings = Settings.resolve(args.home, args.lake, args.store)
+    if not isinstance(settings.lake, Path):  # a lake in object storage: its bucket first, in one line
+        from ingest.location import LocationError, check_reachable
+
+        try:
+            check_reachable(settings.lake)
+        except LocationError as exc:
+            raise UsageError(f"--lake {exc}") from None
     return _COMMANDS[args.command](args, settings)
 
 

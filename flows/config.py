@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 
 def code_version() -> str:
@@ -18,6 +19,9 @@ def code_version() -> str:
 
 __all__ = ["Settings", "code_version"]
 
+if TYPE_CHECKING:
+    from ingest.location import Folder
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -27,8 +31,9 @@ class Settings:
     ----------
     home : Path
         ``--home``, else ``$DDTUNE_HOME``, else ``./.ddtune``.
-    lake : Path
-        ``--lake``, else ``<home>/lake``.
+    lake : Path or UPath
+        ``--lake``, else ``$DDTUNE_LAKE``, else ``<home>/lake``. An fsspec URL (``s3://bucket/prefix``) is a ``UPath``
+        (``ingest.location.folder``): the lake then lives in object storage.
     store_url : str
         ``--store``, else ``$DDTUNE_STORE_URL``, else ``sqlite:///<home>/store.db``.
     default_store : bool
@@ -39,7 +44,7 @@ class Settings:
     """
 
     home: Path
-    lake: Path
+    lake: Folder
     store_url: str
     default_store: bool
 
@@ -60,7 +65,7 @@ class Settings:
             url = f"sqlite:///{Path(url.removeprefix('sqlite:///')).absolute()}"
         return cls(
             home=root,
-            lake=Path(lake).absolute() if lake else root / "lake",
+            lake=_lake(lake) if (lake := lake or os.environ.get("DDTUNE_LAKE")) else root / "lake",
             store_url=url or f"sqlite:///{root / 'store.db'}",
             default_store=not url,
         )
@@ -70,3 +75,17 @@ class Settings:
         import store
 
         return store.open_engine(self.store_url, create_parent=self.default_store, for_upgrade=for_upgrade)
+
+
+def _lake(given: str | os.PathLike) -> Folder:
+    """``--lake`` as a folder; an fsspec URL's protocol package missing is a usage error."""
+    if "://" not in str(given):  # a local path: without importing ingest (and pyarrow) for it
+        return Path(given).absolute()
+    from ingest.location import LocationError, folder
+
+    from .usage import UsageError
+
+    try:
+        return folder(given)
+    except LocationError as exc:
+        raise UsageError(f"--lake {exc}") from None

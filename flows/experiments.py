@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -24,6 +23,7 @@ from ingest.datasets import (
     find_kind,
     span,
 )
+from ingest.location import Folder
 from ingest.meta import LogMeta, read_log_meta
 from tuning.loops import ATTITUDE_PAIRS, POSITION_PAIRS, loop_pair
 
@@ -101,7 +101,7 @@ class Survey:
         return f"{head}; {EXPERIMENTS_TO_FLY}"
 
 
-def survey(lake: Path, log_id: str, spec: Spec | None) -> Survey:
+def survey(lake: Folder, log_id: str, spec: Spec | None) -> Survey:
     """:func:`experiments_for`, kept beside the log in the lake for the same meta.json, spec and code.
 
     Finding the experiments reads every channel and replays PX4's rate law (seconds); a log tuned
@@ -126,7 +126,7 @@ def survey(lake: Path, log_id: str, spec: Spec | None) -> Survey:
     return found
 
 
-def experiments_for(lake: Path, log_id: str, spec: Spec | None) -> Survey:
+def experiments_for(lake: Folder, log_id: str, spec: Spec | None) -> Survey:
     """The experiments to tune in a log, why each loop pair was taken or left, and the windows found.
 
     With a spec that lists experiments, those (a missing kind is found from the log). Without:
@@ -275,7 +275,7 @@ def _input_excitation(data: Dataset) -> np.ndarray:
         raise DatasetError(f"{data.loop}: {exc}: {remedy}", cause="logging") from None
 
 
-def datasets_for(lake: Path, log_id: str, experiment: ExperimentSpec, detected: Detected | None = None) -> Dataset:
+def datasets_for(lake: Folder, log_id: str, experiment: ExperimentSpec, detected: Detected | None = None) -> Dataset:
     """The experiment's dataset: window from the spec, ``detected`` by :func:`experiments_for`, or detected
     here (on ū for input-excited flights)."""
     log = LakeLog(lake, log_id)

@@ -8,12 +8,12 @@ numerics to :mod:`tuning.field`.
 from __future__ import annotations
 
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 
 from ingest.datasets import DatasetError, LakeLog, extract, span
 from ingest.discover import FLIGHT_FORMATS
+from ingest.location import Folder
 from ingest.meta import read_log_meta
 from tuning.loops import LOOP_PAIRS
 
@@ -39,7 +39,7 @@ def flown_run(gains_in_force: dict[str, float], runs: list[dict], pair: str) -> 
     return None
 
 
-def check_log(log_id: str, lake: Path, engine) -> list[dict]:
+def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
     """Every attitude pair's field check on one flight: one entry per loop (``pitch-rate``, ``pitch-attitude``).
 
     Entries: ``log_id``, ``loop``, ``run_id`` (the recommended run whose gains the log flies, or
@@ -113,7 +113,7 @@ def check_log(log_id: str, lake: Path, engine) -> list[dict]:
     return out
 
 
-def store_checks(engine, lake: Path, checks: list[dict]) -> None:
+def store_checks(engine, lake: Folder, checks: list[dict]) -> None:
     """The checks that matched a run, into the store's ``field_check`` table (a re-check keeps the first)."""
     from store.writes import FieldCheckRecord, record_field_checks
 

@@ -29,7 +29,8 @@ def backfill(args: argparse.Namespace, settings) -> int:
 def _fleet_folder(source: str, what: str) -> str:
     """A fleet folder as the flows take it: a URL that lists (``s3://bucket/prefix``), or an absolute folder."""
     from ingest import IngestError
-    from ingest.remote import check_folder, is_url
+    from ingest.location import is_url
+    from ingest.remote import check_folder
 
     if is_url(source):
         try:

@@ -18,6 +18,7 @@ import numpy as np
 from ingest import IngestError, ingest_file
 from ingest import lake as lake_io
 from ingest.datasets import Dataset
+from ingest.location import Folder
 from ingest.meta import LogMeta, read_log_meta
 from store.writes import (
     ConfigurationRecord,
@@ -69,7 +70,7 @@ def log_record(meta: LogMeta, aircraft_name: str | None = None) -> LogRecord:
 
 def ingest_and_register(
     path: str | Path,
-    lake: Path,
+    lake: Folder,
     engine,
     *,
     aircraft_id: str | None = None,

@@ -12,6 +12,8 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
+from ingest.location import folder
+
 from . import experiments, steps, work
 from ._prefect import exponential_backoff, task
 from .config import Settings
@@ -58,7 +60,7 @@ def _engine(store_url: str, default_store: bool):
 
 
 def _settings(home: str, lake: str, store_url: str) -> Settings:
-    return Settings(Path(home), Path(lake), store_url, store_url == Settings.resolve(home=home).store_url)
+    return Settings(Path(home), folder(lake), store_url, store_url == Settings.resolve(home=home).store_url)
 
 
 def _key(*parts: object) -> str:
@@ -150,7 +152,7 @@ def check_task(log_id: str, home: str, lake: str, store_url: str) -> list[dict]:
 def experiments_task(log_id: str, lake: str, spec: dict | None) -> dict:
     """The log's experiments (``flows.experiments.survey``), as spec dicts the tune tasks take."""
     loaded = parse_spec(spec) if spec is not None else None
-    return experiments.survey(Path(lake), log_id, loaded).document()
+    return experiments.survey(folder(lake), log_id, loaded).document()
 
 
 @task(

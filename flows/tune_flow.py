@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ingest.discover import FLIGHT_FORMATS
+from ingest.location import folder
 from ingest.meta import read_log_meta
 
 from . import progress, work
@@ -25,7 +24,7 @@ def tune_flow(
     aircraft_id: str | None = None,
 ) -> dict:
     """The same work as ``flows.work.tune_paths``, recorded by Prefect: {"runs", "failed"}."""
-    files, log_ids, failed = work.split_refs(logs, Path(lake))
+    files, log_ids, failed = work.split_refs(logs, folder(lake))
     targets: list[tuple[str, str | None]] = [(log_id, spec) for log_id in log_ids]  # (log id, spec file)
     if files:
         options = {"aircraft_id": aircraft_id, "spec": spec}

@@ -12,6 +12,7 @@ from ingest import IngestError, discover
 from ingest import lake as lake_io
 from ingest.datasets import DatasetError
 from ingest.discover import FLIGHT_FORMATS, FLIGHT_SUFFIXES, MOCAP_SUFFIXES, same_stem_flight_log
+from ingest.location import Folder
 from ingest.meta import LogMeta, read_log_meta
 
 from . import experiments, progress, steps
@@ -35,7 +36,7 @@ __all__ = [
 ]
 
 
-def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) -> str:
+def flight_log_id(ref: str, lake: Folder, engine, aircraft_id: str | None = None) -> str:
     """The lake log id of a flight log given as a .ulg or .bin path (ingested if needed) or as a log id."""
     if Path(ref).suffix.lower() in FLIGHT_SUFFIXES:
         return steps.ingest_and_register(ref, lake, engine, aircraft_id=aircraft_id)["log_id"]
@@ -52,7 +53,7 @@ def flight_log_id(ref: str, lake: Path, engine, aircraft_id: str | None = None) 
 
 def ingest_paths(
     paths,
-    lake: Path,
+    lake: Folder,
     engine,
     *,
     pair_with: str | None = None,
@@ -156,7 +157,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
     }
 
 
-def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[dict], list[dict]]:
+def tune_log(log_id: str, lake: Folder, engine, spec: Spec | None) -> tuple[list[dict], list[dict]]:
     """Tune every experiment of one log in the lake: (run entries, failures with ``log_id`` and ``reason``)."""
     meta = read_log_meta(lake, log_id)
     if meta is None:
@@ -172,7 +173,7 @@ def tune_log(log_id: str, lake: Path, engine, spec: Spec | None) -> tuple[list[d
     return outcomes(results)
 
 
-def tune_experiment(lake: Path, engine, meta: LogMeta, experiment, chosen: str | None = None, detected=None) -> dict:
+def tune_experiment(lake: Folder, engine, meta: LogMeta, experiment, chosen: str | None = None, detected=None) -> dict:
     """One dataset extracted, tuned, certified and stored: {"run": entry} or {"failed": {log_id, loop, reason}}."""
     log_id = meta.log_id
     stored = steps.stored_run(engine, meta, experiment, detected)
@@ -257,7 +258,7 @@ def tune_paths(paths, settings, *, spec: str | None = None, aircraft_id: str | N
     return {"runs": runs, "failed": failed}
 
 
-def split_refs(refs, lake: Path) -> tuple[list[Path], list[str], list[dict]]:
+def split_refs(refs, lake: Folder) -> tuple[list[Path], list[str], list[dict]]:
     """What ``ddtune tune`` was given: (files and folders, lake log ids — a unique prefix will do —, failures)."""
     files, log_ids, failed = [], [], []
     for ref in refs:
@@ -275,7 +276,7 @@ def outcomes(results: list[dict]) -> tuple[list[dict], list[dict]]:
     return [r["run"] for r in results if "run" in r], [r["failed"] for r in results if "failed" in r]
 
 
-def log_id_or_failure(lake: Path, ref: str, failed: list[dict]) -> str | None:
+def log_id_or_failure(lake: Folder, ref: str, failed: list[dict]) -> str | None:
     """The lake log id ``ref`` names (a prefix of one will do); an ambiguous prefix is a failure entry."""
     try:
         return lake_io.resolve_log_id(lake, ref)

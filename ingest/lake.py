@@ -14,12 +14,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .location import Folder, folder, is_local
 
 if TYPE_CHECKING:
     import pandas as pd
-import pyarrow.parquet as pq
 
 __all__ = [
+    "Folder",
     "TableWriter",
     "arrow_table",
     "channel_path",
@@ -46,13 +49,13 @@ def log_id_of(sha256: str) -> str:
 
 
 def channel_path(
-    lake: str | os.PathLike, group: str, aircraft_id: str, log_id: str, raw: bool = False, part: str = "0"
-) -> Path:
+    lake: str | os.PathLike | Folder, group: str, aircraft_id: str, log_id: str, raw: bool = False, part: str = "0"
+) -> Folder:
     """``<lake>/channels|raw/<group>/aircraft_id=<id>/log_id=<id>/part-<part>.parquet`` (Hive partitions).
 
     A log's own channels are ``part-0``; streams added to it later (a paired mocap log) get their own part.
     """
-    root = Path(lake) / ("raw" if raw else "channels") / folder_name(group)
+    root = _group_folder(lake, group, raw)
     return root / f"aircraft_id={aircraft_id}" / f"log_id={log_id}" / f"part-{part}.parquet"
 
 
@@ -79,17 +82,22 @@ def log_folder(log_id: str) -> str:
     return f"{_LOGS}/{log_id}"
 
 
-def meta_path(lake: str | os.PathLike, log_id: str) -> Path:
-    return Path(lake) / log_folder(log_id) / "meta.json"
+def meta_path(lake: str | os.PathLike | Folder, log_id: str) -> Folder:
+    return folder(lake) / log_folder(log_id) / "meta.json"
 
 
-def derived_path(lake: str | os.PathLike, log_id: str, name: str) -> Path:
+def derived_path(lake: str | os.PathLike | Folder, log_id: str, name: str) -> Folder:
     """A file derived from a log (a cache that can be rebuilt), kept beside its meta.json."""
-    return Path(lake) / log_folder(log_id) / name
+    return folder(lake) / log_folder(log_id) / name
 
 
-def write_atomic(path: Path, write) -> None:
-    """``write(tmp)`` fills a temporary name in ``path``'s folder; fsync, rename: readers see all or nothing."""
+def write_atomic(path: Folder, write) -> None:
+    """``write(tmp)`` fills a temporary local file; then it becomes ``path`` whole: readers see all or nothing.
+
+    On a local disk the temporary file is hidden in ``path``'s folder, fsynced and renamed. In
+    object storage (a ``UPath``) it is a local file put in one request: an object store shows an
+    object only once its upload (multipart included) completes.
+    """
     tmp = _temporary(path)
     try:
         write(tmp)
@@ -99,16 +107,23 @@ def write_atomic(path: Path, write) -> None:
         raise
 
 
-def _temporary(path: Path) -> str:
-    """A new empty file beside ``path`` (its folder made), hidden by its leading dot, to be renamed to it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def _temporary(path: Folder) -> str:
+    """A new empty local file to become ``path``: beside it (its folder made, hidden by a leading dot) on a
+    local disk, in the system's temporary folder for object storage."""
+    local = is_local(path)
+    if local:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if local else None)
     os.close(fd)
     return tmp
 
 
-def _commit(tmp: str, path: Path) -> None:
-    """Make the written ``tmp`` durable, then ``path``, in one rename."""
+def _commit(tmp: str, path: Folder) -> None:
+    """Make the written ``tmp`` durable, then ``path``: one rename, or one upload."""
+    if not is_local(path):
+        path.fs.put_file(tmp, path.path)
+        os.unlink(tmp)
+        return
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -157,7 +172,7 @@ def parquet_options(schema: pa.Schema) -> dict[str, object]:
     return {"compression": "zstd", "compression_level": 1, "use_dictionary": False, "column_encoding": encodings}
 
 
-def write_table(path: Path, table: pa.Table) -> None:
+def write_table(path: Folder, table: pa.Table) -> None:
     """Atomically write one Parquet file (:func:`parquet_options`)."""
     write_atomic(path, lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
 
@@ -178,15 +193,15 @@ class TableWriter:
         self._pending = pending
         self._futures: deque[Future] = deque()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ddtune-parquet")
-        self._open: dict[Path, tuple[pq.ParquetWriter, str]] = {}  # touched by the pool's thread only
+        self._open: dict[Folder, tuple[pq.ParquetWriter, str]] = {}  # touched by the pool's thread only
 
-    def put(self, path: Path, table: pa.Table, more: bool = False) -> None:
+    def put(self, path: Folder, table: pa.Table, more: bool = False) -> None:
         """Write ``table`` to ``path`` (after the tables put there before); ``more``: others follow."""
         while len(self._futures) > self._pending:
             self._futures.popleft().result()
         self._futures.append(self._pool.submit(self._write, path, table, more))
 
-    def _write(self, path: Path, table: pa.Table, more: bool) -> None:
+    def _write(self, path: Folder, table: pa.Table, more: bool) -> None:
         if path not in self._open:
             if not more:
                 write_table(path, table)
@@ -223,12 +238,12 @@ class TableWriter:
             self._discard()  # a file whose last table never came (an error) is not left behind
 
 
-def write_text_atomic(path: Path, text: str) -> None:
+def write_text_atomic(path: Folder, text: str) -> None:
     """Atomically write a text file (UTF-8): a report, an ``--out`` file."""
     write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
-def write_json_atomic(path: Path, document: dict) -> None:
+def write_json_atomic(path: Folder, document: dict) -> None:
     """Atomically write a JSON document (sorted keys, UTF-8)."""
 
     def write(tmp: str) -> None:
@@ -238,7 +253,7 @@ def write_json_atomic(path: Path, document: dict) -> None:
     write_atomic(path, write)
 
 
-def resolve_log_id(lake: str | os.PathLike, ref: str) -> str | None:
+def resolve_log_id(lake: str | os.PathLike | Folder, ref: str) -> str | None:
     """The log id ``ref`` names: a whole id, or a prefix of exactly one (as git takes commit ids).
 
     None when no log matches; ValueError naming the candidates when several do.
@@ -247,23 +262,25 @@ def resolve_log_id(lake: str | os.PathLike, ref: str) -> str | None:
         return None
     if meta_path(lake, ref).is_file():
         return ref
-    folder = Path(lake) / _LOGS
-    if len(ref) < 4 or not folder.is_dir():
+    logs = folder(lake) / _LOGS
+    if len(ref) < 4 or not logs.is_dir():
         return None
-    matches = sorted(p.name for p in folder.glob(f"{ref.lower()}*") if (p / "meta.json").is_file())
+    matches = sorted(p.name for p in logs.glob(f"{ref.lower()}*") if (p / "meta.json").is_file())
     if len(matches) > 1:
         shown = ", ".join(matches[:5]) + (" …" if len(matches) > 5 else "")
         raise ValueError(f"log id prefix {ref!r} is ambiguous: {len(matches)} logs match ({shown}); give more digits")
     return matches[0] if matches else None
 
 
-def read_meta(lake: str | os.PathLike, log_id: str) -> dict | None:
+def read_meta(lake: str | os.PathLike | Folder, log_id: str) -> dict | None:
     """A log's meta.json, or None when the lake does not have the log."""
     p = meta_path(lake, log_id)
     return json.loads(p.read_text(encoding="utf-8")) if p.is_file() else None
 
 
-def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None, raw: bool = False) -> pd.DataFrame:
+def read_channel(
+    lake: str | os.PathLike | Folder, group: str, log_id: str | None = None, raw: bool = False
+) -> pd.DataFrame:
     """A canonical group (or with ``raw`` a raw topic) as a DataFrame (all logs, or one), with the partition columns."""
     import pandas as pd  # here: writing a log into the lake needs no pandas
 
@@ -271,32 +288,33 @@ def read_channel(lake: str | os.PathLike, group: str, log_id: str | None = None,
     if not root.is_dir():
         raise FileNotFoundError(f"the lake at {lake} has no {'raw topic' if raw else 'channel group'} {group!r}")
     if log_id is None:
-        return pq.read_table(root, partitioning="hive").to_pandas()
+        if is_local(root):
+            return pq.read_table(root, partitioning="hive").to_pandas()
+        return pq.read_table(root.path, partitioning="hive", filesystem=root.fs).to_pandas()
     # one log: read its partition folder only, not the whole group
     parts = _log_parts(root, log_id)
     if not parts and not any(root.glob(f"aircraft_id=*/log_id={log_id}")):
         raise FileNotFoundError(f"the lake at {lake} has no {group!r} for log {log_id}")
-    frames = [
-        pq.read_table(part)
-        .to_pandas()
-        .assign(aircraft_id=part.parent.parent.name.removeprefix("aircraft_id="), log_id=log_id)
-        for part in parts
-    ]
+    frames = []
+    for part in parts:
+        with _parquet_file(part) as file:
+            aircraft_id = part.parent.parent.name.removeprefix("aircraft_id=")
+            frames.append(file.read().to_pandas().assign(aircraft_id=aircraft_id, log_id=log_id))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def _group_folder(lake: str | os.PathLike, group: str, raw: bool) -> Path:
-    return Path(lake) / ("raw" if raw else "channels") / folder_name(group)
+def _group_folder(lake: str | os.PathLike | Folder, group: str, raw: bool) -> Folder:
+    return folder(lake) / ("raw" if raw else "channels") / folder_name(group)
 
 
-def _log_parts(root: Path, log_id: str) -> list[Path]:
+def _log_parts(root: Folder, log_id: str) -> list[Folder]:
     """A log's Parquet parts of one group (its own and those added later, a paired mocap stream's), in order."""
-    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"))
-    return [part for folder in folders for part in sorted(folder.glob("part-*.parquet"))]
+    folders = sorted(root.glob(f"aircraft_id=*/log_id={log_id}"), key=str)  # a UPath has no order of its own
+    return [part for found in folders for part in sorted(found.glob("part-*.parquet"), key=str)]
 
 
 def read_column(
-    lake: str | os.PathLike, group: str, log_id: str, column: str, raw: bool = False, keep_nan: bool = False
+    lake: str | os.PathLike | Folder, group: str, log_id: str, column: str, raw: bool = False, keep_nan: bool = False
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """``(t, values)`` of a numeric column of a log's group as float64, in logged order, null or NaN rows dropped.
 
@@ -306,7 +324,7 @@ def read_column(
     """
     t, values = [], []
     for part in _log_parts(_group_folder(lake, group, raw), log_id):
-        with pq.ParquetFile(part) as file:  # not pq.read_table: pyarrow.dataset imports pandas
+        with _parquet_file(part) as file:  # not pq.read_table: pyarrow.dataset imports pandas
             if "t" not in file.schema_arrow.names or column not in file.schema_arrow.names:
                 continue
             table = file.read(columns=["t", column]).combine_chunks()
@@ -317,6 +335,17 @@ def read_column(
     t, values = np.concatenate(t), np.concatenate(values)
     keep = ~np.isnan(t) if keep_nan else ~(np.isnan(t) | np.isnan(values))
     return t[keep], values[keep]
+
+
+@contextlib.contextmanager
+def _parquet_file(path: Folder):
+    """A Parquet file opened to read: by its path on a local disk, else through its filesystem's file object."""
+    if is_local(path):
+        with pq.ParquetFile(path) as file:
+            yield file
+        return
+    with path.open("rb") as raw, pq.ParquetFile(raw) as file:
+        yield file
 
 
 def _float64(table: pa.Table, name: str) -> np.ndarray:
@@ -335,13 +364,13 @@ def _float64(table: pa.Table, name: str) -> np.ndarray:
     return values
 
 
-def channel_views(lake: str | os.PathLike) -> dict[str, str]:
+def channel_views(lake: str | os.PathLike | Folder) -> dict[str, str]:
     """{group: Parquet glob} of every canonical group in the lake that holds data (for analyst SQL views)."""
-    channels = Path(lake) / "channels"
+    channels = folder(lake) / "channels"
     if not channels.is_dir():
         return {}
     return {
         group.name: str(group / "**" / "*.parquet")
-        for group in sorted(p for p in channels.iterdir() if p.is_dir())
+        for group in sorted((p for p in channels.iterdir() if p.is_dir()), key=str)
         if any(group.rglob("*.parquet"))
     }

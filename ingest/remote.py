@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -12,23 +11,11 @@ from .discover import FLIGHT_SUFFIXES, MOCAP_SUFFIXES
 from .lake import write_atomic, write_json_atomic
 from .ulog import IngestError
 
-__all__ = ["Mirror", "check_folder", "is_url", "mirror_folder", "mirror_of"]
+__all__ = ["Mirror", "check_folder", "mirror_folder", "mirror_of"]
 
 _MANIFEST = ".ddtune-mirror.json"
 _SPEC_NAMES = ("ddtune.toml",)
 _SPEC_SUFFIX = ".ddtune.toml"
-
-
-def is_url(source: str | os.PathLike) -> bool:
-    """True for ``scheme://...`` (any fsspec protocol but a local file), False for a local path.
-
-    Examples
-    --------
-    >>> is_url("s3://fleet/logs"), is_url("/data/fleet"), is_url("file:///data/fleet"), is_url("C:/x")
-    (True, False, False, False)
-    """
-    match = re.match(r"^([A-Za-z][A-Za-z0-9+.-]+)://", str(source))
-    return bool(match) and match.group(1).lower() != "file"
 
 
 @dataclass(frozen=True)

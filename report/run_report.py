@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import figures
 from .html import page, paragraph, section, table
+
+if TYPE_CHECKING:
+    from ingest.location import Folder
 
 __all__ = ["run_report"]
 
@@ -20,7 +23,7 @@ _PANELS = {
 }
 
 
-def run_report(engine, lake: Path, run_id: int) -> str:
+def run_report(engine, lake: Folder, run_id: int) -> str:
     """The HTML report of one stored run (``ddtune report RUN_ID``).
 
     Raises ``store.queries.StoreQueryError`` for a run the store does not have.
@@ -87,7 +90,7 @@ def _summary(run: dict) -> str:
     return section("Summary", table(["", ""], rows, ["", "status"]))
 
 
-def _experiment(lake: Path, run: dict) -> str:
+def _experiment(lake: Folder, run: dict) -> str:
     """The experiment's time histories, the window marked: the log's widest span that holds its signals."""
     from ingest.datasets import DatasetError, LakeLog, extract, span
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import duckdb
 import pandas as pd
@@ -14,6 +16,9 @@ import sqlalchemy as sa
 
 from .errors import ReadOnlyError
 from .schema import metadata
+
+if TYPE_CHECKING:
+    from upath import UPath
 
 __all__ = ["ReadOnlyError", "run_sql"]
 
@@ -24,7 +29,7 @@ def run_sql(
     engine: sa.Engine,
     query: str,
     views: Mapping[str, str] | None = None,
-    allowed_directories: Sequence[str | os.PathLike] = (),
+    allowed_directories: Sequence[str | os.PathLike | UPath] = (),
 ) -> pd.DataFrame:
     """Run one SELECT over the store's tables (by name) and the lake's channel groups (as views).
 
@@ -36,7 +41,9 @@ def run_sql(
     the lake can be read and settings cannot be changed back.
 
     Each lake group ``<lake>/channels/<group>/**/*.parquet`` becomes a view named ``<group>``
-    with its Hive partitions (``aircraft_id``, ``log_id``) as columns.
+    with its Hive partitions (``aircraft_id``, ``log_id``) as columns. An allowed directory on an
+    fsspec filesystem (a ``UPath``: a lake in object storage) has its filesystem registered with
+    DuckDB, and only its prefix may be read.
     """
     # no extension is fetched or loaded behind a query's back (sqlite_scan, read_csv from a URL…):
     # parse on this connection too, as the module-level parser's default connection would autoload
@@ -68,6 +75,15 @@ def run_sql(
                     if isinstance(column.type, sa.JSON):
                         frame[column.name] = frame[column.name].map(lambda v: None if v is None else json.dumps(v))
                 con.register(table.name, pa.Table.from_pandas(frame, preserve_index=False))
+        allowed = []
+        for directory in allowed_directories:
+            if isinstance(directory, str | os.PathLike):
+                allowed.append(str(Path(directory).resolve()))
+            else:  # a UPath: DuckDB reads it through fsspec (before the views bind); "/" keeps a sibling out
+                con.register_filesystem(directory.fs)
+                # as written and as the filesystem's listings spell it (memory:///b for memory://b)
+                names = {str(directory), directory.fs.unstrip_protocol(directory.path)}
+                allowed += [name.rstrip("/") + "/" for name in sorted(names)]
         for name, pattern in (views or {}).items():
             view = name.replace('"', '""')
             glob = str(pattern).replace("'", "''")
@@ -76,11 +92,17 @@ def run_sql(
                 f'CREATE VIEW "{view}" AS SELECT * FROM '
                 f"read_parquet('{glob}', hive_partitioning = true, union_by_name = true)"
             )
-        allowed = [str(Path(d).resolve()) for d in allowed_directories]
         con.execute(f"SET allowed_directories = {allowed!r}")
         con.execute("SET enable_external_access = false")
         con.execute("SET lock_configuration = true")
         return con.execute(query).df()
+    except duckdb.Error as exc:
+        # a URL outside a registered filesystem's prefix falls to httpfs, which is never loaded here
+        found = re.search(r"File (\S+) requires the extension httpfs", str(exc))
+        if found:
+            readable = ", ".join(str(d) for d in allowed_directories) or "nothing"
+            raise ReadOnlyError(f"{found.group(1)} is outside the lake: only {readable} can be read") from None
+        raise
     finally:
         con.close()
 

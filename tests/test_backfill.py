@@ -7,6 +7,7 @@ import os
 import shutil
 import signal
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -223,6 +224,42 @@ def test_a_fleet_in_object_storage_gives_the_store_a_local_folder_gives(fleet, t
     retuned = json.loads(out.stdout)
     assert out.returncode == 1 and retuned["ingested"] == [] and retuned["runs"] == []  # the backfill tuned all
     assert len(retuned["watermarks"]) == 2 and len(retuned["left"]) == 3
+
+
+def test_a_lake_in_object_storage_holds_what_a_local_lake_holds(fleet, threaded, bucket, tmp_path):
+    """``--lake s3://fleet/lake``: the objects a local lake has as files, the same store, queried from there."""
+    home, lake = tmp_path / "home", "s3://fleet/lake"
+    rc, result = _backfill(fleet, home, "--lake", lake)
+    assert rc == 1 and len(result["ingested"]) == 3 and len(result["runs"]) == len(threaded[2]["runs"])
+    assert store_contents(home) == store_contents(threaded[0])  # every log, dataset, run, gain and quarantine row
+    local_lake = threaded[0] / "lake"
+    local = sorted(p.relative_to(local_lake).as_posix() for p in local_lake.rglob("*") if p.is_file())
+
+    def objects() -> list[str]:  # what the bucket holds now (written by other processes: no cached listing)
+        bucket.invalidate_cache()
+        return sorted(p.removeprefix("fleet/lake/") for p in bucket.find("fleet/lake"))
+
+    remote = objects()
+    assert remote == local and any(p.startswith("raw/") for p in remote)  # no temporary object, nothing missing
+    for log_id in (d["log_id"] for d in result["ingested"]):
+        assert f"logs/{log_id}/meta.json" in remote  # every log the store has is whole in the lake
+    assert [f.name for f in Path(tempfile.gettempdir()).glob(".part-*.tmp")] == []  # uploads leave no local copy
+    query = "SELECT aircraft_id, count(*) AS n, round(sum(q), 9) AS q FROM angular_velocity GROUP BY 1 ORDER BY 1"
+    remote_rows = json.loads(ddtune("sql", query, "--json", "--lake", lake, home=home).stdout)
+    assert remote_rows == json.loads(ddtune("sql", query, "--json", home=threaded[0]).stdout) and len(remote_rows) == 2
+    refused = ddtune("sql", "SELECT * FROM read_parquet('s3://fleet/logs/**/*.parquet')", "--lake", lake, home=home)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr  # the bucket beyond the lake: refused
+    assert refused.stderr.strip() == (
+        "ddtune sql: s3://fleet/logs/**/*.parquet is outside the lake: only s3://fleet/lake can be read"
+    )
+    before = store_contents(home)
+    rc, again = _backfill(fleet, home, "--lake", lake)
+    assert rc == 1 and again["ingested"] == [] and len(again["skipped"]) == 3  # read from the lake in the bucket
+    assert [r["run_id"] for r in again["runs"]] == [r["run_id"] for r in result["runs"]]  # the stored runs
+    assert store_contents(home) == before and objects() == remote  # nothing written again
+    out = ddtune("ingest", fleet / "bravo" / "cut.ulg", "--lake", "s3://no-such-bucket/lake", home=home)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == "ddtune ingest: --lake s3://no-such-bucket/lake: no such bucket 'no-such-bucket'"
 
 
 def test_a_bucket_that_is_not_there_is_one_line(bucket, tmp_path):

@@ -88,3 +88,41 @@ def test_a_file_written_a_row_group_at_a_time_appears_whole_or_not_at_all(tmp_pa
         writer.put(broken, part(0, 3), more=True)
         writer.put(broken, pa.table({"other": [1]}), more=True)  # a schema the open file cannot take
     assert sorted(p.name for p in whole.parent.iterdir()) == ["whole.parquet"]  # no temporary left, nothing half
+
+
+def test_a_lake_on_an_fsspec_url_is_written_and_read_as_a_local_one(tmp_path, monkeypatch):
+    """The same calls on ``memory://`` (fsspec's in-process object store) as on a folder: the same tables back."""
+    import tempfile
+    import uuid
+
+    from ingest.location import folder
+
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where the local copies wait for their upload
+    remote, local = folder(f"memory://lake-{uuid.uuid4().hex}/fleet"), tmp_path / "lake"
+    log_id = "0123456789abcdef"
+    table = pa.table({"t": np.arange(6, dtype=np.float64) / 10, "q": np.arange(6, dtype=np.float64) ** 2})
+    for root in (remote, local):
+        lake.write_json_atomic(lake.meta_path(root, log_id), {"log_id": log_id})
+        with lake.TableWriter() as writer:
+            writer.put(lake.channel_path(root, "angular_velocity", "a1", log_id), table.slice(0, 4), more=True)
+            writer.put(lake.channel_path(root, "angular_velocity", "a1", log_id), table.slice(4))
+        lake.write_table(lake.channel_path(root, "vehicle_status", "a1", log_id, raw=True), table.slice(0, 2))
+    assert str(lake.meta_path(remote, log_id)) == f"{remote}/logs/{log_id}/meta.json"
+    for root in (remote, local):
+        assert lake.read_meta(root, log_id) == {"log_id": log_id}
+        assert lake.resolve_log_id(root, "0123") == log_id and lake.resolve_log_id(root, "beef") is None
+        t, q = lake.read_column(root, "angular_velocity", log_id, "q")
+        assert t.tolist() == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5] and q.tolist() == [0, 1, 4, 9, 16, 25]
+        frame = lake.read_channel(root, "angular_velocity")
+        assert frame["q"].tolist() == q.tolist() and set(frame["aircraft_id"]) == {"a1"}
+        assert lake.read_channel(root, "vehicle_status", log_id, raw=True)["t"].tolist() == [0.0, 0.1]
+        assert list(lake.channel_views(root)) == ["angular_velocity"]
+    assert lake.channel_views(remote)["angular_velocity"] == f"{remote}/channels/angular_velocity/**/*.parquet"
+    with pytest.raises(ValueError, match="schema"), lake.TableWriter() as writer:
+        broken = lake.channel_path(remote, "broken", "a1", log_id)
+        writer.put(broken, table, more=True)
+        writer.put(broken, pa.table({"other": [1]}), more=True)
+    assert not (remote / "channels" / "broken").exists()  # no object half-written
+    assert list(scratch.iterdir()) == []  # every local copy uploaded or removed

@@ -2,6 +2,7 @@
 
 from datetime import UTC, datetime
 
+import duckdb
 import pandas as pd
 import pytest
 from conftest import run_record
@@ -86,3 +87,31 @@ def test_a_column_only_a_later_log_has_can_be_queried(filled):
     )
     assert rows["log_id"].tolist() == ["L1", "L2"] and rows["n"].tolist() == [0, 1]
     assert pd.isna(rows["q_dot"].iloc[0]) and rows["q_dot"].iloc[1] == 2.0
+
+
+def test_a_lake_in_object_storage_is_queried_and_only_its_prefix_is_readable(filled, tmp_path):
+    """A UPath lake (here fsspec's ``memory://``) is read through its filesystem; a sibling prefix is not."""
+    import uuid
+
+    from ingest.location import folder
+
+    engine, local = filled
+    bucket = folder(f"memory://sql-{uuid.uuid4().hex}")
+    remote, sibling = bucket / "lake", bucket / "lake2"
+    for root in (remote, sibling):
+        for path in local.rglob("*.parquet"):
+            target = root / path.relative_to(local).as_posix()
+            target.fs.put_file(str(path), target.path)
+    query = "SELECT aircraft_id, log_id, max(q) AS qmax FROM angular_velocity GROUP BY 1, 2"
+    rows = run_sql(engine, query, channel_views(remote), [remote])
+    assert rows.to_dict("records") == [{"aircraft_id": "AC-1", "log_id": "L1", "qmax": 0.3}]
+    one = "channels/angular_velocity/aircraft_id=AC-1/log_id=L1/part-0.parquet"
+    spellings = (f"{sibling}/{one}", sibling.fs.unstrip_protocol(f"{sibling.path}/{one}"))
+    unrestricted = duckdb.connect(":memory:")
+    unrestricted.register_filesystem(sibling.fs)
+    for outside in spellings:  # readable where nothing restricts it: the refusal below is run_sql's
+        assert unrestricted.execute(f"SELECT max(q) FROM read_parquet('{outside}')").fetchone() == (0.3,)
+    for outside in (*spellings, f"{remote}/../lake2/{one}"):
+        # DuckDB refuses a file outside the allowed prefix, or its glob shows no file there
+        with pytest.raises(Exception, match=r"disabled by configuration|No files found"):
+            run_sql(engine, f"SELECT * FROM read_parquet('{outside}')", channel_views(remote), [remote])
