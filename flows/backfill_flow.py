@@ -126,6 +126,10 @@ def backfill_flow(
         if d["format"] in FLIGHT_FORMATS and d["log_id"] not in flights:
             flights[d["log_id"]] = work.spec_path_for(d["path"], spec)
     runs, failed = tune_logs(list(flights.items()), lake, home, store_url)
-    _advance_watermarks(lake, home, store_url, list(flights))
-    named = work.with_names(store_url, home, runs, done["failed"] + failed)
+    try:
+        _advance_watermarks(lake, home, store_url, list(flights))
+        named = work.with_names(store_url, home, runs, done["failed"] + failed)
+    except work.STORE_UNREACHABLE as exc:  # gone after the tasks: what they stored stands, the rest is a re-run
+        gone = work.store_failure(store_url, exc, "the retune watermarks were not moved")
+        named = {"runs": runs, "failed": [*done["failed"], *failed, gone]}
     return named_by_url({"ingested": ingested, "skipped": skipped, "duplicates": duplicates, **named}, mirror)

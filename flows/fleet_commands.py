@@ -19,6 +19,7 @@ def backfill(args: argparse.Namespace, settings) -> int:
     """Exit 0 when every file was ingested or known and every log tuned or explained, 1 when some failed."""
     root = _fleet_folder(args.root, "backfill takes the fleet's log folder or URL; ddtune tune takes files")
     runner = _task_runner(args)  # a mistake in the options is told before Prefect is imported
+    settings.engine().dispose()  # the store opened (made, migrated) once, before its tasks: its error told at once
     from flows.backfill_flow import backfill_flow
 
     where = (root, str(settings.home), str(settings.lake), settings.store_url)
@@ -85,6 +86,7 @@ def retune(args: argparse.Namespace, settings) -> int:
 
     parse_since(args.since)  # a bad date is a usage error here, not a failed flow
     runner = _task_runner(args)
+    settings.engine().dispose()  # as backfill: the store made once, before its tasks
     from flows.retune_flow import retune_flow
 
     where = (source, str(settings.home), str(settings.lake), settings.store_url)  # source: absolute already

@@ -27,7 +27,10 @@ def ingest_flow(paths: list[str], home: str, lake: str, store_url: str, options:
         futures = [(p, ingest_task.submit(str(p), home, lake, store_url, {**(options or {}), **extra})) for p in batch]
         for path, future in futures:
             progress.report("ingesting", count, len(found), path.name)
-            result = future.result()
+            try:
+                result = future.result()
+            except Exception as exc:  # failed past its retries (the store unreachable): this file only
+                result = {"ingested": [], "failed": [{"path": str(path), "reason": work.gave_up(exc)}]}
             done += result["ingested"]
             failed += result["failed"]
             count += 1

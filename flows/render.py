@@ -75,6 +75,9 @@ def failures_text(failed: list[dict]) -> str:
     """Each input not tuned, with its reason; a log with nothing to tune lists its loop pairs and the advice."""
     lines = []
     for f in failed:
+        if f.get("store"):  # a flow's closing step the store was not there for
+            lines.append(f"the store at {f['store']}: {f['reason']}")
+            continue
         what = f"{f['loop']} not tuned" if f.get("loop") else "not tuned"
         reason, _, advice = f["reason"].partition("; to tune this aircraft, ")
         lines.append(f"{f.get('path') or f.get('log_id')}: {what}: {reason}")

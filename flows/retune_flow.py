@@ -64,7 +64,12 @@ def retune_flow(
         record_retune(engine, newest, metrics)
     # every new flight that flies a recommended run's gains says whether they delivered (tuning.field)
     futures = [check_task.submit(log_id, home, lake, store_url) for log_id, _ in targets]
-    checks = [c for f in futures for c in f.result() if c["run_id"] is not None]
+    checks = []
+    for (log_id, _), future in zip(targets, futures, strict=True):
+        try:
+            checks += [c for c in future.result() if c["run_id"] is not None]
+        except Exception as exc:  # failed past its retries: the check is missing, the retune stands
+            failed.append({"log_id": log_id, "reason": f"field check: {work.gave_up(exc)}"})
     named = work.with_names(store_url, home, runs, done["failed"] + failed)
     marks = {a: t.isoformat() for a, t in sorted(watermarks(engine).items())}
     new = [d for d in done["ingested"] if not d["already_ingested"]]

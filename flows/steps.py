@@ -102,6 +102,10 @@ def ingest_and_register(
             up=up,
             decoder=decoder,
         )
+    except lake_io.WriteError as exc:  # the lake's fault (disk full, no permission), not the file's: no quarantine
+        raise IngestError(
+            f"{exc}; nothing of the log was kept and it is not registered: free space (or fix the lake) and run again"
+        ) from exc
     except (IngestError, OSError) as exc:
         if p.is_file():
             from ingest.ulog import file_sha256

@@ -47,17 +47,24 @@ def tune_logs(targets: list[tuple[str, str | None]], lake: str, home: str, store
     found = [(log_id, experiments_task.submit(log_id, lake, spec_document(path))) for log_id, path in targets]
     jobs = []
     for log_id, future in found:
-        result = future.result()
+        try:
+            result = future.result()
+        except Exception as exc:  # failed past its retries: this log only, the others go on
+            failed.append({"log_id": log_id, "reason": work.gave_up(exc)})
+            continue
         if not result["experiments"]:
             failed.append(work.nothing_to_tune(log_id, result))
         sha = read_log_meta(lake, log_id).sha256
         for e in result["experiments"]:
             where = (result["chosen"].get(e["loop"]), result["detected"].get(e["loop"]))
-            jobs.append(tune_task.submit(log_id, sha, e, home, lake, store_url, *where))
+            jobs.append((log_id, e["loop"], tune_task.submit(log_id, sha, e, home, lake, store_url, *where)))
     results = []
-    for number, job in enumerate(jobs):
+    for number, (log_id, loop, job) in enumerate(jobs):
         progress.report("tuning", number, len(jobs), "datasets: tune, certify, store")
-        results.append(job.result())
+        try:
+            results.append(job.result())
+        except Exception as exc:  # the store unreachable past the retries: a failure of this dataset, not the flow's
+            results.append({"failed": {"log_id": log_id, "loop": loop, "reason": work.gave_up(exc)}})
     progress.report("tuning", len(jobs), len(jobs))
     runs, bad = work.outcomes(results)
     return runs, failed + bad

@@ -8,18 +8,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import sqlalchemy as sa
+
 from ingest import IngestError, discover
 from ingest import lake as lake_io
 from ingest.datasets import DatasetError
 from ingest.discover import FLIGHT_FORMATS, FLIGHT_SUFFIXES, MOCAP_SUFFIXES, same_stem_flight_log
 from ingest.location import Folder
 from ingest.meta import LogMeta, read_log_meta
+from store.errors import StoreSchemaError
 
 from . import experiments, progress, steps
 from .spec import Spec, SpecError, find_spec, load_spec
 
 __all__ = [
+    "STORE_UNREACHABLE",
     "flight_log_id",
+    "gave_up",
     "ingest_paths",
     "log_id_or_failure",
     "nothing_to_tune",
@@ -27,6 +32,7 @@ __all__ = [
     "run_entry",
     "spec_path_for",
     "split_refs",
+    "store_failure",
     "stored_entry",
     "tune_experiment",
     "tune_log",
@@ -34,6 +40,10 @@ __all__ = [
     "with_mocap_beside",
     "with_names",
 ]
+
+
+STORE_UNREACHABLE = (StoreSchemaError, sa.exc.OperationalError)
+"""What opening or writing the store raises when its server or file cannot be reached."""
 
 
 def flight_log_id(ref: str, lake: Folder, engine, aircraft_id: str | None = None) -> str:
@@ -191,6 +201,27 @@ def _result(run: steps.TunedRun, run_id: int, aircraft_name: str | None = None) 
     if run.status == "failed":
         return {"failed": {"log_id": run.log_id, "loop": run.loop, "run_id": run_id, "reason": run.reason}}
     return {"run": run_entry(run, run_id, aircraft_name)}
+
+
+def store_failure(store_url: str, exc: BaseException, what: str) -> dict:
+    """The ``failed`` entry of a flow's closing step the store was not there for (``what`` was not done)."""
+    return {"store": store_url, "reason": f"{gave_up(exc)}: {what}; run it again once the store is back"}
+
+
+def gave_up(exc: BaseException) -> str:
+    """The reason of a task that failed after its retries (the store unreachable past them), for a ``failed`` entry.
+
+    ddtune's own errors read as they are; another library's name their type (one line, no traceback).
+
+    Examples
+    --------
+    >>> gave_up(IngestError("not a ULog")), gave_up(KeyError("x"))
+    ('not a ULog', "KeyError: 'x'")
+    """
+    lines = str(exc).strip().splitlines()
+    text = " ".join(line.strip() for line in lines) or type(exc).__name__
+    ours = type(exc).__module__.split(".")[0] in ("ingest", "store", "flows", "tuning", "report")
+    return text if ours else f"{type(exc).__name__}: {text}"
 
 
 def nothing_to_tune(log_id: str, survey: dict) -> dict:

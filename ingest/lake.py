@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Folder",
     "TableWriter",
+    "WriteError",
     "arrow_table",
     "channel_path",
     "derived_path",
@@ -91,6 +92,24 @@ def derived_path(lake: str | os.PathLike | Folder, log_id: str, name: str) -> Fo
     return folder(lake) / log_folder(log_id) / name
 
 
+class WriteError(OSError):
+    """A file could not be written (the disk full, no permission, the bucket gone); nothing of it is visible."""
+
+
+@contextlib.contextmanager
+def _writing(path: Folder):
+    """Turn an OSError while writing ``path`` into one :class:`WriteError` naming the file and the reason."""
+    try:
+        yield
+    except WriteError:
+        raise
+    except OSError as exc:
+        reason = os.strerror(exc.errno) if exc.errno else str(exc)  # pyarrow's own wording wraps the errno's
+        error = WriteError(f"cannot write {path}: {reason}")
+        error.errno = exc.errno
+        raise error from exc
+
+
 def write_atomic(path: Folder, write) -> None:
     """``write(tmp)`` fills a temporary local file; then it becomes ``path`` whole: readers see all or nothing.
 
@@ -98,13 +117,14 @@ def write_atomic(path: Folder, write) -> None:
     object storage (a ``UPath``) it is a local file put in one request: an object store shows an
     object only once its upload (multipart included) completes.
     """
-    tmp = _temporary(path)
-    try:
-        write(tmp)
-        _commit(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with _writing(path):
+        tmp = _temporary(path)
+        try:
+            write(tmp)
+            _commit(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
 
 def _temporary(path: Folder) -> str:
@@ -184,9 +204,10 @@ class TableWriter:
     table. Each file is written under a temporary name in its folder and renamed once whole and
     fsynced, so readers see all of it or nothing. pyarrow's encoder and fsync release the GIL, so
     on two cores writing overlaps decoding. At most ``pending`` tables wait, which bounds the
-    memory they hold. Leaving the ``with`` block waits for every write and raises the first error,
-    removing files left unfinished; files finished before an error stay (meta.json, written
-    after, is what marks a log complete).
+    memory they hold. A writer holds one log's files: leaving the ``with`` block waits for every
+    write, and on an error (its own, a write's, or the block's: the disk full while writing the
+    meta.json after :meth:`wait`) removes every file it wrote or began, so a log whose ingest
+    failed leaves nothing in the lake. A write error is a :class:`WriteError` naming the file.
     """
 
     def __init__(self, pending: int = 1) -> None:
@@ -194,6 +215,7 @@ class TableWriter:
         self._futures: deque[Future] = deque()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ddtune-parquet")
         self._open: dict[Folder, tuple[pq.ParquetWriter, str]] = {}  # touched by the pool's thread only
+        self._written: list[Folder] = []  # committed files, removed again if the log fails
 
     def put(self, path: Folder, table: pa.Table, more: bool = False) -> None:
         """Write ``table`` to ``path`` (after the tables put there before); ``more``: others follow."""
@@ -201,41 +223,58 @@ class TableWriter:
             self._futures.popleft().result()
         self._futures.append(self._pool.submit(self._write, path, table, more))
 
+    def wait(self) -> None:
+        """Wait until every table put so far is written; raise the first error."""
+        while self._futures:
+            self._futures.popleft().result()
+
     def _write(self, path: Folder, table: pa.Table, more: bool) -> None:
         if path not in self._open:
             if not more:
                 write_table(path, table)
+                self._written.append(path)
                 return
-            tmp = _temporary(path)
-            try:
-                self._open[path] = (pq.ParquetWriter(tmp, table.schema, **parquet_options(table.schema)), tmp)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            with _writing(path):
+                tmp = _temporary(path)
+                try:
+                    self._open[path] = (pq.ParquetWriter(tmp, table.schema, **parquet_options(table.schema)), tmp)
+                except BaseException:
+                    Path(tmp).unlink(missing_ok=True)
+                    raise
         writer, tmp = self._open[path]
-        writer.write_table(table)
-        if not more:
-            writer.close()
-            _commit(tmp, path)
-            del self._open[path]  # only now: a failed commit is discarded on exit, with the others
+        with _writing(path):
+            writer.write_table(table)
+            if not more:
+                writer.close()
+                _commit(tmp, path)
+                self._written.append(path)
+                del self._open[path]  # only now: a failed commit is discarded on exit, with the others
 
-    def _discard(self) -> None:
+    def _discard(self, written: bool) -> None:
         for writer, tmp in self._open.values():
             with contextlib.suppress(Exception):
                 writer.close()
             Path(tmp).unlink(missing_ok=True)
         self._open.clear()
+        for path in self._written if written else ():
+            with contextlib.suppress(OSError):
+                path.unlink(missing_ok=True)
+        self._written.clear()
 
     def __enter__(self) -> TableWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        failed = exc_type is not None
         try:
-            while self._futures:
-                self._futures.popleft().result()
+            if not failed:  # else the block's error is the one raised, and what is pending is dropped
+                self.wait()
+        except BaseException:
+            failed = True
+            raise
         finally:
             self._pool.shutdown(wait=True, cancel_futures=True)
-            self._discard()  # a file whose last table never came (an error) is not left behind
+            self._discard(written=failed)  # unfinished files always; on an error the finished ones too
 
 
 def write_text_atomic(path: Folder, text: str) -> None:

@@ -119,35 +119,36 @@ def ingest_ulog(
             if topic.multi_id == 0 and topic.name in GPS_TOPICS and gps.get(topic.name) is None:
                 gps[topic.name] = gps_start_utc_us(data, log.start_us)  # the first chunk with a valid fix gives it
             del data, raw_columns  # the chunk's arrays go before the next chunk is decoded
-    groups = {group: rule.topic for group, rule in chosen.items()}
-    raw = [t.raw_name for t in log.topics]
-    start, source = start_time_utc(log, start_utc, gps)
-    config = configuration_attributes(log.parameters, log.info, attributes)
-    meta = LogMeta(
-        log_id=log_id,
-        sha256=log.sha256,
-        aircraft_id=aid,
-        format="ulog",
-        source_path=str(log.path),
-        start_timestamp_us=log.start_us,
-        start_utc=start,
-        start_utc_source=source,
-        px4_version=parse_version(log.info),
-        configuration=Configuration(fingerprint(config), config),
-        quality=log.quality,
-        warnings=log.warnings,
-        groups=groups,
-        parameters=log.parameters,
-        changed_parameters=log.changed_parameters,
-        dropouts=log.dropouts,
-        details={
-            "info": log.info,
-            "default_parameters": log.default_parameters,
-            "logged_messages": log.logged_messages,
-            "raw_topics": raw,
-        },
-    )
-    write_log_meta(lake_root, meta)
+        groups = {group: rule.topic for group, rule in chosen.items()}
+        raw = [t.raw_name for t in log.topics]
+        start, source = start_time_utc(log, start_utc, gps)
+        config = configuration_attributes(log.parameters, log.info, attributes)
+        meta = LogMeta(
+            log_id=log_id,
+            sha256=log.sha256,
+            aircraft_id=aid,
+            format="ulog",
+            source_path=str(log.path),
+            start_timestamp_us=log.start_us,
+            start_utc=start,
+            start_utc_source=source,
+            px4_version=parse_version(log.info),
+            configuration=Configuration(fingerprint(config), config),
+            quality=log.quality,
+            warnings=log.warnings,
+            groups=groups,
+            parameters=log.parameters,
+            changed_parameters=log.changed_parameters,
+            dropouts=log.dropouts,
+            details={
+                "info": log.info,
+                "default_parameters": log.default_parameters,
+                "logged_messages": log.logged_messages,
+                "raw_topics": raw,
+            },
+        )
+        writer.wait()  # every part whole before the meta.json that marks the log complete
+        write_log_meta(lake_root, meta)
     return IngestResult(
         log.path,
         log.sha256,
@@ -205,41 +206,42 @@ def ingest_dataflash(
             writer.put(lake.channel_path(lake_root, raw_name, aid, log_id, raw=True), _dataflash_table(log, table))
         for group, (_, table) in groups.items():
             writer.put(lake.channel_path(lake_root, group, aid, log_id), _dataflash_table(log, table))
-    gps = log.start_utc()
-    if gps is not None:
-        start, source = gps
-    elif start_utc is not None:
-        start, source = (start_utc if start_utc.tzinfo else start_utc.replace(tzinfo=UTC)), "user"
-    else:
-        start, source = datetime.fromtimestamp(log.path.stat().st_mtime, UTC), "file_mtime"
-    firmware, board = log.firmware, log.board
-    config = ardupilot_configuration_attributes(log.parameters, firmware, board, attributes)
-    meta = LogMeta(
-        log_id=log_id,
-        sha256=log.sha256,
-        aircraft_id=aid,
-        format="dataflash",
-        source_path=str(log.path),
-        start_timestamp_us=log.start_us,
-        start_utc=start,
-        start_utc_source=source,
-        configuration=Configuration(fingerprint(config), config),
-        quality=log.quality,
-        warnings=log.warnings,
-        groups={group: message for group, (message, _) in groups.items()},
-        parameters=log.parameters,
-        changed_parameters=log.changed_parameters,
-        details={
-            "autopilot": "ardupilot",
-            "firmware": " ".join(firmware) if firmware else None,
-            "board": list(board) if board else None,
-            "logged_messages": [{"timestamp_us": t, "message": m} for t, m in log.messages],
-            "modes": [list(m) for m in log.modes],
-            "systemid": [asdict(r) for r in log.systemid],
-            "raw_topics": raw,
-        },
-    )
-    write_log_meta(lake_root, meta)
+        gps = log.start_utc()
+        if gps is not None:
+            start, source = gps
+        elif start_utc is not None:
+            start, source = (start_utc if start_utc.tzinfo else start_utc.replace(tzinfo=UTC)), "user"
+        else:
+            start, source = datetime.fromtimestamp(log.path.stat().st_mtime, UTC), "file_mtime"
+        firmware, board = log.firmware, log.board
+        config = ardupilot_configuration_attributes(log.parameters, firmware, board, attributes)
+        meta = LogMeta(
+            log_id=log_id,
+            sha256=log.sha256,
+            aircraft_id=aid,
+            format="dataflash",
+            source_path=str(log.path),
+            start_timestamp_us=log.start_us,
+            start_utc=start,
+            start_utc_source=source,
+            configuration=Configuration(fingerprint(config), config),
+            quality=log.quality,
+            warnings=log.warnings,
+            groups={group: message for group, (message, _) in groups.items()},
+            parameters=log.parameters,
+            changed_parameters=log.changed_parameters,
+            details={
+                "autopilot": "ardupilot",
+                "firmware": " ".join(firmware) if firmware else None,
+                "board": list(board) if board else None,
+                "logged_messages": [{"timestamp_us": t, "message": m} for t, m in log.messages],
+                "modes": [list(m) for m in log.modes],
+                "systemid": [asdict(r) for r in log.systemid],
+                "raw_topics": raw,
+            },
+        )
+        writer.wait()  # every part whole before the meta.json that marks the log complete
+        write_log_meta(lake_root, meta)
     return IngestResult(
         log.path, log.sha256, log_id, aid, meta.groups, tuple(raw), log.quality, False, tuple(log.warnings),
         format="dataflash",
@@ -328,21 +330,23 @@ def ingest_mcap(
             )
         )
     table = pa.Table.from_pandas(pd.concat(parts, ignore_index=True), preserve_index=False)
-    lake.write_table(lake.channel_path(lake_root, "mocap_pose", aid, log_id), table)
-    quality = {**poses.quality, "warnings": len(poses.warnings)}
-    meta = LogMeta(
-        log_id=log_id,
-        sha256=sha,
-        aircraft_id=aid,
-        format="mcap",
-        source_path=str(p),
-        start_timestamp_us=first // 1000,
-        quality=quality,
-        warnings=poses.warnings,
-        groups={"mocap_pose": "mcap"},
-        details={"sources": {s: len(f) for s, f in poses.sources.items()}, "reader_options": options},
-    )
-    write_log_meta(lake_root, meta)
+    with lake.TableWriter() as writer:  # the part and the meta.json, or nothing
+        writer.put(lake.channel_path(lake_root, "mocap_pose", aid, log_id), table)
+        quality = {**poses.quality, "warnings": len(poses.warnings)}
+        meta = LogMeta(
+            log_id=log_id,
+            sha256=sha,
+            aircraft_id=aid,
+            format="mcap",
+            source_path=str(p),
+            start_timestamp_us=first // 1000,
+            quality=quality,
+            warnings=poses.warnings,
+            groups={"mocap_pose": "mcap"},
+            details={"sources": {s: len(f) for s, f in poses.sources.items()}, "reader_options": options},
+        )
+        writer.wait()  # every part whole before the meta.json that marks the log complete
+        write_log_meta(lake_root, meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "mcap"}, (), quality, False, tuple(poses.warnings))
 
 
@@ -391,21 +395,23 @@ def ingest_mocap_csv(
     frame = pd.concat(parts, ignore_index=True)[
         ["t", "timestamp_us", "x", "y", "z", "qw", "qx", "qy", "qz", "source", "time_offset_s"]
     ]
-    lake.write_table(
-        lake.channel_path(lake_root, "mocap_pose", aid, log_id), pa.Table.from_pandas(frame, preserve_index=False)
-    )
-    quality = {"occluded_frames": take.occluded}
-    meta = LogMeta(
-        log_id=log_id,
-        sha256=sha,
-        aircraft_id=aid,
-        format=fmt,
-        source_path=str(p),
-        quality=quality,
-        groups={"mocap_pose": "csv"},
-        details={**extra, "reader_options": options},
-    )
-    write_log_meta(lake_root, meta)
+    with lake.TableWriter() as writer:  # the part and the meta.json, or nothing
+        writer.put(
+            lake.channel_path(lake_root, "mocap_pose", aid, log_id), pa.Table.from_pandas(frame, preserve_index=False)
+        )
+        quality = {"occluded_frames": take.occluded}
+        meta = LogMeta(
+            log_id=log_id,
+            sha256=sha,
+            aircraft_id=aid,
+            format=fmt,
+            source_path=str(p),
+            quality=quality,
+            groups={"mocap_pose": "csv"},
+            details={**extra, "reader_options": options},
+        )
+        writer.wait()  # every part whole before the meta.json that marks the log complete
+        write_log_meta(lake_root, meta)
     return IngestResult(p, sha, log_id, aid, {"mocap_pose": "csv"}, (), quality, False)
 
 

@@ -16,6 +16,7 @@ _SCRIPTS = Path(__file__).with_name("migrations")
 # own reading of the scripts): every command checks the schema, and Alembic costs ~0.35 s to import,
 # so it is imported only to migrate.
 REVISIONS = ("0001", "0002", "0003", "0004", "0005", "0006")
+_MIGRATION_LOCK = 0x6464_7475_6E65  # "ddtune": the advisory lock a PostgreSQL migration holds
 
 
 
@@ -48,6 +49,10 @@ def upgrade(engine: sa.Engine, revision: str = "head") -> None:
 
     verify(engine, allow_behind=True)
     with engine.begin() as conn:
+        if conn.dialect.name == "postgresql":
+            # a fleet's tasks (or two commands) opening a new store at once: one migrates, the others wait here
+            # and then find the version table at head (SQLite's BEGIN IMMEDIATE already serialises them)
+            conn.execute(sa.text("SELECT pg_advisory_xact_lock(:key)"), {"key": _MIGRATION_LOCK})
         command.upgrade(_config(conn), revision)
 
 

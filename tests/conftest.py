@@ -182,25 +182,35 @@ def home_store(home):
     return sa.create_engine(f"sqlite:///{home / 'store.db'}")
 
 
-def consistent(home) -> dict[str, int]:
-    """The lake and the store agree: every stored log is in the lake, no dataset or run twice."""
+def consistent(home, store_url: str | None = None, lake=None) -> dict[str, int]:
+    """The lake and the store agree: every stored log is whole in the lake, no dataset or run twice.
+
+    The store is ``home``'s SQLite file unless ``store_url`` is given, the lake ``<home>/lake`` unless ``lake``.
+    Every Parquet part in the lake reads (a hidden temporary may be left by a kill, never half a part).
+    """
+    import pyarrow.parquet as pq
     import sqlalchemy as sa
 
-    engine = home_store(home)
-    if not sa.inspect(engine).has_table("log"):  # stopped while the store was being made: nothing stored
+    lake = home / "lake" if lake is None else lake
+    for part in lake.rglob("part-*.parquet") if lake.is_dir() else ():
+        pq.read_metadata(part)
+    engine = sa.create_engine(store_url) if store_url else home_store(home)
+    try:
+        if not sa.inspect(engine).has_table("log"):  # stopped while the store was being made: nothing stored
+            return {"logs": 0, "dataset": 0, "tuning_run": 0}
+        with engine.connect() as conn:
+            logs = [r[0] for r in conn.execute(sa.text("SELECT log_id FROM log"))]
+            def count(query: str) -> int:
+                return conn.execute(sa.text(query)).scalar_one()
+
+            distinct = "SELECT count(*) FROM (SELECT DISTINCT {} FROM {}) d"
+            datasets = count(distinct.format("log_id, loop, kind, window_start, window_end", "dataset"))
+            counts = {t: count(f"SELECT count(*) FROM {t}") for t in ("dataset", "tuning_run")}
+            distinct_runs = count(distinct.format("dataset_id, spec_hash, code_version", "tuning_run"))
+    finally:
         engine.dispose()
-        return {"logs": 0, "dataset": 0, "tuning_run": 0}
-    with engine.connect() as conn:
-        logs = [r[0] for r in conn.execute(sa.text("SELECT log_id FROM log"))]
-        datasets = conn.execute(
-            sa.text("SELECT count(*) FROM (SELECT DISTINCT log_id, loop, kind, window_start, window_end FROM dataset)")
-        ).scalar_one()
-        counts = {t: conn.execute(sa.text(f"SELECT count(*) FROM {t}")).scalar_one() for t in ("dataset", "tuning_run")}
-        runs = conn.execute(sa.text("SELECT count(DISTINCT dataset_id || spec_hash || code_version) FROM tuning_run"))
-        distinct_runs = runs.scalar_one()
-    engine.dispose()
     for log_id in logs:
-        assert (home / "lake" / "logs" / log_id / "meta.json").is_file(), f"store log {log_id} missing in the lake"
+        assert (lake / "logs" / log_id / "meta.json").is_file(), f"store log {log_id} missing in the lake"
     assert counts["dataset"] == datasets and counts["tuning_run"] == distinct_runs
     return {"logs": len(logs), **counts}
 
