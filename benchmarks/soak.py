@@ -5,10 +5,11 @@ For each store back end (``--stores``): N simulated flights (``--logs``, default
 while, until it ends or ``--minutes`` pass (default 15), ``ddtune retune --from INCOMING`` runs in a
 loop (a new flight lands in INCOMING before each) and an analyst loop runs ``ddtune gains`` and a
 ``ddtune sql`` join over the store and the lake. Everything goes through the installed command, as
-users run it. Reported: logs stored per second, retunes done, query latency percentiles, errors
-(a command's exit other than 0, or 1 with only the corrupt inputs failed), the quarantine (each
-corrupt input once), and the backfill's RSS with its children sampled every 5 s from 30 s on (flat:
-the last third's median against the first third's). The baseline alongside: the same backfill of the first ``--alone``
+users run it. Reported: runs stored per second (a flight ingested, tuned, certified and
+stored), retunes done, query latency percentiles, errors (a command's exit other than 0, or 1
+with only the corrupt inputs failed), the quarantine (each corrupt input once), and the
+backfill's RSS with its children sampled every 5 s from 30 s on (flat: the last third's median
+against the first third's). The baseline alongside: the same backfill of the first ``--alone``
 logs with nothing else running, and the analyst queries on an idle store; the ratios say what the
 concurrent load costs.
 
@@ -136,7 +137,7 @@ def _percentiles(values: list[float]) -> str:
 
 
 def _alone(fleet: Path, n: int, kind: str, root: Path) -> tuple[float, list[float]]:
-    """(logs/s of a backfill of the first n logs alone, analyst latencies on that idle store)."""
+    """(runs stored per second by a backfill of the first n logs alone, analyst latencies on that idle store)."""
     sample = root / f"alone-{kind}"
     for path in sorted(fleet.rglob("*.ulg"))[:n]:
         target = sample / path.relative_to(fleet)
@@ -146,11 +147,11 @@ def _alone(fleet: Path, n: int, kind: str, root: Path) -> tuple[float, list[floa
     store, drop = _store_url(kind, home)
     try:
         _, _, seconds = _run(["backfill", str(sample), "--json"], home, store)
-        logs = _count(store, "log")
+        runs = _count(store, "tuning_run")
         latencies = [_run(q, home, store)[2] for _ in range(3) for q in QUERIES]
     finally:
         drop()
-    return logs / seconds, latencies
+    return runs / seconds, latencies
 
 
 def soak(kind: str, fleet: Path, corrupt: list[Path], spare: list[Path], minutes: float, root: Path) -> dict:
@@ -209,11 +210,11 @@ def soak(kind: str, fleet: Path, corrupt: list[Path], spare: list[Path], minutes
         failed = sorted(Path(f["path"]) for f in result.get("failed", []) if "path" in f)
         if backfill.returncode != 1 or failed != sorted(corrupt):
             errors.append(f"backfill exit {backfill.returncode}: {result.get('error') or f'{len(failed)} failed'}")
-    logs, quarantined = _count(store, "log"), _count(store, "quarantine")
+    logs, runs, quarantined = _count(store, "log"), _count(store, "tuning_run"), _count(store, "quarantine")
     drop()
     third = max(1, len(rss) // 3)
     return {
-        "store": kind, "finished": finished, "wall": wall, "logs": logs, "logs_per_s": logs / wall,
+        "store": kind, "finished": finished, "wall": wall, "logs": logs, "runs": runs, "runs_per_s": runs / wall,
         "quarantine": quarantined, "retunes": retunes, "latencies": latencies, "errors": errors,
         "rss_first": float(np.median(rss[:third])) if rss else 0.0,
         "rss_last": float(np.median(rss[-third:])) if rss else 0.0, "rss_max": max(rss, default=0.0),
@@ -242,10 +243,11 @@ def main() -> None:
         alone_rate, alone_latency = _alone(fleet, args.alone, kind, root)
         r = soak(kind, fleet, corrupt, spare, args.minutes, root)
         quarantine_ok = r["quarantine"] == len(corrupt) if r["finished"] else r["quarantine"] <= len(corrupt)
-        ratio = r["logs_per_s"] / alone_rate if alone_rate else float("nan")
+        ratio = r["runs_per_s"] / alone_rate if alone_rate else float("nan")
         print(f"[{kind}] {'finished' if r['finished'] else 'stopped at the deadline'} after {r['wall']:.0f} s: "
-              f"{r['logs']} logs stored (the backfill's and the retunes'), {r['logs_per_s']:.2f} logs/s "
-              f"(alone, {args.alone} logs: {alone_rate:.2f} logs/s; ratio {ratio:.2f})")
+              f"{r['logs']} logs ingested, {r['runs']} tuned and stored (the backfill's and the retunes'): "
+              f"{r['runs_per_s']:.2f} runs/s (the backfill of {args.alone} logs alone: {alone_rate:.2f} runs/s; "
+              f"ratio {ratio:.2f})")
         print(f"  retunes: {len(r['retunes'])} done, {_percentiles(r['retunes'])} (p50 / p90 / p99)")
         ratio = np.median(r["latencies"]) / np.median(alone_latency) if r["latencies"] else float("nan")
         print(f"  analyst queries: {len(r['latencies'])}, {_percentiles(r['latencies'])}; idle store "

@@ -50,8 +50,10 @@ def folder(where: str | os.PathLike | Folder) -> Folder:
     >>> str(folder("memory://fleet/lake") / "logs")
     'memory://fleet/lake/logs'
     """
-    if isinstance(where, Path) or not isinstance(where, str | os.PathLike):
-        return where.absolute() if isinstance(where, Path) else where
+    if isinstance(where, Path):
+        return where.absolute()
+    if not isinstance(where, str | os.PathLike):  # a UPath already
+        return where
     text = os.fspath(where)
     if not is_url(text):
         return Path(text.removeprefix("file://")).absolute()

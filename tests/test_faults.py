@@ -168,6 +168,39 @@ def test_the_store_server_stopped_mid_backfill(fleet, private_postgres, tmp_path
     assert consistent(home, url) == _DONE
 
 
+def test_a_sqlite_store_locked_mid_backfill_past_the_busy_timeout(fleet, tmp_path, monkeypatch):
+    """Another process holds the store's write lock for 40 s once the backfill has stored a log; with the busy
+    timeout at 0.2 s the tasks give up after their retries and are listed with "database is locked", nothing is
+    half-written, and a backfill after the lock is gone finishes the work."""
+    import sys
+
+    monkeypatch.setenv("DDTUNE_SQLITE_BUSY_TIMEOUT", "0.2")
+    home = tmp_path / "home"
+    url = f"sqlite:///{home / 'store.db'}"
+    home.mkdir()
+    proc = _start(["backfill", str(fleet), "--json"], home, url)
+    _wait_for_logs(url, proc, time.monotonic() + 120)
+    assert proc.poll() is None, "the backfill ended before the store could be locked"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"import sqlite3, time; c = sqlite3.connect({str(home / 'store.db')!r}, "
+         "isolation_level=None); c.execute('BEGIN EXCLUSIVE'); print('held', flush=True); time.sleep(40)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        out, err = proc.communicate(timeout=600)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert proc.returncode in (0, 1) and "Traceback" not in err, (out, err)
+    result = json.loads(out)
+    reasons = [f["reason"] for f in result["failed"] if not f.get("path", "").endswith("junk.ulg")]
+    assert reasons and all("locked" in r for r in reasons), reasons
+    consistent(home, url)
+    _finish(fleet, home, url)
+    assert consistent(home, url) == _DONE
+
+
 # --------------------------------------------------------------------------- the lake's disk full
 def _ingest(log: Path, home: Path, lake: Path):
     return ddtune("ingest", log, "--lake", lake, "--json", home=home)
