@@ -182,6 +182,25 @@ def home_store(home):
     return sa.create_engine(f"sqlite:///{home / 'store.db'}")
 
 
+@__import__("contextlib").contextmanager
+def sqlite_locked(path, seconds: float = 30.0):
+    """Another process holds the SQLite file's write lock (``BEGIN EXCLUSIVE``) in the block, at most ``seconds``."""
+    import subprocess
+    import sys
+
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"import sqlite3, time; c = sqlite3.connect({str(path)!r}, isolation_level=None); "
+         f"c.execute('BEGIN EXCLUSIVE'); print('held', flush=True); time.sleep({seconds})"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        yield
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 def consistent(home, store_url: str | None = None, lake=None) -> dict[str, int]:
     """The lake and the store agree: every stored log is whole in the lake, no dataset or run twice.
 

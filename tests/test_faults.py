@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DDTUNE, consistent, ddtune
+from conftest import DDTUNE, consistent, ddtune, sqlite_locked
 
 from simulate.logs import write_scenario
 
@@ -172,8 +172,6 @@ def test_a_sqlite_store_locked_mid_backfill_past_the_busy_timeout(fleet, tmp_pat
     """Another process holds the store's write lock for 40 s once the backfill has stored a log; with the busy
     timeout at 0.2 s the tasks give up after their retries and are listed with "database is locked", nothing is
     half-written, and a backfill after the lock is gone finishes the work."""
-    import sys
-
     monkeypatch.setenv("DDTUNE_SQLITE_BUSY_TIMEOUT", "0.2")
     home = tmp_path / "home"
     url = f"sqlite:///{home / 'store.db'}"
@@ -181,17 +179,8 @@ def test_a_sqlite_store_locked_mid_backfill_past_the_busy_timeout(fleet, tmp_pat
     proc = _start(["backfill", str(fleet), "--json"], home, url)
     _wait_for_logs(url, proc, time.monotonic() + 120)
     assert proc.poll() is None, "the backfill ended before the store could be locked"
-    holder = subprocess.Popen(
-        [sys.executable, "-c", f"import sqlite3, time; c = sqlite3.connect({str(home / 'store.db')!r}, "
-         "isolation_level=None); c.execute('BEGIN EXCLUSIVE'); print('held', flush=True); time.sleep(40)"],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with sqlite_locked(home / "store.db", 40):
         out, err = proc.communicate(timeout=600)
-    finally:
-        holder.kill()
-        holder.wait()
     assert proc.returncode in (0, 1) and "Traceback" not in err, (out, err)
     result = json.loads(out)
     reasons = [f["reason"] for f in result["failed"] if not f.get("path", "").endswith("junk.ulg")]

@@ -280,12 +280,11 @@ def test_a_store_locked_past_the_busy_timeout_fails_in_seconds_and_writes_nothin
     """Another process holds the SQLite store's write lock: with DDTUNE_SQLITE_BUSY_TIMEOUT=0.2 a write gives up
     after its retries (seconds, not minutes), leaves no row, and succeeds once the lock is gone."""
     import sqlite3
-    import subprocess
-    import sys
     import time
     from datetime import UTC, datetime
 
     import sqlalchemy as sa
+    from conftest import sqlite_locked
 
     from store import open_engine
     from store.writes import LogRecord, record_log
@@ -293,20 +292,11 @@ def test_a_store_locked_past_the_busy_timeout_fails_in_seconds_and_writes_nothin
     monkeypatch.setenv("DDTUNE_SQLITE_BUSY_TIMEOUT", "0.2")
     url = f"sqlite:///{tmp_path / 'store.db'}"
     engine = open_engine(url)
-    holder = subprocess.Popen(
-        [sys.executable, "-c", f"import sqlite3, time; c = sqlite3.connect({str(tmp_path / 'store.db')!r}, "
-         "isolation_level=None); c.execute('BEGIN EXCLUSIVE'); print('held', flush=True); time.sleep(30)"],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with sqlite_locked(tmp_path / "store.db"):
         started = time.perf_counter()
         with pytest.raises(sa.exc.OperationalError, match="locked"):
             record_log(engine, LogRecord("c" * 64, "AC-9", datetime(2026, 1, 1, tzinfo=UTC), lake_path="logs/x"))
         assert time.perf_counter() - started < 20
-    finally:
-        holder.kill()
-        holder.wait()
     with sqlite3.connect(tmp_path / "store.db") as c:
         assert c.execute("SELECT count(*) FROM log").fetchone() == (0,)
     record_log(engine, LogRecord("c" * 64, "AC-9", datetime(2026, 1, 1, tzinfo=UTC), lake_path="logs/x"))
