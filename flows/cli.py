@@ -101,7 +101,7 @@ def _run(args: argparse.Namespace) -> int:
     from flows.config import Settings
 
     settings = Settings.resolve(args.home, args.lake, args.store)
-    if not isinstance(settings.lake, Path):  # a lake in object storage: its bucket first, in one line
+    if args.command not in _STORE_ONLY and not isinstance(settings.lake, Path):  # its bucket first, in one line
         from ingest.location import LocationError, check_reachable
 
         try:
@@ -482,6 +482,10 @@ def _unexpected(args: argparse.Namespace, exc: BaseException) -> int:
         saved = ""
     return _fail(args.json, f"ddtune {args.command}: unexpected {type(exc).__name__}: {exc}{saved}", code=1)
 
+
+# the commands that read the store only: a lake in object storage is not reached (a round trip, or a refusal
+# without its credentials) for them
+_STORE_ONLY = frozenset({"store", "gains", "runs", "show", "export"})
 
 _COMMANDS = {
     "store": _store,

@@ -115,16 +115,25 @@ def write_atomic(path: Folder, write) -> None:
 
     On a local disk the temporary file is hidden in ``path``'s folder, fsynced and renamed. In
     object storage (a ``UPath``) it is a local file put in one request: an object store shows an
-    object only once its upload (multipart included) completes.
+    object only once its upload (multipart included) completes. An OSError of the temporary file or
+    of making it ``path`` is a :class:`WriteError` naming ``path``; ``write``'s own errors stay its
+    own (a download's are a download's), except where this module writes the content itself.
     """
     with _writing(path):
         tmp = _temporary(path)
-        try:
-            write(tmp)
+    try:
+        write(tmp)
+        with _writing(path):
             _commit(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _write_own(path: Folder, write) -> None:
+    """:func:`write_atomic` of content this module writes: any OSError of it (the disk full) is a WriteError."""
+    with _writing(path):
+        write_atomic(path, write)
 
 
 def _temporary(path: Folder) -> str:
@@ -194,7 +203,7 @@ def parquet_options(schema: pa.Schema) -> dict[str, object]:
 
 def write_table(path: Folder, table: pa.Table) -> None:
     """Atomically write one Parquet file (:func:`parquet_options`)."""
-    write_atomic(path, lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
+    _write_own(path, lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
 
 
 class TableWriter:
@@ -279,7 +288,7 @@ class TableWriter:
 
 def write_text_atomic(path: Folder, text: str) -> None:
     """Atomically write a text file (UTF-8): a report, an ``--out`` file."""
-    write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    _write_own(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
 def write_json_atomic(path: Folder, document: dict) -> None:
@@ -289,7 +298,7 @@ def write_json_atomic(path: Folder, document: dict) -> None:
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(document, f, indent=2, sort_keys=True, default=str)
 
-    write_atomic(path, write)
+    _write_own(path, write)
 
 
 def resolve_log_id(lake: str | os.PathLike | Folder, ref: str) -> str | None:

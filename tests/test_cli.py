@@ -332,3 +332,18 @@ def test_ingest_says_which_reader_read_each_log(tmp_path, flag, expected):
     out = _ddtune("ingest", str(log), "--aircraft", "x", "--json", *flag, env_home=tmp_path / "home")
     assert out.returncode == 0, out.stderr
     assert [d["decoder"] for d in json.loads(out.stdout)["ingested"]] == [expected]
+
+
+def test_a_lake_in_object_storage_is_reached_only_by_the_commands_that_use_it(tmp_path, capsys):
+    """A bucket that is not there: refused in one line where the lake is read or written, not for store queries."""
+    import uuid
+
+    from flows.cli import main
+
+    lake = f"memory://missing-{uuid.uuid4().hex}/lake"
+    home = ["--home", str(tmp_path / "home"), "--lake", lake]
+    assert main(["gains", "--json", *home]) == 0
+    assert main(["runs", "--json", *home]) == 0
+    capsys.readouterr()
+    assert main(["sql", "SELECT 1 AS one", *home]) == 2
+    assert capsys.readouterr().err.strip() == f"ddtune sql: --lake {lake}: no such bucket '{lake.split('/')[2]}'"

@@ -126,3 +126,22 @@ def test_a_lake_on_an_fsspec_url_is_written_and_read_as_a_local_one(tmp_path, mo
         writer.put(broken, pa.table({"other": [1]}), more=True)
     assert not (remote / "channels" / "broken").exists()  # no object half-written
     assert list(scratch.iterdir()) == []  # every local copy uploaded or removed
+
+
+def test_a_write_callbacks_own_error_stays_its_own_and_the_lakes_writes_name_the_file(tmp_path):
+    """write_atomic's callback may read from elsewhere (the mirror's download): its error is not a WriteError;
+    what the lake writes itself (JSON, text, Parquet) fails as a WriteError naming the file. Nothing is left."""
+    import errno
+    import os
+
+    def download(tmp: str) -> None:
+        raise ConnectionError("the server went away")
+
+    with pytest.raises(ConnectionError, match="the server went away"):
+        lake.write_atomic(tmp_path / "x.ulg", download)
+    def full(tmp: str) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(lake.WriteError, match=rf"^cannot write {tmp_path}/y.json: No space left on device$"):
+        lake._write_own(tmp_path / "y.json", full)
+    assert list(tmp_path.iterdir()) == []
