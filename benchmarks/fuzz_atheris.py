@@ -1,8 +1,8 @@
 """Coverage-guided fuzzing: the readers' targets of tests/test_fuzz_readers.py driven by atheris (libFuzzer).
 
 Each hypothesis target (ULog through both decoders, ULog, DataFlash and MCAP ingest, Motive and Vicon
-CSV) is handed to libFuzzer through Hypothesis' ``fuzz_one_input``: libFuzzer's bytes choose the
-seed and the mutations, and the coverage of ``ingest`` (instrumented) steers them. A target that
+CSV, the spec TOML) is handed to libFuzzer through Hypothesis' ``fuzz_one_input``: libFuzzer's bytes choose the
+seed and the mutations, and the coverage of ``ingest`` and ``flows.spec`` (instrumented) steers them. A target that
 raises anything but a ddtune error, or exceeds Hypothesis' deadline, is a crash: libFuzzer stops and
 writes the input (``crash-*``) to the corpus folder. Each target runs in its own process.
 
@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 TARGETS = ("ulog_both_decoders_and_the_hand_over", "ulog_ingest", "dataflash_ingest", "mcap_ingest",
-           "mocap_csv_ingest")  # fmt: skip
+           "mocap_csv_ingest", "spec_files")  # fmt: skip
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -30,7 +30,7 @@ def fuzz_here(target: str, seconds: float, corpus: Path) -> None:
     import atheris
 
     sys.path.insert(0, str(ROOT / "tests"))
-    with atheris.instrument_imports(include=["ingest"]):
+    with atheris.instrument_imports(include=["ingest", "flows.spec"]):
         import test_fuzz_readers
     fuzz = getattr(test_fuzz_readers, f"test_{target}").hypothesis.fuzz_one_input
     corpus.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,8 @@ loop (a new flight lands in INCOMING before each) and an analyst loop runs ``ddt
 users run it. Reported: runs stored per second (a flight ingested, tuned, certified and
 stored), retunes done, query latency percentiles, errors (a command's exit other than 0, or 1
 with only the corrupt inputs failed), the quarantine (each corrupt input once), and the
-backfill's RSS with its children sampled every 5 s from 30 s on (flat: the last third's median
+backfill's RSS with its children sampled every 5 s from 30 s on, by minute and per phase (the
+backfill ingests every file, then tunes: each phase's level is to be flat, the last third's median
 against the first third's). The baseline alongside: the same backfill of the first ``--alone``
 logs with nothing else running, and the analyst queries on an idle store; the ratios say what the
 concurrent load costs.
@@ -81,19 +82,20 @@ def _run(args: list[str], home: Path, store: str) -> tuple[int, str, float]:
     return out.returncode, out.stdout, time.perf_counter() - t0
 
 
-def _rss_mb(pid: int) -> float:
-    """RSS of a process and its children (Prefect's local API among them), from /proc."""
-    total, todo = 0, [pid]
+def _rss_mb(pid: int) -> tuple[float, float]:
+    """(RSS of a process and its children, Prefect's local API among them; of the process alone), from /proc."""
+    total, own, todo = 0, 0, [pid]
     while todo:
         p = todo.pop()
         try:
             with open(f"/proc/{p}/status") as f:
-                total += next(int(line.split()[1]) for line in f if line.startswith("VmRSS"))
+                kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS"))
+            total, own = total + kb, own + (kb if p == pid else 0)
             with open(f"/proc/{p}/task/{p}/children") as f:
                 todo += [int(c) for c in f.read().split()]
         except (OSError, StopIteration):
             continue
-    return total / 1024
+    return total / 1024, own / 1024
 
 
 def _store_url(kind: str, home: Path) -> tuple[str, object]:
@@ -117,16 +119,40 @@ def _store_url(kind: str, home: Path) -> tuple[str, object]:
 
 
 def _count(store: str, table: str) -> int:
+    return _scalar(store, f"SELECT count(*) FROM {table}")
+
+
+# the backfill's flights start in 2026, the retunes' from day 1 000 on: a run of a flight before this is the backfill's
+SPARE_START = datetime(2026, 1, 1, tzinfo=UTC) + timedelta(days=1_000)
+BACKFILL_RUNS = ("SELECT count(*) FROM tuning_run r JOIN dataset d ON d.id = r.dataset_id "
+                 "JOIN log l ON l.id = d.log_id WHERE l.start_utc < :cut")  # fmt: skip
+
+
+def _scalar(store: str, sql: str) -> int:
+    """One count from the store; 0 while its tables do not exist yet."""
     import sqlalchemy as sa
 
+    query = sa.text(sql)
+    if ":cut" in sql:
+        query = query.bindparams(sa.bindparam("cut", SPARE_START, type_=sa.DateTime(timezone=True)))
     engine = sa.create_engine(store)
     try:
         with engine.connect() as conn:
-            return conn.execute(sa.text(f"SELECT count(*) FROM {table}")).scalar_one()
+            return conn.execute(query).scalar_one()
     except sa.exc.SQLAlchemyError:
         return 0
     finally:
         engine.dispose()
+
+
+def _flatness(samples: list[tuple[float, float]]) -> str:
+    """The last third's median RSS against the first third's, of one phase's (seconds, MB) samples."""
+    if len(samples) < 6:
+        return f"{len(samples)} samples: too few to tell"
+    third = len(samples) // 3
+    first, last = np.median([m for _, m in samples[:third]]), np.median([m for _, m in samples[-third:]])
+    span, peak = samples[-1][0] - samples[0][0], max(m for _, m in samples)
+    return f"{first:.0f} → {last:.0f} MB over {span:.0f} s (ratio {last / first:.2f}), max {peak:.0f}"
 
 
 def _percentiles(values: list[float]) -> str:
@@ -162,15 +188,17 @@ def soak(kind: str, fleet: Path, corrupt: list[Path], spare: list[Path], minutes
     errors: list[str] = []
     latencies: list[float] = []
     retunes: list[float] = []
-    rss: list[float] = []
+    rss: list[tuple[float, float, float, bool]] = []  # (seconds in, MB with its children, MB alone, tuning yet)
     backfill = subprocess.Popen([str(DDTUNE), "backfill", str(fleet), "--json", "--store", store], env=_env(home),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     t0 = time.perf_counter()
 
     def sample() -> None:
         time.sleep(30)  # after start-up (Prefect's local API, the first tasks): the level a worker holds
+        tuning = False  # it ingests every file first, then tunes: two levels, each to be flat
         while backfill.poll() is None:
-            rss.append(_rss_mb(backfill.pid))
+            tuning = tuning or _scalar(store, BACKFILL_RUNS) > 0
+            rss.append((time.perf_counter() - t0, *_rss_mb(backfill.pid), tuning))
             time.sleep(5)
 
     def retune_loop() -> None:
@@ -180,8 +208,12 @@ def soak(kind: str, fleet: Path, corrupt: list[Path], spare: list[Path], minutes
             shutil.copy(path, incoming / f"new{k:03d}.ulg")
             code, out, seconds = _run(["retune", "--from", str(incoming), "--json"], home, store)
             retunes.append(seconds)
-            if code not in (0, 1) or (code == 1 and json.loads(out)["failed"]):
-                errors.append(f"retune exit {code}: {out[-300:]}")
+            try:
+                result = json.loads(out)
+            except ValueError:
+                result = {"error": f"not JSON: {out[-300:]!r}"}
+            if code != 0:  # exit 1 with only the listed inputs failed is still a retune that failed them
+                errors.append(f"retune exit {code}: {result.get('error') or result.get('failed')}"[:600])
 
     def analyst_loop() -> None:
         while _count(store, "log") == 0 and backfill.poll() is None:  # the lake's views exist from the first log
@@ -212,12 +244,10 @@ def soak(kind: str, fleet: Path, corrupt: list[Path], spare: list[Path], minutes
             errors.append(f"backfill exit {backfill.returncode}: {result.get('error') or f'{len(failed)} failed'}")
     logs, runs, quarantined = _count(store, "log"), _count(store, "tuning_run"), _count(store, "quarantine")
     drop()
-    third = max(1, len(rss) // 3)
     return {
         "store": kind, "finished": finished, "wall": wall, "logs": logs, "runs": runs, "runs_per_s": runs / wall,
         "quarantine": quarantined, "retunes": retunes, "latencies": latencies, "errors": errors,
-        "rss_first": float(np.median(rss[:third])) if rss else 0.0,
-        "rss_last": float(np.median(rss[-third:])) if rss else 0.0, "rss_max": max(rss, default=0.0),
+        "rss": rss,
     }  # fmt: skip
 
 
@@ -254,9 +284,16 @@ def main() -> None:
               f"{_percentiles(alone_latency)}; median ratio {ratio:.2f}")
         print(f"  quarantine: {r['quarantine']} rows for {len(corrupt)} corrupt files "
               f"({'each once' if quarantine_ok else 'MISMATCH'})")
-        print(f"  backfill RSS (from 30 s on): first third median {r['rss_first']:.0f} MB, "
-              f"last third {r['rss_last']:.0f} MB, "
-              f"max {r['rss_max']:.0f} MB (ratio last/first {r['rss_last'] / max(r['rss_first'], 1):.2f})")
+        for phase, tuning in (("ingesting", False), ("tuning", True)):
+            print(f"  backfill RSS while {phase} (from 30 s on), with its children: "
+                  f"{_flatness([(t, mb) for t, mb, _, k in r['rss'] if k == tuning])}; its own process: "
+                  f"{_flatness([(t, mb) for t, _, mb, k in r['rss'] if k == tuning])}")  # fmt: skip
+        by_minute: dict[int, list[tuple[float, float]]] = {}
+        for t, mb, own, _ in r["rss"]:
+            by_minute.setdefault(int(t // 60), []).append((mb, own))
+        print("  RSS by minute, MB with its children (its own process): " + " ".join(
+            f"{np.median([m for m, _ in v]):.0f} ({np.median([o for _, o in v]):.0f})"
+            for _, v in sorted(by_minute.items())))  # fmt: skip
         print(f"  errors: {len(r['errors'])}" + "".join(f"\n    {e}" for e in r["errors"][:10]) + "\n")  # fmt: skip
     shutil.rmtree(root, ignore_errors=True)
 

@@ -163,9 +163,10 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
         (int(t["timestamp_us"][0]) for t in tables.values() if t["timestamp_us"].size and t["timestamp_us"][0] > 0),
         default=0,
     )
-    parameters, changed = _parameters(tables.get(("PARM", None), {}))
-    modes = _modes(tables.get(("MODE", None), {}))
     warnings = list(notes)
+    parameters, changed = _parameters(_readable(tables, "PARM", warnings))
+    modes = _modes(_readable(tables, "MODE", warnings))
+    systemid = _systemid_runs(_readable(tables, "SIDS", warnings), modes, start, tables)
     if mismatched:
         warnings.append(f"{mismatched} messages of a type redefined with other columns (a damaged FMT) were dropped")
     if truncated:
@@ -187,7 +188,7 @@ def read_dataflash(path: str | os.PathLike, sha256: str | None = None) -> DataFl
         changed_parameters=changed,
         messages=[(int(t), str(s)) for t, s in zip(*_pair(tables.get(("MSG", None), {}), "Message"), strict=True)],
         modes=modes,
-        systemid=_systemid_runs(tables.get(("SIDS", None), {}), modes, start, tables),
+        systemid=systemid,
         start_us=start,
         quality=quality,
         warnings=warnings,
@@ -249,6 +250,27 @@ def _pair(table: dict[str, np.ndarray], column: str) -> tuple[np.ndarray, np.nda
     return table["timestamp_us"], table[column]
 
 
+# the columns ddtune reads a message's meaning from; a damaged FMT can define the type without them
+_MEANING = {
+    "PARM": ("Name", "Value"),
+    "MODE": ("ModeNum",),
+    "SIDS": ("Ax", "Mag", "FSt", "FSp", "TFin", "TC", "TR", "TFout"),
+}
+
+
+def _readable(tables: dict, name: str, warnings: list[str]) -> dict[str, np.ndarray]:
+    """The table of message ``name`` if it has the columns its meaning is read from, else {} and a warning."""
+    table = tables.get((name, None), {})
+    missing = [c for c in _MEANING[name] if table and c not in table]
+    if missing:
+        warnings.append(
+            f"{name} messages have no {', '.join(missing)} column (a damaged FMT): what they say was not read "
+            "(their raw table is kept)"
+        )
+        return {}
+    return table
+
+
 def _parameters(parm: dict[str, np.ndarray]) -> tuple[dict[str, float], list[tuple[int, str, float]]]:
     """(the parameters at boot, the changes after): ArduPilot logs every parameter once at boot, then
     a PARM line for each later change (a line repeating the value in force is no change)."""
@@ -273,7 +295,7 @@ def _float32(value) -> float:
 
 
 def _modes(mode: dict[str, np.ndarray]) -> list[tuple[int, int, int]]:
-    if not mode or "ModeNum" not in mode:
+    if not mode:
         return []
     reasons = mode.get("Rsn", np.zeros(mode["ModeNum"].size))
     return [(int(t), int(m), int(r)) for t, m, r in zip(mode["timestamp_us"], mode["ModeNum"], reasons, strict=True)]

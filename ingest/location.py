@@ -76,10 +76,10 @@ def check_reachable(where: Folder) -> None:
     Examples
     --------
     >>> check_reachable(folder("/nowhere/yet"))
-    >>> check_reachable(folder("memory://no-such-root/lake"))
+    >>> check_reachable(folder("memory://no-such-root/lake"))  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ingest.location.LocationError: memory://no-such-root/lake: no such bucket 'no-such-root'
+    ingest.location.LocationError: memory://no-such-root/lake: no such bucket 'no-such-root', or not one ...
     """
     if is_local(where):
         return
@@ -91,4 +91,5 @@ def check_reachable(where: Folder) -> None:
     except Exception as exc:  # the protocol's own errors (botocore's NoCredentialsError is no OSError)
         raise LocationError(f"{where}: cannot reach it ({type(exc).__name__}: {exc})") from None
     if not found:
-        raise LocationError(f"{where}: no such bucket {bucket!r}")
+        # s3fs answers False, not an error, for a bucket its credentials cannot list, or without any
+        raise LocationError(f"{where}: no such bucket {bucket!r}, or not one the credentials in use can see")

@@ -398,7 +398,7 @@ def run_details(engine: sa.Engine, run_id: int) -> dict:
         gains = conn.execute(
             sa.select(gain.c.loop, gain.c.parameter, gain.c.value, gain.c.log_value)
             .where(gain.c.run_id == run_id)
-            .order_by(gain.c.loop, gain.c.parameter)
+            .order_by(gain.c.id)  # as the tune listed them (the policy's order), like a fresh run's report
         ).mappings().all()
         metrics = dict(
             conn.execute(sa.select(metric.c.name, metric.c.value).where(metric.c.run_id == run_id)).all()

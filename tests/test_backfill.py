@@ -259,7 +259,10 @@ def test_a_lake_in_object_storage_holds_what_a_local_lake_holds(fleet, threaded,
     assert store_contents(home) == before and objects() == remote  # nothing written again
     out = ddtune("ingest", fleet / "bravo" / "cut.ulg", "--lake", "s3://no-such-bucket/lake", home=home)
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert out.stderr.strip() == "ddtune ingest: --lake s3://no-such-bucket/lake: no such bucket 'no-such-bucket'"
+    assert out.stderr.strip() == (
+        "ddtune ingest: --lake s3://no-such-bucket/lake: no such bucket 'no-such-bucket', "
+        "or not one the credentials in use can see"
+    )
 
 
 def test_a_bucket_that_is_not_there_is_one_line(bucket, tmp_path):

@@ -346,4 +346,7 @@ def test_a_lake_in_object_storage_is_reached_only_by_the_commands_that_use_it(tm
     assert main(["runs", "--json", *home]) == 0
     capsys.readouterr()
     assert main(["sql", "SELECT 1 AS one", *home]) == 2
-    assert capsys.readouterr().err.strip() == f"ddtune sql: --lake {lake}: no such bucket '{lake.split('/')[2]}'"
+    bucket = lake.split("/")[2]
+    assert capsys.readouterr().err.strip() == (
+        f"ddtune sql: --lake {lake}: no such bucket '{bucket}', or not one the credentials in use can see"
+    )

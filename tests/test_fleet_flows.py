@@ -105,3 +105,48 @@ def test_a_backfill_then_a_retune_of_what_arrived(fleet, tmp_path, prefect_harne
     assert {d["parameter"] for d in retuned["drift"]} == set(PITCH_CASCADE) - {"MC_PITCHRATE_K"}
     assert retuned["watermarks"][f"uuid-{UUIDS['alpha']}"] == "2026-06-02T12:00:00+00:00"
     assert len(_contents(settings)["run"]) == 6
+
+
+def test_a_retune_waits_out_a_failing_prefect_api_at_its_lock_or_tunes_nothing(tmp_path, prefect_harness, monkeypatch):
+    """A machine's shared Prefect database busy under a backfill answers 503 (the soak met it): asked again, then
+    past the patience every due log is a failure with the reason and nothing moves; the re-run tunes."""
+    import httpx
+    import prefect.concurrency.sync as sync
+    from prefect.concurrency._asyncio import ConcurrencySlotAcquisitionError
+
+    from flows import retune_flow as module
+
+    root = tmp_path / "incoming"
+    _flight(root, "alpha", 3, 47)
+    settings = Settings.resolve(home=str(tmp_path / "home"))
+    where = (str(settings.home), str(settings.lake), settings.store_url)
+    real, asked = sync.concurrency, []
+    request = httpx.Request("POST", "http://127.0.0.1/api/v2/concurrency_limits/increment-with-lease")
+    busy = httpx.HTTPStatusError("busy", request=request, response=httpx.Response(503, request=request))
+
+    def failing(names, *args, busy_for=10**9, **kwargs):
+        asked.append(names)
+        if len(asked) <= busy_for:
+            raise ConcurrencySlotAcquisitionError(f"Unable to acquire concurrency slots on {names!r}") from busy
+        return real(names, *args, **kwargs)
+
+    monkeypatch.setattr(sync, "concurrency", failing)
+    monkeypatch.setattr(module, "LOCK_PATIENCE", 0.5)
+    refused = module.retune_flow(str(root), *where)
+    log_id = refused["ingested"][0]["log_id"]
+    assert refused["runs"] == [] and refused["drift"] == [] and refused["watermarks"] == {}
+    assert [f["log_id"] for f in refused["failed"]] == [log_id]
+    assert refused["failed"][0]["reason"] == (
+        f"Prefect's API kept failing for 0.5 s while this retune asked for the lock of uuid-{UUIDS['alpha']} "
+        "(503 Service Unavailable); run the retune again (a Prefect server, PREFECT_API_URL, holds concurrent fleet "
+        "work better than one machine's shared SQLite database)"
+    )
+    assert _contents(settings)["run"] == []  # nothing half-done: the log is in the store, untuned
+
+    asked.clear()
+    monkeypatch.setattr(sync, "concurrency", lambda names, *a, **k: failing(names, *a, busy_for=2, **k))
+    monkeypatch.setattr(module, "LOCK_PATIENCE", 30.0)
+    retuned = module.retune_flow(str(root), *where)
+    assert len(asked) == 3  # two 503s waited out, then the lock
+    assert [r["log_id"] for r in retuned["runs"]] == [log_id] and retuned["failed"] == []
+    assert retuned["watermarks"] == {f"uuid-{UUIDS['alpha']}": "2026-06-03T12:00:00+00:00"}

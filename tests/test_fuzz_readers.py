@@ -189,14 +189,15 @@ outer.reference = { wn = 45.0, zeta = 0.52, pole = 45.0 }
 
 @FUZZ
 @given(data=st.data())
-def test_spec_files(data, tmp_path_factory):
+def test_spec_files(data):  # no fixture: benchmarks/fuzz_atheris.py calls it outside pytest
     blob = mutate(SPEC.encode(), data.draw(mutations(len(SPEC))))
-    path = tmp_path_factory.mktemp("spec") / "ddtune.toml"
-    path.write_bytes(blob)
-    try:
-        load_spec(path)
-    except SpecError:
-        pass
+    with tempfile.TemporaryDirectory(prefix="ddtune-spec-") as folder:
+        path = Path(folder) / "ddtune.toml"
+        path.write_bytes(blob)
+        try:
+            load_spec(path)
+        except SpecError:
+            pass
 
 
 # ---------------------------------------------------------------------------- what fuzzing found, kept
@@ -228,3 +229,16 @@ def test_found_a_short_name_row_in_a_motive_take():
 def test_found_a_damaged_unit_in_a_dataflash_log():
     """('flip', 1380, 0): a MULT/UNIT record damaged into '1 deg/s', which had no conversion (ValueError)."""
     _ingest_or_refuse(mutate(_seeds()["sim.bin"], [("flip", 1380, 0)]), ".bin", aircraft_id="fuzz")
+
+
+def test_found_a_parm_format_without_its_value_column(tmp_path):
+    """('drop', 1525, 245), found by benchmarks/fuzz_atheris.py: a damaged FMT left PARM without Name and Value,
+    and reading the parameters raised KeyError. Now the log ingests with a warning and no parameters."""
+    from ingest.dataflash import read_dataflash
+
+    path = tmp_path / "m.bin"
+    path.write_bytes(mutate(_seeds()["sim.bin"], [("drop", 1525, 245)]))
+    log = read_dataflash(path)
+    assert log.parameters == {} and ("PARM", None) in log.tables  # the raw table kept
+    assert any(w.startswith("PARM messages have no ") and "(a damaged FMT)" in w for w in log.warnings), log.warnings
+    _ingest_or_refuse(path.read_bytes(), ".bin", aircraft_id="fuzz")

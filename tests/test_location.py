@@ -27,7 +27,8 @@ def test_a_missing_bucket_is_named_and_an_existing_one_passes():
 
     name = f"loc-{uuid.uuid4().hex}"
     lake = folder(f"memory://{name}/lake")
-    with pytest.raises(LocationError, match=rf"^memory://{name}/lake: no such bucket '{name}'$"):
+    message = rf"^memory://{name}/lake: no such bucket '{name}', or not one the credentials in use can see$"
+    with pytest.raises(LocationError, match=message):
         check_reachable(lake)
     (folder(f"memory://{name}") / "marker").write_text("x")
     check_reachable(lake)  # the bucket is there; the lake's prefix is made by its first write

@@ -132,10 +132,11 @@ def test_a_run_is_found_by_its_identity_and_read_back_whole(history):
         "recommended",
         [5.0, 65.0],
     )
-    assert {g["parameter"]: (g["value"], g["log_value"]) for g in d["gains"]} == {
-        "MC_PITCHRATE_P": (0.110, 0.15),
-        "MC_PITCH_P": (6.5, 6.5),
-    }
+    # in the order the run listed them (the inner loop first), not by name: a re-shown run reads as it did fresh
+    assert [(g["parameter"], g["value"], g["log_value"]) for g in d["gains"]] == [
+        ("MC_PITCHRATE_P", 0.110, 0.15),
+        ("MC_PITCH_P", 6.5, 6.5),
+    ]
     assert isinstance(d["artefacts"], dict)
     with pytest.raises(StoreQueryError, match="no tuning run 999999 in the store: list runs with `ddtune runs`"):
         run_details(history, 999999)
