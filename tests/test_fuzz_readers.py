@@ -232,7 +232,7 @@ def test_found_a_damaged_unit_in_a_dataflash_log():
 
 
 def test_found_a_parm_format_without_its_value_column(tmp_path):
-    """('drop', 1525, 245), found by benchmarks/fuzz_atheris.py: a damaged FMT left PARM without Name and Value,
+    """('drop', 1525, 245), found by benchmarks/fuzz_atheris.py: a damaged FMT left PARM without its Value column,
     and reading the parameters raised KeyError. Now the log ingests with a warning and no parameters."""
     from ingest.dataflash import read_dataflash
 
@@ -240,5 +240,6 @@ def test_found_a_parm_format_without_its_value_column(tmp_path):
     path.write_bytes(mutate(_seeds()["sim.bin"], [("drop", 1525, 245)]))
     log = read_dataflash(path)
     assert log.parameters == {} and ("PARM", None) in log.tables  # the raw table kept
-    assert any(w.startswith("PARM messages have no ") and "(a damaged FMT)" in w for w in log.warnings), log.warnings
+    said = "PARM messages have no Value column (a damaged FMT): what they say was not read (their raw table is kept)"
+    assert said in log.warnings, log.warnings
     _ingest_or_refuse(path.read_bytes(), ".bin", aircraft_id="fuzz")
