@@ -128,13 +128,11 @@ BACKFILL_RUNS = ("SELECT count(*) FROM tuning_run r JOIN dataset d ON d.id = r.d
                  "JOIN log l ON l.id = d.log_id WHERE l.start_utc < :cut")  # fmt: skip
 
 
-def _scalar(store: str, sql: str) -> int:
-    """One count from the store; 0 while its tables do not exist yet."""
+def _scalar(store: str, sql: str, **params) -> int:
+    """One count from the store, ``params`` bound; 0 while its tables do not exist yet."""
     import sqlalchemy as sa
 
-    query = sa.text(sql)
-    if ":cut" in sql:
-        query = query.bindparams(sa.bindparam("cut", SPARE_START, type_=sa.DateTime(timezone=True)))
+    query = sa.text(sql).bindparams(**params)  # each value's type (a datetime: DateTime) is the dialect's to render
     engine = sa.create_engine(store)
     try:
         with engine.connect() as conn:
@@ -197,7 +195,7 @@ def soak(kind: str, fleet: Path, corrupt: list[Path], spare: list[Path], minutes
         time.sleep(30)  # after start-up (Prefect's local API, the first tasks): the level a worker holds
         tuning = False  # it ingests every file first, then tunes: two levels, each to be flat
         while backfill.poll() is None:
-            tuning = tuning or _scalar(store, BACKFILL_RUNS) > 0
+            tuning = tuning or _scalar(store, BACKFILL_RUNS, cut=SPARE_START) > 0
             rss.append((time.perf_counter() - t0, *_rss_mb(backfill.pid), tuning))
             time.sleep(5)
 
