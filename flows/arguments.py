@@ -180,7 +180,9 @@ def parser() -> argparse.ArgumentParser:
     check.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     backfill = sub.add_parser("backfill", help=AVAILABLE["backfill"], parents=[common])
     backfill.add_argument("root", metavar="DIR", help="the fleet's log folder, or an fsspec URL (s3://bucket/prefix)")
-    backfill.add_argument("--glob", default="**/*.ulg", help="which files under DIR (default **/*.ulg; mocap beside)")
+    backfill.add_argument(
+        "--glob", default="**/*", help="which files under DIR (default every .ulg and .bin at any depth; mocap beside)"
+    )
     backfill.add_argument("--spec", help="spec TOML for every log (default each log's nearest ddtune.toml)")
     backfill.add_argument("--aircraft", help="aircraft id for logs without sys_uuid")
     _engines(backfill)

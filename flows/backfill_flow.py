@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ingest.discover import FLIGHT_FORMATS, distinct_files
+from ingest.discover import FLIGHT_FORMATS, FLIGHT_SUFFIXES, distinct_files
 from ingest.location import is_url
 from ingest.meta import read_log_meta
 from ingest.remote import Mirror
@@ -15,12 +15,19 @@ from .ingest_flow import ingest_flow
 from .tasks import mirror_task
 from .tune_flow import tune_logs
 
-__all__ = ["backfill_flow", "fleet_files", "ingest_fleet", "named_by_url"]
+__all__ = ["FLEET_GLOB", "backfill_flow", "fleet_files", "ingest_fleet", "named_by_url"]
+
+
+FLEET_GLOB = "**/*"  # every flight log at any depth: PX4's .ulg and ArduPilot's .bin alike
 
 
 def fleet_files(root: Path, pattern: str) -> list[Path]:
-    """The files under ``root`` matching ``pattern`` (a glob relative to it, ``**`` for any depth), sorted."""
-    return sorted(p for p in root.glob(pattern) if p.is_file())
+    """The flight logs under ``root`` matching ``pattern`` (a glob relative to it, ``**`` for any depth), sorted.
+
+    Only flight logs (:data:`ingest.discover.FLIGHT_SUFFIXES`, any case: ``.ulg``, ``.bin``, ``.BIN``)
+    are taken; the mocap files beside them are found by their name.
+    """
+    return sorted(p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in FLIGHT_SUFFIXES)
 
 
 def ingest_fleet(
@@ -85,7 +92,7 @@ def backfill_flow(
     home: str,
     lake: str,
     store_url: str,
-    pattern: str = "**/*.ulg",
+    pattern: str = FLEET_GLOB,
     spec: str | None = None,
     aircraft_id: str | None = None,
 ) -> dict:

@@ -30,7 +30,7 @@ from tuning.loops import ATTITUDE_PAIRS, POSITION_PAIRS, loop_pair
 from .config import code_version
 from .spec import ExperimentSpec, Spec
 
-__all__ = ["MOCAP_SAMPLE_TIME", "Detected", "Survey", "datasets_for", "experiments_for", "survey"]
+__all__ = ["MOCAP_SAMPLE_TIME", "Detected", "Survey", "datasets_for", "experiment_key", "experiments_for", "survey"]
 
 MOCAP_SAMPLE_TIME = 0.01  # s: position experiments tuned on a paired mocap stream
 
@@ -187,7 +187,7 @@ def _systemid_survey(meta: LogMeta, spec: Spec | None) -> Survey:
     if vehicle and vehicle != "ArduCopter":
         return Survey([], {}, refused=f"{vehicle} logs are not tuned: ddtune tunes multirotors (ArduCopter)",
                       autopilot="ardupilot")  # fmt: skip
-    found: dict[str, tuple[tuple[float, float], tuple[str, ...], str]] = {}
+    found: dict[str, list[tuple[tuple[float, float], tuple[str, ...], str]]] = {}
     notes: dict[str, str] = {}
     causes: dict[str, str] = {}
     for run in meta.details.get("systemid", []):
@@ -213,22 +213,47 @@ def _systemid_survey(meta: LogMeta, spec: Spec | None) -> Survey:
             f"the chirp's {t0:.2f}–{t1:.2f} s (the mode's start + {SYSTEM_ID_DELAY:g} s, SID_T_REC "
             f"{run['t_record']:g} s)",
         )
-        if loop not in found or t1 - t0 > found[loop][0][1] - found[loop][0][0]:
-            found[loop] = ((t0, t1), reasons, sid.tuned_kind)
+        found.setdefault(loop, []).append(((t0, t1), reasons, sid.tuned_kind))
     wanted = [e.loop for e in spec.experiments] if spec is not None and spec.experiments else list(ATTITUDE_PAIRS)
     for loop in wanted:
         if loop not in found:
             notes.setdefault(loop, "no SYSTEMID flight on this axis")
             causes.setdefault(loop, "no experiment")
+    # every SYSTEMID run is an experiment of its own, its window the chirp's (several on one axis: one run each)
+    segments = [(ExperimentSpec(loop, kind, window=window), reasons) for loop, runs in found.items()
+                for window, reasons, kind in runs]  # fmt: skip
     if spec is not None and spec.experiments:
-        out = [replace(e, kind=e.kind or found[e.loop][2]) for e in spec.experiments if e.kind or e.loop in found]
+        out = []
+        for e in spec.experiments:
+            mine = [x for x, _ in segments if x.loop == e.loop]
+            if e.window is not None or not mine:
+                if e.kind or mine:
+                    out.append(replace(e, kind=e.kind or mine[0].kind))
+                continue
+            out += [replace(e, kind=e.kind or x.kind, window=x.window) for x in mine]
     else:
-        out = [ExperimentSpec(loop, kind) for loop, (_, _, kind) in found.items()]
-    for loop, (_, reasons, kind) in found.items():
-        notes[loop] = f"{kind} experiment found ({reasons[0]})"
-    detected = {loop: (window, reasons) for loop, (window, reasons, _) in found.items()}
-    chosen = {loop: f"{loop}: {notes[loop]}" for loop in found}
+        out = [e for e, _ in segments]
+    detected: dict[str, Detected] = {}
+    chosen: dict[str, str] = {}
+    for e, reasons in segments:
+        several = len(found[e.loop]) > 1
+        notes[e.loop] = (
+            f"{len(found[e.loop])} SYSTEMID runs on this axis, each an experiment of its own"
+            if several
+            else f"{e.kind} experiment found ({reasons[0]})"
+        )
+        detected[experiment_key(e.loop, e.window)] = (e.window, reasons)
+        chosen[experiment_key(e.loop, e.window)] = f"{e.loop}: {e.kind} experiment found ({reasons[0]})"
     return Survey(out, notes, detected, causes, chosen=chosen, autopilot="ardupilot")
+
+
+def experiment_key(loop: str, window: tuple[float, float] | list[float] | None = None) -> str:
+    """The key of an experiment in a survey's ``detected`` and ``chosen``: its loop pair, and its window if it has one.
+
+    >>> experiment_key("roll-attitude"), experiment_key("roll-attitude", (12.5, 42.5))
+    ('roll-attitude', 'roll-attitude@12.500-42.500')
+    """
+    return loop if window is None else f"{loop}@{float(window[0]):.3f}-{float(window[1]):.3f}"
 
 
 def _kind_of(
@@ -282,7 +307,7 @@ def datasets_for(lake: Folder, log_id: str, experiment: ExperimentSpec, detected
     if experiment.source == "mocap" and experiment.sample_time is None:
         # a 100–250 Hz camera system cannot feed a 250 Hz grid; the position loops are slow enough for 100 Hz
         experiment = replace(experiment, sample_time=MOCAP_SAMPLE_TIME)
-    if experiment.window is None and detected is not None:
+    if detected is not None and (experiment.window is None or tuple(experiment.window) == tuple(detected[0])):
         window, reasons = detected
     else:
         window, reasons = _window(log, experiment.loop, experiment.kind, experiment)

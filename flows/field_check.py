@@ -48,7 +48,7 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
     ``reason`` and the metrics of :meth:`tuning.field.FieldCheck.as_dict`. Pairs whose gains no
     run tuned and whose setpoint never moves are left out.
     """
-    from store.queries import recommended_runs
+    from store.queries import modelled_runs, recommended_runs
     from tuning.field import check_against_reference, estimate_step_response, response_metrics
     from tuning.px4_cascade import model_from_document, reference_from_document
 
@@ -56,16 +56,19 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
     if meta is None:
         raise DatasetError(f"log {log_id} is not in the lake at {lake}: ingest it first")
     runs = recommended_runs(engine, meta.aircraft_id)
+    models = modelled_runs(engine, meta.aircraft_id)
     where, kind = LakeLog(lake, log_id), "closed-loop-reference"  # the kind whose dataset carries the setpoints
     out = []
     for pair in (p for p in LOOP_PAIRS.values() if p.family == "attitude" and p.tuned):
         try:
-            data = extract(where, pair.name, kind, window=span(where, pair.name, kind), gap_limit=1.0)
+            window = span(where, pair.name, kind, also=("r_outer",))  # the attitude setpoint may stop sooner
+            data = extract(where, pair.name, kind, window=window, gap_limit=1.0)
         except DatasetError as exc:
             if any(r["loop"] == pair.name for r in runs):
                 out += [_entry(log_id, name, None, "no data", str(exc)) for name in (pair.inner, pair.outer)]
             continue
         run = flown_run(data.gains_in_force, runs, pair.name)
+        flown = None if run is not None else _flown_prediction(meta, pair.name, data.gains_in_force, models)
         for role, name in (("inner", pair.inner), ("outer", pair.outer)):
             setpoint, measured = _ROLES[role]
             if setpoint not in data.signals:
@@ -84,11 +87,30 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
             estimate = estimate_step_response(
                 data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role]
             )
+            if run is None and flown is not None and estimate.windows_used > 0 and flown[1][role] is not None:
+                source, predicted = flown
+                model = source["reference_models"].get(role)
+                M = reference_from_document(model, data.sample_time) if model else predicted[role]
+                check = check_against_reference(estimate, M, predicted=predicted[role])
+                why = (
+                    f"the gains in force (no run of ddtune's) predicted on the plant model of run {source['run_id']} "
+                    f"({source['status']}): {check.reason}"
+                )
+                out.append(
+                    {
+                        **_entry(log_id, name, None, check.verdict, why),
+                        **check.as_dict(),
+                        "reason": why,
+                        "model_run_id": source["run_id"],
+                        "step": _curves(estimate, check),
+                    }
+                )
+                continue
             if run is None:
                 if estimate.windows_used == 0:
                     continue  # a loop nobody tuned, never moved: nothing to say
                 found = response_metrics(estimate.t, estimate.mean)
-                why = "no recommended run of this aircraft flies the gains in force in this log"
+                why = _why_no_run(pair.name, role, flown, models, meta)
                 # NaN is not JSON: a figure the estimate cannot give is null
                 metrics = {f"estimated_{k}": float(v) if np.isfinite(v) else None for k, v in asdict(found).items()}
                 out.append(
@@ -111,6 +133,37 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                 }
             )
     return out
+
+
+def _why_no_run(loop: str, role: str, flown, models: list[dict], meta) -> str:
+    """Why a loop's flight is held to nothing: what the store lacks, or what ddtune cannot predict of it."""
+    if flown is not None and flown[1][role] is None:
+        return (
+            f"the attitude controller in this log feeds its target's rate forward (ATC_RATE_FF_ENAB 1), which ddtune's "
+            f"attitude model (the P law, as SYSTEMID flies it) leaves out: run {flown[0]['run_id']}'s model predicts "
+            "the rate loop only; the measured step is shown"
+        )
+    if not any(m["loop"] == loop for m in models):
+        return (
+            f"no run of this aircraft ({meta.aircraft_id}) has tuned {loop}: nothing to hold this flight to; "
+            "the measured step is shown"
+        )
+    return "no recommended run of this aircraft flies the gains in force in this log"
+
+
+def _flown_prediction(meta, loop: str, gains_in_force: dict[str, float], models: list[dict]):
+    """(the latest run of ``loop`` with a plant model, the gains in force predicted on it), or None."""
+    from tuning import ardupilot_cascade, px4_cascade
+
+    cascade = ardupilot_cascade if meta.format == "dataflash" else px4_cascade
+    version = meta.details.get("firmware") if meta.format == "dataflash" else meta.px4_version
+    for source in models:
+        if source["loop"] != loop:
+            continue
+        predicted = cascade.predict_flown(loop, gains_in_force, source["plant_model"], version)
+        if predicted is not None:
+            return source, predicted
+    return None
 
 
 def store_checks(engine, lake: Folder, checks: list[dict]) -> None:

@@ -17,6 +17,7 @@ __all__ = [
     "csv_text",
     "describe_run",
     "failures_text",
+    "flight_stack_line",
     "ingest_line",
     "json_value",
     "missing",
@@ -56,10 +57,22 @@ def tune_runs_text(runs: list[dict]) -> str:
             f"{r['kind']:<22} {r['status']:<15} {'–' if margin is None else format(margin, '.2f'):>6} "
             f"{number(r.get('cost', {}).get('inner')):>9} {bandwidths:>11}  {shown}"
         )
+        stack = flight_stack_line(r.get("flight_stack"))
+        if stack:
+            lines.append(f"      {stack}")
         if r["status"] != "recommended":
             lines.append(f"      {r['reason']}")
     lines.append(f"\n{RUNS_LEGEND}")
     return "\n".join(lines) + "\n"
+
+
+def flight_stack_line(choice: dict | None) -> str:
+    """"PX4's autotuner chose (saved at 93.3 s): MC_ROLLRATE_P 0.1021, …": the stack's own gains, or ""."""
+    if not choice or not choice.get("gains"):
+        return ""
+    when = f"saved at {choice['saved_at_s']:.1f} s" if choice.get("saved_at_s") is not None else "computed, not saved"
+    gains = ", ".join(f"{k} {v:.4g}" for k, v in choice["gains"].items())
+    return f"{choice['source']} chose ({when}): {gains}"
 
 
 def report_hint(runs: list[dict]) -> str:
@@ -177,6 +190,9 @@ def describe_run(run: dict) -> str:
         for g in run["gains"]:
             old = "" if g["log_value"] is None else f" ← {g['log_value']:.6g}"
             lines.append(f"    {g['parameter']:<18} {g['value']:.6g}{old}")
+    stack = flight_stack_line(a.get("flight_stack"))
+    if stack:
+        lines.append(f"  {stack}")
     for loop, c in (a.get("certificates") or {}).items():
         band = [x for x in c.get("band") or [] if x is not None]
         figures = [
@@ -295,10 +311,15 @@ def checks_text(checks: list[dict]) -> str:
     header = f"{'log':<17} {'loop':<15} {'run':>5} {'verdict':<22} {'error':>6} {'rise':>7} {'overshoot':>9}"
     lines = [header]
     for c in checks:
+        # a flight of gains ddtune did not tune is held to another run's model: "(2)" names that run
         run = "-" if c["run_id"] is None else str(c["run_id"])
+        if c["run_id"] is None and c.get("model_run_id"):
+            run = f"({c['model_run_id']})"
         lines.append(
             f"{c['log_id']:<17} {c['loop']:<15} {run:>5} {c['verdict']:<22} {pct(c['matching_error']):>6} "
             f"{ms(c.get('estimated_rise_time')):>7} {percent(c.get('estimated_overshoot')):>9}"
         )
     lines += [f"  {c['loop']} of {c['log_id']}: {c['reason']}" for c in checks if c["verdict"] != "delivered"]
+    if any(c.get("model_run_id") and c["run_id"] is None for c in checks):
+        lines.append("(N): the gains in force are no run's; they are held to their prediction on run N's plant model")
     return "".join(f"{line}\n" for line in lines)

@@ -13,7 +13,7 @@ from ingest.meta import read_log_meta
 
 from . import steps, work
 from ._prefect import flow
-from .backfill_flow import ingest_fleet, named_by_url
+from .backfill_flow import FLEET_GLOB, ingest_fleet, named_by_url
 from .config import Settings
 from .spec import DRIFT_THRESHOLD
 from .tasks import check_task
@@ -40,7 +40,7 @@ def retune_flow(
     aircraft: str | None = None,
     since: str | None = None,
     threshold: float | None = None,
-    pattern: str = "**/*.ulg",
+    pattern: str = FLEET_GLOB,
 ) -> dict:
     """{"runs", "failed", "drift", "checks", "watermarks", "ingested", "left"}: the JSON of ``ddtune retune``.
 

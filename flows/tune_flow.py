@@ -8,6 +8,7 @@ from ingest.meta import read_log_meta
 
 from . import progress, work
 from ._prefect import flow
+from .experiments import experiment_key
 from .ingest_flow import ingest_flow
 from .tasks import experiments_task, spec_document, tune_task
 
@@ -56,7 +57,8 @@ def tune_logs(targets: list[tuple[str, str | None]], lake: str, home: str, store
             failed.append(work.nothing_to_tune(log_id, result))
         sha = read_log_meta(lake, log_id).sha256
         for e in result["experiments"]:
-            where = (result["chosen"].get(e["loop"]), result["detected"].get(e["loop"]))
+            key = experiment_key(e["loop"], e.get("window"))
+            where = (result["chosen"].get(key, result["chosen"].get(e["loop"])), result["detected"].get(key))
             jobs.append((log_id, e["loop"], tune_task.submit(log_id, sha, e, home, lake, store_url, *where)))
     results = []
     for number, (log_id, loop, job) in enumerate(jobs):

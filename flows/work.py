@@ -6,6 +6,7 @@ start-up cost); the Prefect flows compose the same steps as tasks.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import sqlalchemy as sa
@@ -19,6 +20,7 @@ from ingest.meta import LogMeta, read_log_meta
 from store.errors import StoreSchemaError
 
 from . import experiments, progress, steps
+from .flight_stack import flight_stack_choice
 from .spec import Spec, SpecError, find_spec, load_spec
 
 __all__ = [
@@ -164,6 +166,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
         "cost": {"inner": run.metrics.get("cost_inner"), "outer": run.metrics.get("cost_outer")},
         "wn": {"inner": run.metrics.get("wn_inner"), "outer": run.metrics.get("wn_outer")},
         "warnings": list(run.warnings),
+        "flight_stack": run.artefacts.get("flight_stack"),
     }
 
 
@@ -178,8 +181,9 @@ def tune_log(log_id: str, lake: Folder, engine, spec: Spec | None) -> tuple[list
     results = []
     for number, experiment in enumerate(survey.experiments):
         progress.report("tuning", number, len(survey.experiments), f"log {log_id} {experiment.loop}")
-        chosen = survey.chosen.get(experiment.loop)
-        results.append(tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(experiment.loop)))
+        key = experiments.experiment_key(experiment.loop, experiment.window)
+        chosen = survey.chosen.get(key, survey.chosen.get(experiment.loop))
+        results.append(tune_experiment(lake, engine, meta, experiment, chosen, survey.detected.get(key)))
     return outcomes(results)
 
 
@@ -194,6 +198,9 @@ def tune_experiment(lake: Folder, engine, meta: LogMeta, experiment, chosen: str
     except DatasetError as exc:
         return {"failed": {"log_id": log_id, "loop": experiment.loop, "reason": str(exc)}}
     run = steps.tune_dataset(data, experiment, meta, chosen=chosen)
+    choice = flight_stack_choice(lake, meta, data, run.gains)
+    if choice is not None:  # what the flight stack itself chose, beside ddtune's gains in every output
+        run = replace(run, artefacts={**run.artefacts, "flight_stack": choice})
     return _result(run, steps.record_tuned_run(engine, run))
 
 

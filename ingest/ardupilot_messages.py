@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RULES", "SID_COLUMNS", "MessageRule", "canonical_groups", "system_id_group", "to_si"]
+__all__ = ["RULES", "SID_COLUMNS", "MessageRule", "canonical_groups", "rate_unit_from_gyro", "system_id_group", "to_si"]
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,20 @@ RULES: tuple[MessageRule, ...] = (
     ),
     MessageRule("rates_setpoint", "RATE", {"p_sp": "RDes", "q_sp": "PDes", "r_sp": "YDes"}, "deg/s"),
     MessageRule("torque_setpoint", "RATE", {"tau_x": "ROut", "tau_y": "POut", "tau_z": "YOut"}, ""),
+    # Copter 4.5+ logs the loop-rate attitude as ANG (ATTITUDE_FAST) and ATT at 10 Hz only: ANG first
+    MessageRule(
+        "attitude", "ANG", {"roll": "Roll", "pitch": "Pitch", "yaw": "Yaw"}, "deg", euler=True, generations="4.5+"
+    ),
     MessageRule("attitude", "ATT", {"roll": "Roll", "pitch": "Pitch", "yaw": "Yaw"}, "deg", euler=True),
+    MessageRule(
+        "attitude_setpoint",
+        "ANG",
+        {"roll": "DesRoll", "pitch": "DesPitch", "yaw": "DesYaw"},
+        "deg",
+        euler=True,
+        suffix="_sp",
+        generations="Copter 4.5+",
+    ),
     MessageRule(
         "attitude_setpoint",
         "ATT",
@@ -72,8 +85,11 @@ SID_COLUMNS: dict[int, tuple[str, float]] = {
     7: ("rate_sp_x", np.pi / 180), 8: ("rate_sp_y", np.pi / 180), 9: ("rate_sp_z", np.pi / 180),
     10: ("tau_x", 1.0), 11: ("tau_y", 1.0), 12: ("tau_z", 1.0), 13: ("thrust", 1.0),
 }  # fmt: skip
+# "degheading" is ArduPilot's unit of a heading in degrees, 0–360 (FMTU of ATT.Yaw and ANG.Yaw)
 _SCALES = {"deg": np.pi / 180, "deg/s": np.pi / 180, "cdeg": np.pi / 18000, "cdeg/s": np.pi / 18000, "rad": 1.0,
-           "rad/s": 1.0, "": 1.0}  # fmt: skip
+           "rad/s": 1.0, "degheading": np.pi / 180, "cdegheading": np.pi / 18000, "": 1.0}  # fmt: skip
+# RATE's angular columns; a log without FMTU has them checked against the IMU gyro (rate_unit_from_gyro)
+_RATE_ANGULAR = ("RDes", "R", "PDes", "P", "YDes", "Y")
 
 
 def to_si(values: np.ndarray, unit: str | None, documented: str) -> np.ndarray:
@@ -104,12 +120,17 @@ def canonical_groups(
     said in ``warnings``: a value in an unknown unit is never taken for SI.
     """
     out: dict[str, tuple[str, dict[str, np.ndarray]]] = {}
+    units = _with_rate_unit(tables, units, warnings if warnings is not None else [])
     for group in _GROUPS:
         for rule in (r for r in RULES if r.group == group):
             table = tables.get((rule.message, rule.instance))
+            if table is None and rule.instance == 0:
+                table = tables.get((rule.message, None))  # older firmware: one IMU message, no instance field
             if table is None or not all(c in table for c in rule.columns.values()):
                 continue
             logged = units.get(rule.message, {})
+            if "unknown" in (logged.get(c) for c in rule.columns.values()):
+                continue  # said once, where the unit was judged
             try:
                 columns = {k: to_si(table[c], logged.get(c), rule.unit) for k, c in rule.columns.items()}
             except ValueError as exc:
@@ -121,6 +142,73 @@ def canonical_groups(
             out[group] = (rule.message, {"timestamp_us": table["timestamp_us"], **columns})
             break
     return out
+
+
+def rate_unit_from_gyro(
+    rate: dict[str, np.ndarray], imu: dict[str, np.ndarray] | None
+) -> tuple[str | None, float | None]:
+    """The unit RATE's angular columns are in, judged against the IMU gyro [rad/s]: (unit, the scale measured).
+
+    ArduCopter documents RATE in deg/s, but some builds logged centidegrees/s (a 3.4-dev build:
+    RATE.R = 100 × the gyro in deg/s). The scale is the least-squares ratio of R, P and Y to the
+    gyro in deg/s over their common times: about 1 is ``"deg/s"``, about 100 ``"cdeg/s"``;
+    anything else, or an aircraft that never turned (gyro RMS under 1 deg/s), gives None.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ingest.ardupilot_messages import rate_unit_from_gyro
+    >>> t = np.arange(0, 10_000_000, 20_000)
+    >>> gyro = 0.5 * np.sin(t / 3e5)
+    >>> imu = {"timestamp_us": t, "GyrX": gyro, "GyrY": gyro, "GyrZ": 0 * gyro}
+    >>> rate = {"timestamp_us": t, "R": 100 * np.degrees(gyro), "P": 100 * np.degrees(gyro), "Y": 0 * gyro}
+    >>> unit, scale = rate_unit_from_gyro(rate, imu)
+    >>> unit, round(scale)
+    ('cdeg/s', 100)
+    """
+    if imu is None or not all(c in imu for c in ("GyrX", "GyrY", "GyrZ")) or not all(c in rate for c in "RPY"):
+        return None, None
+    t_imu, t_rate = np.asarray(imu["timestamp_us"], float), np.asarray(rate["timestamp_us"], float)
+    if t_imu.size < 10 or t_rate.size < 10 or not np.all(np.diff(t_imu) >= 0):
+        return None, None
+    inside = (t_rate >= t_imu[0]) & (t_rate <= t_imu[-1])
+    if inside.sum() < 10:
+        return None, None
+    gyro = np.concatenate([np.degrees(np.interp(t_rate[inside], t_imu, np.asarray(imu[c], float)))
+                           for c in ("GyrX", "GyrY", "GyrZ")])  # fmt: skip
+    logged = np.concatenate([np.asarray(rate[c], float)[inside] for c in "RPY"])
+    if np.sqrt(np.mean(gyro**2)) < 1.0:
+        return None, None
+    scale = float(gyro @ logged / (gyro @ gyro))
+    if 0.7 <= scale <= 1.4:
+        return "deg/s", scale
+    if 70 <= scale <= 140:
+        return "cdeg/s", scale
+    return None, scale
+
+
+def _with_rate_unit(tables, units: dict[str, dict[str, str]], warnings: list[str]) -> dict[str, dict[str, str]]:
+    """``units`` with RATE's angular unit settled against the gyro where the log's FMTU does not give it."""
+    rate = tables.get(("RATE", None))
+    if rate is None or any(units.get("RATE", {}).get(c) for c in _RATE_ANGULAR):
+        return units
+    imu = tables.get(("IMU", 0)) or tables.get(("IMU", None))
+    unit, scale = rate_unit_from_gyro(rate, imu)
+    if unit == "deg/s":
+        return units
+    if unit == "cdeg/s":
+        warnings.append(
+            f"RATE is logged in centidegrees/s on this firmware (RATE.R/P/Y = {scale:.1f} × the IMU gyro in deg/s; "
+            "the log has no FMTU to say so): read as cdeg/s"
+        )
+    else:
+        measured = f"{scale:.3g} ×" if scale is not None else "not comparable with"
+        warnings.append(
+            f"RATE's unit could not be settled: the log has no FMTU and RATE.R/P/Y is {measured} the IMU gyro in deg/s "
+            "(deg/s would be 1, cdeg/s 100): RATE is left out"
+        )
+        unit = "unknown"
+    return {**units, "RATE": {**units.get("RATE", {}), **dict.fromkeys(_RATE_ANGULAR, unit)}}
 
 
 def _with_quaternion(euler: dict[str, np.ndarray], suffix: str) -> dict[str, np.ndarray]:

@@ -25,7 +25,11 @@ from .ulog import IngestError, file_head, file_sha256
 __all__ = ["DATAFLASH_MAGIC", "DataFlashLog", "SystemIdRun", "read_dataflash"]
 
 DATAFLASH_MAGIC = b"\xa3\x95\x80"  # a message header, then FMT's type: how every DataFlash log starts
-_FIRMWARE = re.compile(r"^(ArduCopter|ArduPlane|ArduRover|ArduSub|Blimp|AntennaTracker|ArduHeli)\s+V?(\S+)")
+_FIRMWARE = re.compile(
+    r"^(ArduCopter|ArduPlane|ArduRover|ArduSub|Blimp|AntennaTracker|ArduHeli|APM:Copter|APM:Plane|APM:Rover)\s+V?(\S+)"
+)
+# Copter 3.3 and older announce themselves as "APM:Copter V3.3-dev (ae3192b8)"
+_OLD_NAMES = {"APM:Copter": "ArduCopter", "APM:Plane": "ArduPlane", "APM:Rover": "ArduRover"}
 _BOARD = re.compile(r"^(\S+)\s+([0-9A-Fa-f]{8})\s+([0-9A-Fa-f]{8})\s+([0-9A-Fa-f]{8})$")
 _GPS_EPOCH = datetime(1980, 1, 6, tzinfo=UTC)
 _GPS_LEAP_SECONDS = 18  # GPS time runs ahead of UTC by 18 s since 2017
@@ -71,7 +75,7 @@ class DataFlashLog:
         for _, text in self.messages:
             m = _FIRMWARE.match(text.strip())
             if m:
-                return m.group(1), m.group(2)
+                return _OLD_NAMES.get(m.group(1), m.group(1)), m.group(2)
         return None
 
     @property
@@ -216,7 +220,12 @@ def _order(item) -> tuple[str, int]:
 
 
 def _columns(fmt, values: list[list]) -> dict[str, np.ndarray]:
-    """A message type's rows as columns: scaled as DFReader's accessors scale them, TimeUS as timestamp_us."""
+    """A message type's rows as columns: scaled as DFReader's accessors scale them, TimeUS as timestamp_us.
+
+    Copter 3.2 and 3.3 stamp their messages with ``TimeMS`` (ms since boot), kept as it is and as
+    ``timestamp_us``; their ``GPS`` message's ``TimeMS`` is GPS time of week (beside ``Week``), not
+    the boot clock, and gives no ``timestamp_us``.
+    """
     out: dict[str, np.ndarray] = {}
     for i, name in enumerate(fmt.columns):
         column = [row[i] for row in values]
@@ -228,6 +237,8 @@ def _columns(fmt, values: list[list]) -> dict[str, np.ndarray]:
         if mult is not None:
             a = a / (1 / mult) if 0 < mult < 1 else a * mult
         out["timestamp_us" if name == "TimeUS" else name] = a
+    if "timestamp_us" not in out and "TimeMS" in out and "Week" not in out:
+        out["timestamp_us"] = np.asarray(out["TimeMS"], dtype=np.int64) * 1000
     if "timestamp_us" not in out:
         out["timestamp_us"] = np.zeros(len(values), dtype=np.int64)
     out["timestamp_us"] = out["timestamp_us"].astype(np.int64)
@@ -253,7 +264,7 @@ def _pair(table: dict[str, np.ndarray], column: str) -> tuple[np.ndarray, np.nda
 # the columns ddtune reads a message's meaning from; a damaged FMT can define the type without them
 _MEANING = {
     "PARM": ("Name", "Value"),
-    "MODE": ("ModeNum",),
+    "MODE": ("Mode",),
     "SIDS": ("Ax", "Mag", "FSt", "FSp", "TFin", "TC", "TR", "TFout"),
 }
 
@@ -297,8 +308,12 @@ def _float32(value) -> float:
 def _modes(mode: dict[str, np.ndarray]) -> list[tuple[int, int, int]]:
     if not mode:
         return []
-    reasons = mode.get("Rsn", np.zeros(mode["ModeNum"].size))
-    return [(int(t), int(m), int(r)) for t, m, r in zip(mode["timestamp_us"], mode["ModeNum"], reasons, strict=True)]
+    # Copter 3.2's MODE has Mode (the number) and ThrCrs, no ModeNum; a Mode that is text needs ModeNum
+    number = mode.get("ModeNum", mode["Mode"])
+    if number.dtype == object:
+        return []
+    reasons = mode.get("Rsn", np.zeros(number.size))
+    return [(int(t), int(m), int(r)) for t, m, r in zip(mode["timestamp_us"], number, reasons, strict=True)]
 
 
 def _systemid_runs(sids: dict[str, np.ndarray], modes, start_us: int, tables) -> list[SystemIdRun]:

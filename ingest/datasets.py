@@ -21,6 +21,7 @@ __all__ = [
     "ExperimentKind",
     "KindFinding",
     "LakeLog",
+    "autotune_windows",
     "detect_windows",
     "extract",
     "find_kind",
@@ -249,7 +250,10 @@ def extract(
         group, column, nature = channels[role]
         inside = (t >= t0) & (t <= t1)
         back = np.flatnonzero((np.diff(t) < 0) & (inside[:-1] | inside[1:]))
-        if inside.sum() < 2 or t.min() > t0 or t.max() < t1 or back.size:
+        # a held setpoint stays in force past its last publication: one published a tick before the
+        # window's end covers it (PX4 stamps the rate setpoint a tick before the sample that uses it)
+        end = t1 - 1.5 * Ts if nature == "command" else t1
+        if inside.sum() < 2 or t.min() > t0 or t.max() < end or back.size:
             # a long log's times can go backwards (a clock reset, an appended segment): name it, never
             # print a "logged 5488–5232 s" span
             span = f"logged {t.min():.3f}–{t.max():.3f} s"
@@ -265,15 +269,17 @@ def extract(
             continue
         dt = np.diff(t[inside])
         median = float(np.median(dt))
-        if median > 1.5 * Ts:
-            remedy = (
-                f"give a sample_time of at least {1e3 * median:.1f} ms (a mocap stream is as fine as its cameras)"
-                if group == "mocap_pose"
-                else f"log with SDLOG_PROFILE {_PROFILE_HINT.get(group, 'HIGH_RATE')}"
+        if median > 1.5 * Ts and nature == "command" and _logged_as_published(meta, group):
+            # a setpoint published more slowly than the grid is held by the loop it feeds between
+            # publications: where every publication is logged, holding it is what the loop saw
+            warnings.append(
+                f"{group}.{column} is published every {1e3 * median:.1f} ms and logged at every publication "
+                f"(SDLOG_PROFILE HIGH_RATE): held between publications, as the loop it feeds holds it"
             )
+        elif median > 1.5 * Ts:
             message = (
-                f"{group}.{column} is logged every {1e3 * median:.1f} ms, coarser than the {1e3 * Ts:.1f} ms "
-                f"grid: it cannot be upsampled; {remedy}"
+                f"{group}.{column}{_source(meta, group)} is logged every {1e3 * median:.1f} ms, coarser than the "
+                f"{1e3 * Ts:.1f} ms grid: it cannot be upsampled; {_coarse_remedy(meta, group, median)}"
             )
             if role in roles:
                 raise DatasetError(message, cause="logging")
@@ -284,6 +290,11 @@ def extract(
             gaps.append((f"{group}.{column}", start, start + float(dt[k])))
         if nature == "measurement":
             signals[role] = np.interp(grid, t, v)
+        elif role == "r_inner" and meta.format == "ulog":
+            # PX4's rate controller runs on each gyro sample, before the estimator and the attitude
+            # controller of that tick publish the next rate setpoint: a setpoint stamped at a sample's
+            # time (a lockstep simulator's clock ticks all topics alike) is first used at the next one
+            signals[role] = v[np.clip(np.searchsorted(t, grid - 0.5e-6, side="left") - 1, 0, len(v) - 1)]
         else:
             # held: the last value logged at or before each grid time; clocks tick in µs, so a value
             # stamped within half a µs of a grid time is in force there (float rounding of t)
@@ -315,17 +326,54 @@ def extract(
     )
 
 
-def span(log: LakeLog, loop: str, kind: str) -> tuple[float, float]:
+# setpoint groups PX4's logger writes at every publication when SDLOG_PROFILE has HIGH_RATE (bit 16)
+_HIGH_RATE_SETPOINTS = ("attitude_setpoint", "rates_setpoint", "torque_setpoint", "thrust_setpoint")
+
+
+def _logged_as_published(meta: LogMeta, group: str) -> bool:
+    """Whether the log holds every publication of a setpoint group (PX4's HIGH_RATE logging profile)."""
+    profile = meta.parameters.get("SDLOG_PROFILE")
+    return (
+        meta.format == "ulog"
+        and group in _HIGH_RATE_SETPOINTS
+        and isinstance(profile, int | float)
+        and bool(int(profile) & 16)
+    )
+
+
+def _source(meta: LogMeta, group: str) -> str:
+    """" (from ATT)": the message or topic a group was read from, where the log's meta.json names it."""
+    source = meta.groups.get(group)
+    return f" (from {source})" if source and source != group else ""
+
+
+def _coarse_remedy(meta: LogMeta, group: str, median: float) -> str:
+    """What logs a group at the loop rate, on the log's autopilot."""
+    if group == "mocap_pose":
+        return f"give a sample_time of at least {1e3 * median:.1f} ms (a mocap stream is as fine as its cameras)"
+    if meta.format == "dataflash":
+        if meta.groups.get(group) == "ATT":
+            return (
+                "ArduCopter 4.5 and later log the loop-rate attitude as ANG and ATT at 10 Hz; set LOG_BITMASK's "
+                "ATTITUDE_FAST bit (1) so that ANG is logged (older firmware: ATT follows ATTITUDE_FAST)"
+            )
+        return "log at the loop rate: LOG_BITMASK with ATTITUDE_FAST (bit value 1) and PID (4096)"
+    return f"log with SDLOG_PROFILE {_PROFILE_HINT.get(group, 'HIGH_RATE')}"
+
+
+def span(log: LakeLog, loop: str, kind: str, also: tuple[str, ...] = ()) -> tuple[float, float]:
     """(first, last) seconds that every channel of ``kind``'s dataset covers: the widest window to extract.
 
     Closed-loop kinds include the rate setpoint and the logged derivative (what reconstructing
-    the excitation needs) when the log has them.
+    the excitation needs) when the log has them, and ``also`` the further roles named (a field
+    check's attitude setpoint, ``r_outer``), where the log has them.
     """
     if loop not in CHANNELS or kind not in _KIND_NEEDS:
         raise DatasetError(f"unknown loop {loop!r} or kind {kind!r}")
     roles = ["u", "y_inner", "y_outer", *_KIND_NEEDS[kind]]
     if kind != "open-loop":
         roles += ["r_inner", "y_inner_dot"]
+    roles += list(also)
     first, last = -np.inf, np.inf
     for role in dict.fromkeys(roles):
         group, column, _ = CHANNELS[loop][role]
@@ -402,6 +450,10 @@ def detect_windows(
 
     if loop not in CHANNELS or kind not in _KIND_NEEDS:
         raise DatasetError(f"unknown loop {loop!r} or kind {kind!r}")
+    if kind == "closed-loop-reference" and excitation is None:
+        found = autotune_windows(log, loop)
+        if found:
+            return found
     name, t, v, absolute = _excitation_signal(log, loop, kind, excitation)
     airborne, how = _airborne(log, t)
     dt = float(np.median(np.diff(t)))
@@ -470,6 +522,47 @@ def detect_windows(
             cause="no experiment",
         )
     return windows
+
+
+AUTOTUNE_MIN_SECONDS = 3.0  # PX4's autotuner excites roll and pitch ≈ 5 s each, yaw ≈ 15 s
+
+
+def autotune_windows(log: LakeLog, loop: str) -> list[DetectedWindow]:
+    """The spans in which PX4's autotuner excited ``loop``'s axis, from its status topic's ``state``.
+
+    ``autotune_attitude_control_status`` is logged at about 10 Hz, too coarse to carry the
+    excitation itself, but each of its states holds for seconds: a span of one state in which the
+    status's ``rate_sp`` on this axis is not zero is the axis's experiment (PX4's mc_att_control adds
+    ``rate_sp`` to the rate setpoint while the state is ROLL, PITCH, YAW or TEST). The axis is read
+    from ``rate_sp`` rather than from the state's number, which differs between PX4 versions. The
+    span runs from the state's first status sample to the next state's. Empty when the log has no
+    such status, or the autotuner never excited this axis for ``AUTOTUNE_MIN_SECONDS``.
+    """
+    if not loop.endswith("-attitude"):
+        return []
+    letter = {"roll": "x", "pitch": "y", "yaw": "z"}[loop.split("-")[0]]
+    state = lake.read_column(log.lake, "autotune_status", log.log_id, "state")
+    excited = lake.read_column(log.lake, "autotune_status", log.log_id, f"rate_sp_{letter}")
+    if state is None or excited is None or state[0].size < 2 or state[0].size != excited[0].size:
+        return []
+    order = np.argsort(state[0], kind="stable")
+    t, number, rate_sp = state[0][order], state[1][order], excited[1][order]
+    edges = np.flatnonzero(np.diff(number) != 0) + 1
+    out = []
+    for a, b in zip(np.r_[0, edges], np.r_[edges, t.size], strict=True):
+        if not np.any(rate_sp[a:b] != 0):
+            continue
+        start, end = float(t[a]), float(t[b]) if b < t.size else float(t[-1])
+        airborne, how = _airborne(log, np.linspace(start, end, 50))
+        if end - start < AUTOTUNE_MIN_SECONDS or not airborne.all():
+            continue
+        reasons = (
+            f"airborne ({how})",
+            f"PX4's autotuner excited the {loop.split('-')[0]} axis {start:.2f}–{end:.2f} s "
+            f"(autotune_attitude_control_status.state {int(number[a])}, rate_sp[{'xyz'.index(letter)}] not zero)",
+        )
+        out.append(DetectedWindow(start, end, reasons))
+    return out
 
 
 def _excitation_signal(

@@ -80,7 +80,7 @@ def mirror_folder(url: str, pattern: str, into: Path) -> Mirror:
     wanted = sorted(
         r
         for r in files
-        if r in matched
+        if (r in matched and PurePosixPath(r).suffix.lower() in FLIGHT_SUFFIXES)
         or PurePosixPath(r).name in _SPEC_NAMES
         or r.endswith(_SPEC_SUFFIX)
         or (PurePosixPath(r).suffix.lower() in MOCAP_SUFFIXES and str(PurePosixPath(r).with_suffix("")) in stems)

@@ -179,6 +179,8 @@ RULES += (
         "autotune_status",
         "autotune_attitude_control_status",
         {"rate_sp_x": "rate_sp[0]", "rate_sp_y": "rate_sp[1]", "rate_sp_z": "rate_sp[2]", "state": "state"},
+        # the gains it computed for the axis it last identified (P = kc, I = kc·ki, D = kc·kd)
+        optional={"kc": "kc", "ki": "ki", "kd": "kd", "att_p": "att_p"},
         generations="v1.13+: the excitation mc_att_control adds to the rate setpoint while the autotuner runs "
         "(state's numbering changed when fixed-wing amplitude detection arrived: judge rate_sp, not state)",
     ),

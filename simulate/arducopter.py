@@ -9,10 +9,11 @@ AC_PID with its target, error and derivative filters. SYSTEMID's chirp
 (:func:`tuning.ardupilot.systemid_waveform`) enters where ``SID_AXIS`` says: the attitude target
 (2), the rate target (8) or the mixer (11). Roll and yaw hover with gyro noise only.
 
-The log holds what an ArduCopter 4.5 log of such a flight holds for ddtune: FMT/FMTU/UNIT/MULT,
-the boot MSG lines (firmware, board id), PARM (every parameter at boot), MODE changes, SIDS at
-the mode's start, SIDD, RATE and ATT every loop (``LOG_BITMASK`` with ATTITUDE_FAST), IMU at 50 Hz
-and GPS at 5 Hz (week and milliseconds: the log's UTC time).
+The log holds what an ArduCopter 4.7 log of such a flight holds for ddtune (as its own SITL writes
+it): FMT/FMTU/UNIT/MULT, the boot MSG lines (firmware, board id), PARM (every parameter at boot),
+MODE changes, SIDS at the mode's start, SIDD, RATE and ANG every loop (``LOG_BITMASK`` with
+ATTITUDE_FAST), ATT at 10 Hz, IMU at 50 Hz and GPS at 5 Hz (week and milliseconds: the log's UTC
+time).
 """
 
 from __future__ import annotations
@@ -84,12 +85,20 @@ _MESSAGES = (
         "skk-kk-kk-oo-",
         "F?????????BB-",
     ),
+    # Copter 4.5+ logs the loop-rate attitude as ANG (ATTITUDE_FAST) and ATT at 10 Hz, as 4.7's SITL does
+    MessageType(
+        "ANG",
+        "Qfffffff",
+        ("TimeUS", "DesRoll", "Roll", "DesPitch", "Pitch", "DesYaw", "Yaw", "Dt"),
+        "sddddhhs",
+        "F-------",
+    ),
     MessageType(
         "ATT",
-        "QccccCCCCB",
-        ("TimeUS", "DesRoll", "Roll", "DesPitch", "Pitch", "DesYaw", "Yaw", "ErrRP", "ErrYaw", "AEKF"),
-        "sddddhhdh-",
-        "FBBBBBBBB-",
+        "QffffffB",
+        ("TimeUS", "DesRoll", "Roll", "DesPitch", "Pitch", "DesYaw", "Yaw", "AEKF"),
+        "sddddhh-",
+        "F-------",
     ),
     MessageType("IMU", "QBffffff", ("TimeUS", "I", "GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ"), "s#EEEooo"),
     MessageType(
@@ -115,6 +124,7 @@ def write_systemid_log(
     board_id: str | None = None,
     start_utc: datetime | None = None,
     truncate_to: int | None = None,
+    runs: int = 1,
 ) -> tuple[Path, Path]:
     """Fly a SYSTEMID scenario and write ``<scenario>.bin`` and ``<scenario>.truth.json``; returns both paths.
 
@@ -122,7 +132,11 @@ def write_systemid_log(
     ``disturbance`` is the standard deviation of white torque noise at the plant input
     (turbulence, rotors), ``gyro_noise`` the gyro's [rad/s]. ``board_id`` is the board's 96-bit UID as
     24 hex digits (default: from the seed); ``start_utc`` the GPS time of the first sample;
-    ``truncate_to`` cuts the file to that many bytes (a log whose battery died).
+    ``truncate_to`` cuts the file to that many bytes (a log whose battery died); ``runs`` engages
+    SYSTEMID that many times in the flight, ``lead`` seconds of ALT_HOLD between them.
+
+    The layout is ArduCopter 4.7's (its SITL's log, LOG_BITMASK 145407): RATE, ANG and SIDD every
+    loop, ATT at 10 Hz, IMU at 50 Hz.
     """
     sc = SYSTEMID_SCENARIOS[scenario]
     params = {**ARDUCOPTER_PARAMETERS, **(parameters or {})}
@@ -137,11 +151,14 @@ def write_systemid_log(
     chirp_span = t_rec + ardupilot.SYSTEM_ID_DELAY + 1.0 if sc.sid_axis else 10.0
     n_lead = round(lead / Ts)
     n_mode = round(chirp_span / Ts)
-    n = 2 * n_lead + n_mode
-    k_entry, k_exit = n_lead, n_lead + n_mode
-    waveform_time = np.where(
-        (np.arange(n) >= k_entry) & (np.arange(n) < k_exit), (np.arange(n) - k_entry + 1) * Ts, 0.0
-    )
+    engagements = max(1, int(runs)) if sc.sid_axis else 1
+    n = (engagements + 1) * n_lead + engagements * n_mode
+    entries = [n_lead + j * (n_lead + n_mode) for j in range(engagements)]
+    k_all = np.arange(n)
+    waveform_time = np.zeros(n)
+    for entry in entries:
+        inside = (k_all >= entry) & (k_all < entry + n_mode)
+        waveform_time[inside] = (k_all[inside] - entry + 1) * Ts
     chirp = np.zeros(n)
     freq = np.full(n, float(params["SID_F_START_HZ"]))
     if sc.sid_axis:
@@ -168,21 +185,26 @@ def write_systemid_log(
     w.add(
         "MSG",
         [boot] * 4,
-        [b"ArduCopter V4.5.7 (2a3dc4b7)", b"ChibiOS: 6d2a5d1e", f"CubeOrange {uid[:8]} {uid[8:16]} {uid[16:]}".encode(),
-         b"Frame: QUAD/X"],
+        [b"ArduCopter V4.7.0-dev (90700977)", b"ChibiOS: 6d2a5d1e",
+         f"CubeOrange {uid[:8]} {uid[8:16]} {uid[16:]}".encode(), b"Frame: QUAD/X"],
     )  # fmt: skip
     names = sorted(params)
     w.add("PARM", np.full(len(names), boot), [p.encode() for p in names], [float(params[p]) for p in names])
-    mode_times = [int(times[0])] + ([int(times[k_entry]), int(times[k_exit])] if sc.sid_axis else [])
-    modes = [_ALT_HOLD] + ([_SYSTEMID, _ALT_HOLD] if sc.sid_axis else [])
+    mode_times, modes = [int(times[0])], [_ALT_HOLD]
+    if sc.sid_axis:
+        for entry in entries:
+            mode_times += [int(times[entry]), int(times[entry + n_mode])]
+            modes += [_SYSTEMID, _ALT_HOLD]
     w.add("MODE", mode_times, modes, modes, [1] * len(modes))
     if sc.sid_axis:
         tc = 2.0 / float(params["SID_F_START_HZ"])
+        m = len(entries)
         w.add(
-            "SIDS", [int(times[k_entry])], [sc.sid_axis], [params["SID_MAGNITUDE"]], [params["SID_F_START_HZ"]],
-            [params["SID_F_STOP_HZ"]], [params["SID_T_FADE_IN"]], [tc], [t_rec], [params["SID_T_FADE_OUT"]],
+            "SIDS", [int(times[e]) for e in entries], [sc.sid_axis] * m, [params["SID_MAGNITUDE"]] * m,
+            [params["SID_F_START_HZ"]] * m, [params["SID_F_STOP_HZ"]] * m, [params["SID_T_FADE_IN"]] * m, [tc] * m,
+            [t_rec] * m, [params["SID_T_FADE_OUT"]] * m,
         )  # fmt: skip
-        k = np.arange(k_entry, k_exit)
+        k = np.flatnonzero(waveform_time > 0)
         gyro = np.degrees(flight["q_meas"][k])
         w.add(
             "SIDD", times[k], waveform_time[k], chirp[k], freq[k], np.degrees(quiet["roll"]["rate"][k]), gyro,
@@ -195,8 +217,13 @@ def write_systemid_log(
         np.degrees(quiet["yaw"]["target"]), np.degrees(quiet["yaw"]["rate"]), quiet["yaw"]["out"], zeros, zeros, zeros,
     )  # fmt: skip
     w.add(
-        "ATT", times, zeros, zeros, np.degrees(flight["theta_target"]),
-        np.degrees(flight["theta_est"]), zeros, zeros, zeros, zeros, np.full(n, 3),
+        "ANG", times, zeros, zeros, np.degrees(flight["theta_target"]), np.degrees(flight["theta_est"]), zeros,
+        zeros, np.full(n, Ts),
+    )  # fmt: skip
+    att = np.arange(0, n, max(1, round(0.1 / Ts)))  # ATT at 10 Hz beside ANG, as Copter 4.5+ logs it
+    w.add(
+        "ATT", times[att], zeros[att], zeros[att], np.degrees(flight["theta_target"][att]),
+        np.degrees(flight["theta_est"][att]), zeros[att], zeros[att], np.full(att.size, 3),
     )  # fmt: skip
     imu = np.arange(0, n, max(1, round(0.02 / Ts)))
     w.add(
@@ -218,11 +245,10 @@ def write_systemid_log(
     path = out / f"{scenario}.bin"
     data = w.data()
     path.write_bytes(data if truncate_to is None else data[:truncate_to])
-    window = (
-        [float((k_entry * Ts) + ardupilot.SYSTEM_ID_DELAY), float(k_entry * Ts + ardupilot.SYSTEM_ID_DELAY + t_rec)]
-        if sc.sid_axis
-        else None
-    )
+    windows = [
+        [float(e * Ts + ardupilot.SYSTEM_ID_DELAY), float(e * Ts + ardupilot.SYSTEM_ID_DELAY + t_rec)] for e in entries
+    ]
+    window = windows[0] if sc.sid_axis else None
     truth = {
         "scenario": scenario,
         "description": sc.description,
@@ -233,6 +259,7 @@ def write_systemid_log(
         "seed": seed,
         "sample_time": Ts,
         "excitation_window": window,
+        "excitation_windows": windows if sc.sid_axis else [],
         "plant": {"num": np.squeeze(G.num[0][0]).tolist(), "den": np.squeeze(G.den[0][0]).tolist(), "dt": Ts},
         "parameters": params,
         "board_id": uid,

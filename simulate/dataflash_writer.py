@@ -29,7 +29,7 @@ _CODES = {
 # ArduPilot's unit characters (AP_Logger's log_Units) for the ones ddtune writes
 UNITS = {
     "-": "", "s": "s", "d": "deg", "k": "deg/s", "E": "rad/s", "r": "rad", "n": "m/s", "o": "m/s/s", "m": "m",
-    "D": "deglatitude", "U": "deglongitude", "#": "instance", "%": "%",
+    "D": "deglatitude", "U": "deglongitude", "#": "instance", "%": "%", "h": "degheading",
 }  # fmt: skip
 _MULTS = {"-": 0.0, "?": 1.0, "0": 1.0, "F": 1e-6, "C": 1e-3, "B": 1e-2, "G": 1e-7}
 

@@ -112,7 +112,9 @@ def write_flight_ulog(
                 ("bool", "reset_integral"),
             ],
             {
-                "timestamp": ts[fast],
+                # published by mc_att_control after the previous tick's attitude estimate: the rate
+                # controller at sample k uses the setpoint stamped a tick earlier, as PX4 stamps it
+                "timestamp": ts[fast] - round(1e6 * flight.sample_time) + 2 * _GYRO_LATENCY_US + 100,
                 "roll": s["p_sp"][fast],
                 "pitch": s["q_sp"][fast],
                 "yaw": s["r_sp"][fast],

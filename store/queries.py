@@ -29,6 +29,7 @@ __all__ = [
     "gain_rows",
     "gains_over_time",
     "latest_recommended",
+    "modelled_runs",
     "parse_since",
     "previous_recommended",
     "recommended_runs",
@@ -489,6 +490,33 @@ def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
         entry["reference_models"] = document.get("reference_models", {})
         entry["predicted_closed_loop"] = document.get("predicted_closed_loop")
     return list(runs.values())
+
+
+def modelled_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
+    """The runs of an aircraft that kept a plant model, latest first: {"run_id", "loop", "status", "plant_model",
+    "reference_models"}.
+
+    Every status but ``failed`` and ``rejected``: a ``keep current`` run identified the aircraft as well
+    as a recommended one, and a field check of gains nobody tuned is held to that model's prediction.
+    """
+    with engine.connect() as conn:
+        rows = conn.execute(
+            sa.select(tuning_run.c.id, tuning_run.c.status, dataset.c.loop)
+            .select_from(tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id).join(
+                log, dataset.c.log_id == log.c.id))
+            .where(log.c.aircraft_id == aircraft_id, tuning_run.c.status.notin_(("failed", "rejected")))
+            .order_by(log.c.start_utc.desc(), tuning_run.c.id.desc())
+        ).all()  # fmt: skip
+        ids = [r.id for r in rows]
+        query = sa.select(run_artefact.c.run_id, run_artefact.c.document).where(run_artefact.c.run_id.in_(ids))
+        documents = dict(conn.execute(query).all()) if ids else {}
+    out = []
+    for r in rows:
+        document = _as_object(documents.get(r.id) or {})
+        if document.get("plant_model"):
+            out.append({"run_id": r.id, "loop": r.loop, "status": r.status, "plant_model": document["plant_model"],
+                        "reference_models": document.get("reference_models", {})})  # fmt: skip
+    return out
 
 
 def drift_changes(engine: sa.Engine) -> dict[tuple[int, str], float]:

@@ -32,6 +32,7 @@ def _sweep_record(seed: int, where: str, amplitude: float):
     return G, signals
 
 
+@pytest.mark.slow
 def test_mixer_sweeps_are_recommended_for_every_seed_and_fly_the_true_plant():
     """SID_AXIS 11 on plant (6.5), 10 seeds of gyro noise and torque disturbance: every run recommended, the gains
     within 8 % of each other, and the tuned cascade stable on the true plant with ≥ 40° phase margin."""

@@ -10,6 +10,8 @@ import pytest
 from conftest import DDTUNE, ddtune
 from pymavlink import mavparm
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 BOARD = "0a1b2c3d4e5f60718293a4b5"
 
 

@@ -18,6 +18,8 @@ from conftest import DDTUNE, consistent, ddtune, home_store
 
 from simulate.logs import write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory) -> Path:

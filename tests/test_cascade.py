@@ -102,6 +102,7 @@ def noisy_cascade():
     return theta_i, theta_o, runs
 
 
+@pytest.mark.slow
 def test_cascade_arx_instrument_removes_the_bias_in_both_loops(noisy_cascade):
     theta_i, theta_o, runs = noisy_cascade
     for ls, iv in runs:

@@ -62,6 +62,7 @@ def test_the_controllers_are_what_they_are_said_to_be():
         assert not validate.is_stable(validate.closed_loop(PLANT, FLOWN, theta))
 
 
+@pytest.mark.slow
 def test_no_false_accepts(verdicts):
     """90 checks of destabilising controllers (30 of them only through a slow mode): none passes."""
     assert len(verdicts["unstable"]) == 90
@@ -78,6 +79,7 @@ def test_false_rejects_are_few(verdicts):
     assert all(c.band[0] < 0.5 and c.band[1] > 200.0 for c in passed)
 
 
+@pytest.mark.slow
 def test_a_slow_mode_the_data_do_not_resolve_is_not_decided_by_the_model():
     """The issue's seed-100 model: plant (6.5) with its slow zero 0.9976 misplaced at 1.0001 (an OE fit
     of a record that starts mid-response). The integrator closes onto it: the model loop has a pole at
@@ -139,6 +141,7 @@ def test_every_result_carries_a_certificate_and_a_status():
     assert unasked.status == "uncertified"
 
 
+@pytest.mark.slow
 def test_cascade_certifies_the_outer_loop_against_the_stable_remainder():
     inner, outer = FAMILY, controllers.proportional()
     Mi, Mo = validate.cascade_closed_loop(PLANT, px4.integrator(TS), inner, [0.09143, 0.2067, 0.0016], outer, [12.11])

@@ -14,6 +14,8 @@ from conftest import ddtune, home_store, shared_data
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 UUID = "d4" * 12
 
 

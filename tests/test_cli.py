@@ -49,6 +49,7 @@ def _ddtune(*args, env_home):
     return ddtune(*args, home=env_home)
 
 
+@pytest.mark.slow
 def test_store_commands_end_to_end(tmp_path):
     from datetime import UTC, datetime
 
@@ -85,6 +86,7 @@ def test_store_commands_end_to_end(tmp_path):
     assert since.returncode == 2 and "YYYY-MM-DD" in json.loads(since.stdout)["error"]
 
 
+@pytest.mark.slow
 def test_ingest_command(tmp_path):
     data = shared_data("ulog")
     bad = tmp_path / "bad.ulg"
@@ -109,6 +111,7 @@ def test_ingest_command(tmp_path):
     assert json.loads(quarantined.stdout) == [{"n": 2}]  # the bad file, and the SITL log before it had an id
 
 
+@pytest.mark.slow
 def test_ingest_command_takes_bags(tmp_path):
     bag = shared_data("mcap") / "evo_nav2_turtlebot.mcap"
     anonymous = _ddtune("ingest", str(bag), env_home=tmp_path)
@@ -119,6 +122,7 @@ def test_ingest_command_takes_bags(tmp_path):
     assert json.loads(rows.stdout) == [{"n": 2639}]
 
 
+@pytest.mark.slow
 def test_simulate_then_ingest_with_pairing(tmp_path):
     sim = _ddtune(
         "simulate", "position-open-loop", "--out", str(tmp_path / "sim"), "--duration", "8", "--json", env_home=tmp_path
@@ -142,6 +146,7 @@ def test_simulate_then_ingest_with_pairing(tmp_path):
     assert unknown.returncode == 2 and "no log '0123456789abcdef' in the lake" in unknown.stderr
 
 
+@pytest.mark.slow
 def test_simulate_usage_errors(tmp_path):
     assert _ddtune("simulate", "no-such-scenario", "--out", str(tmp_path), env_home=tmp_path).returncode == 2
     bad = _ddtune("simulate", "inflight-torque", "--out", str(tmp_path), "--duration", "-1", env_home=tmp_path)
@@ -164,6 +169,7 @@ def test_ingest_reads_a_vicon_take_z_up_unless_told(tmp_path):
     assert json.loads(rows.stdout)[0]["z"] == pytest.approx(-(0.5 + 0.09 + MARKERS.mean(axis=0)[2]), abs=1e-6)
 
 
+@pytest.mark.slow
 def test_tune_json_carries_the_documented_keys_and_export_refuses_what_is_not_recommended(tmp_path):
     """simulate → ddtune tune (ingests, finds the experiment, tunes, stores) → ddtune export, all through the CLI."""
     sim = _ddtune("simulate", "inflight-torque", "--out", str(tmp_path / "sim"), "--duration", "30", env_home=tmp_path)
@@ -200,6 +206,7 @@ def test_usage_errors_exit_2_naming_the_argument(tmp_path):
     assert none.returncode == 1 and "no logs" in none.stderr
 
 
+@pytest.mark.slow
 def test_a_bad_spec_names_its_key_path(tmp_path):
     sim = _ddtune("simulate", "testbed-open-loop", "--out", str(tmp_path), "--duration", "6", env_home=tmp_path)
     assert sim.returncode == 0
@@ -236,6 +243,7 @@ def test_a_bad_spec_names_its_key_path(tmp_path):
         "status",
     ],
 )
+@pytest.mark.slow
 def test_errors_are_one_line_never_a_traceback(tmp_path, args, expected):
     out = _ddtune(*args, env_home=tmp_path)
     assert out.returncode == 2, (out.stdout, out.stderr)
@@ -265,6 +273,7 @@ def test_an_empty_gains_query_says_so(tmp_path):
     assert unknown.returncode == 2 and "the store has 0 aircraft" in unknown.stderr  # not "aircrafts"
 
 
+@pytest.mark.slow
 def test_a_closed_pipe_ends_quietly(tmp_path):
     sim = _ddtune("simulate", "testbed-open-loop", "--out", str(tmp_path / "s"), "--duration", "2", env_home=tmp_path)
     assert sim.returncode == 0
@@ -283,6 +292,7 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
 
 
+@pytest.mark.slow
 def test_a_simulated_folder_ingests_in_one_command(tmp_path):
     """ddtune simulate writes a flight and its bag; ingesting the folder pairs the bag with the flight by name."""
     sim = _ddtune(

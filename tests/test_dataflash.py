@@ -51,7 +51,7 @@ def test_writer_refuses_malformed_layouts():
 
 def test_reader_gathers_a_systemid_flight(mixer_log):
     log = read_dataflash(mixer_log)
-    assert log.firmware == ("ArduCopter", "4.5.7")
+    assert log.firmware == ("ArduCopter", "4.7.0-dev")
     assert log.board == ("CubeOrange", "003400253138510837363532")
     assert log.parameters["ATC_RAT_PIT_P"] == 0.05 and log.parameters["SID_AXIS"] == 11  # float32 as set
     assert [m for _, m, _ in log.modes] == [2, 25, 2]
@@ -60,9 +60,11 @@ def test_reader_gathers_a_systemid_flight(mixer_log):
     assert run.end_us - run.start_us == pytest.approx(32e6, abs=5e3)  # SYSTEM_ID_DELAY + SID_T_REC + 1 s
     assert log.start_utc() == (datetime(2026, 3, 4, 5, 6, 7, tzinfo=UTC), "GPS.GWk/GMS")
     rate = log.tables[("RATE", None)]
-    assert rate["timestamp_us"].size == log.tables[("ATT", None)]["timestamp_us"].size
+    assert rate["timestamp_us"].size == log.tables[("ANG", None)]["timestamp_us"].size  # ANG every loop, as 4.7
     assert np.median(np.diff(rate["timestamp_us"])) == 4000  # SCHED_LOOP_RATE 250
-    assert log.units["RATE"]["P"] == "deg/s" and log.units["ATT"]["Pitch"] == "deg"
+    assert np.median(np.diff(log.tables[("ATT", None)]["timestamp_us"])) == 100_000  # ATT at 10 Hz, as 4.7
+    assert log.units["RATE"]["P"] == "deg/s" and log.units["ANG"]["Pitch"] == "deg"
+    assert log.units["ANG"]["Yaw"] == "degheading"
     assert ("IMU", 0) in log.tables and ("GPS", 0) in log.tables  # instanced messages by instance
     assert log.quality == {"messages": log.quality["messages"], "skipped_bytes": 0, "mismatched_messages": 0,
                            "truncated": False, "truncated_bytes": 0, "file_corruption": False}  # fmt: skip
@@ -100,7 +102,7 @@ def test_unknown_message_types_are_kept(mixer_log, tmp_path):
     path.write_bytes(w.data() + mixer_log.read_bytes()[3 + 86 :])  # its own FMT of FMT first, then the flight
     log = read_dataflash(path)
     assert log.tables[("XKF9", None)]["C"].tolist() == [5.0, 6.0]
-    assert log.firmware == ("ArduCopter", "4.5.7")
+    assert log.firmware == ("ArduCopter", "4.7.0-dev")
 
 
 def test_an_unsupported_format_character_is_one_line_and_leaves_the_lake_untouched(tmp_path):
@@ -159,6 +161,7 @@ def test_hostile_message_names_stay_inside_the_lake(tmp_path):
     assert ("lake", "raw", "_tmp") in written and ("lake", "raw", "_..") in written
 
 
+@pytest.mark.slow
 def test_every_reader_captures_its_prints_under_the_one_lock(mixer_log, tmp_path):
     """pyulog and DFReader both print, and a flow reads logs in parallel threads: their captures swap the
     process's sys.stdout, so they must share one lock (two locks once left sys.stdout a StringIO and the

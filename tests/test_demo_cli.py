@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from conftest import INTERRUPTED, ddtune, interrupt_ddtune
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 
 # inside Prefect's import; mid-flow with its API running (the whole demo takes ≈ 20 s on a quiet machine)
 @pytest.mark.parametrize("after", [3.0, 11.0])

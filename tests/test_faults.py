@@ -19,6 +19,8 @@ from conftest import DDTUNE, consistent, ddtune, sqlite_locked
 
 from simulate.logs import write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 _DONE = {"logs": 2, "dataset": 2, "tuning_run": 2}  # the fleet below, finished: two flights tuned once each
 
 

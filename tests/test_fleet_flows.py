@@ -12,6 +12,8 @@ import sqlalchemy as sa
 from flows.config import Settings
 from simulate.logs import write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 PITCH_CASCADE = ("MC_PITCH_P", "MC_PITCHRATE_P", "MC_PITCHRATE_I", "MC_PITCHRATE_D", "MC_PITCHRATE_K")
 UUIDS = {"alpha": "a1" * 12, "bravo": "b2" * 12, "charlie": "c3" * 12}
 

@@ -16,6 +16,8 @@ from flows.config import Settings
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 SCENARIO_KINDS = {
     "testbed-open-loop": ("pitch-attitude", "open-loop"),
     "inflight-torque": ("pitch-attitude", "closed-loop-input"),

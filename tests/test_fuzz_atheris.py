@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -233,11 +233,12 @@ def test_found_a_damaged_unit_in_a_dataflash_log():
 
 def test_found_a_parm_format_without_its_value_column(tmp_path):
     """('drop', 1525, 245), found by benchmarks/fuzz_atheris.py: a damaged FMT left PARM without its Value column,
-    and reading the parameters raised KeyError. Now the log ingests with a warning and no parameters."""
+    and reading the parameters raised KeyError. Now the log ingests with a warning and no parameters. (The same
+    cut lies at 1597 since the seed log carries ANG and the degheading unit, as ArduCopter 4.7 writes them.)"""
     from ingest.dataflash import read_dataflash
 
     path = tmp_path / "m.bin"
-    path.write_bytes(mutate(_seeds()["sim.bin"], [("drop", 1525, 245)]))
+    path.write_bytes(mutate(_seeds()["sim.bin"], [("drop", 1597, 245)]))
     log = read_dataflash(path)
     assert log.parameters == {} and ("PARM", None) in log.tables  # the raw table kept
     said = "PARM messages have no Value column (a damaged FMT): what they say was not read (their raw table is kept)"

@@ -21,6 +21,7 @@ def _ingest(path, lake):
         return ingest_ulog(path, lake, aircraft_id="sitl-test")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", LOGS, ids=[p.name for p in LOGS])
 def test_every_real_log_ingests(path, tmp_path):
     res = _ingest(path, tmp_path)

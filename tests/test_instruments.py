@@ -65,6 +65,7 @@ def noisy_runs(request):
     return where, runs
 
 
+@pytest.mark.slow
 def test_least_squares_and_open_loop_arx_instrument_are_biased_in_closed_loop(noisy_runs):
     _, runs = noisy_runs
     for run in runs:

@@ -20,6 +20,8 @@ from conftest import INTERRUPTED, consistent, ddtune, home_store, interrupt_ddtu
 from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog, write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 # the models the automatic search finds on the input-excited flight (38/19 rad/s): given, so that
 # the tests that only need a tuned run do not pay for the search each time
 TORQUE_EXPERIMENT = """

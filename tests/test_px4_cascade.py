@@ -45,6 +45,7 @@ def test_the_rate_gains_are_written_divided_by_the_logs_k():
     assert scaled.previous["MC_PITCHRATE_K"] == 2.0 and scaled.previous["MC_PITCHRATE_P"] is None
 
 
+@pytest.mark.slow
 def test_the_automatic_search_stays_inside_px4s_ranges_and_records_its_steps():
     steps = []
     options = CascadeOptions(on_search_step=lambda k, n, step: steps.append((k, n, step.wn)))

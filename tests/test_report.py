@@ -41,6 +41,7 @@ def _text(page: str) -> str:
     return re.sub(r"\s+", " ", re.sub(r"<[^>]+>", " ", re.sub(r"<(svg|style).*?</\1>", " ", page, flags=re.S)))
 
 
+@pytest.mark.slow
 def test_a_recommended_runs_report_has_every_figure_and_no_network(home):
     page = _report(home[0], str(home[1]["recommended"]["run_id"]))
     text = _text(page)
@@ -54,6 +55,7 @@ def test_a_recommended_runs_report_has_every_figure_and_no_network(home):
     assert "every pole inside the unit circle" in text
 
 
+@pytest.mark.slow
 def test_a_run_the_data_cannot_certify_shows_why_where_a_user_looks(home):
     other = next(r for s, r in home[1].items() if s != "recommended")
     text = _text(_report(home[0], str(other["run_id"])))
@@ -62,6 +64,7 @@ def test_a_run_the_data_cannot_certify_shows_why_where_a_user_looks(home):
     assert "excited band" in text
 
 
+@pytest.mark.slow
 def test_the_fleet_page_lists_the_aircraft_and_its_gains(home):
     text = _text(_report(home[0], "--fleet"))
     assert f"Aircraft uuid-{UUID}" in text and "MC_PITCHRATE_P" in text and "1 aircraft, 1 recommended runs" in text
@@ -95,6 +98,7 @@ def _browser() -> str:
     return found
 
 
+@pytest.mark.browser
 def test_both_pages_open_in_a_real_browser_with_every_figure_drawn(home, tmp_path):
     import subprocess
 

@@ -28,6 +28,7 @@ def _subscribe(msg_id: int, name: str, multi_id: int = 0) -> bytes:
     return _message("A", struct.pack("<BH", multi_id, msg_id) + name.encode())
 
 
+@pytest.mark.slow
 def test_every_msg_id_subscribed(tmp_path):
     # 65 536 subscriptions (msg_id 0 … 65535): 256 topics × 256 instances, one record each
     formats = [f"t{k}:uint64_t timestamp;float x;" for k in range(256)]
@@ -83,6 +84,7 @@ def _peak_rss_mb(args: list[str], home) -> tuple[subprocess.CompletedProcess, fl
     return subprocess.CompletedProcess(args, rc, stdout, stderr), kb / 1024
 
 
+@pytest.mark.slow
 def test_a_csv_of_a_million_columns_is_refused_at_its_first_row(tmp_path):
     wide = tmp_path / "wide.csv"
     with open(wide, "w") as f:  # 14 MB: a header and 3 rows of 10⁶ columns

@@ -15,6 +15,8 @@ from conftest import DDTUNE, consistent, ddtune, home_store
 
 from simulate.logs import write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 AIRCRAFT = "uuid-" + "c3" * 12
 
 

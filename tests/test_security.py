@@ -34,6 +34,7 @@ def home(tmp_path_factory) -> Path:
     return root / "home"
 
 
+@pytest.mark.slow
 def test_hostile_names_are_data_not_sql(home):
     """Names from specs reach SQL as bound parameters: the name is found, and nothing is dropped."""
     out = ddtune("gains", "--aircraft", HOSTILE_NAME, "--status", "all", "--json", home=home)

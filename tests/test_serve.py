@@ -16,6 +16,8 @@ from conftest import DDTUNE, consistent
 
 from simulate.logs import write_scenario
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 PREFECT = DDTUNE.with_name("prefect")
 
 

@@ -109,6 +109,7 @@ print(json.dumps({"ok": me}))
 """
 
 
+@pytest.mark.slow
 def test_concurrent_processes_neither_lose_nor_duplicate(store_url):
     engine = open_engine(store_url)  # created once, before the writers start
     n = 4
@@ -276,6 +277,7 @@ def test_field_checks_are_kept_once_per_run_log_and_loop(store_url):
     engine.dispose()
 
 
+@pytest.mark.slow
 def test_a_store_locked_past_the_busy_timeout_fails_in_seconds_and_writes_nothing(tmp_path, monkeypatch):
     """Another process holds the SQLite store's write lock: with DDTUNE_SQLITE_BUSY_TIMEOUT=0.2 a write gives up
     after its retries (seconds, not minutes), leaves no row, and succeeds once the lock is gone."""

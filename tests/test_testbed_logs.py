@@ -19,6 +19,8 @@ from simulate.flight import SCENARIOS, simulate_flight
 from simulate.logs import write_flight_ulog
 from tuning import controllers, px4, validate
 
+pytestmark = pytest.mark.slow  # end to end: the full suite only (README's test command)
+
 TS = 0.004
 PLANT = px4.thesis_pitch_plant(TS)
 FLOWN = controllers.px4_rate(TS, d_filter=30.0)

@@ -67,6 +67,7 @@ def inflight(tmp_path_factory):
     return extract(LakeLog(root / "lake", res.log_id), "pitch-attitude", "closed-loop-input", sample_time=TS)
 
 
+@pytest.mark.slow
 def test_estimator_attitude_flight_tunes_the_cascade_through_the_log(inflight):
     """Point 1 of the real-log issue: the joint PBSID model used to be rank-deficient on this attitude."""
     data = inflight
@@ -161,6 +162,7 @@ def test_closed_loop_datasets_carry_the_logged_rate_derivative(inflight):
     assert np.corrcoef(_excitation(inflight), s["u"])[0, 1] > 0.5
 
 
+@pytest.mark.slow
 def test_position_cascade_through_a_log_is_certified(tmp_path):
     """Thesis 6.3: PRBS pitch setpoint, velocity PID + position P. The velocity loop's plant integrates;
     it is certified on pitch → acceleration (the log's ax) with the integrator moved into the controller."""

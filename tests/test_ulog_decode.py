@@ -52,6 +52,7 @@ def _assert_same_lake(a, b):
         assert ma == mb, rel
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", LOGS, ids=[p.name for p in LOGS])
 def test_every_shared_log_gives_the_same_lake(path, tmp_path):
     fast, slow, a, b = _lakes(path, tmp_path)

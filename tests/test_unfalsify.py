@@ -64,6 +64,7 @@ def test_delta_halving_brings_the_norm_below_the_threshold(data):
     assert validate.is_stable(validate.closed_loop(PLANT, PID, res.theta))
 
 
+@pytest.mark.slow
 def test_thesis_demonstration_where_vrft_destabilises(data):
     """Thesis figures 6.9–6.11 on model (6.5), output noise σ = 0.005 rad/s, VRFT with the OE(5,5) instrument.
 

@@ -116,6 +116,7 @@ def noisy_estimates():
     return np.array(theta), {k: np.array(v) for k, v in out.items()}
 
 
+@pytest.mark.slow
 def test_least_squares_is_visibly_biased_under_noise(noisy_estimates):
     theta, est = noisy_estimates
     rel = (est["ls"] - theta) / theta

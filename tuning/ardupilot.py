@@ -33,6 +33,7 @@ __all__ = [
     "parameter_range",
     "parameters",
     "rate_family",
+    "rate_feedforward",
     "rate_step",
     "systemid_waveform",
     "violations",
@@ -157,6 +158,22 @@ def attitude_gain(params: Mapping[str, float], axis: str) -> float:
     """The angle P of ``axis`` (``ATC_ANG_<AXIS>_P``, ArduCopter's default 4.5): the square-root
     controller's slope in its linear region, rate target = P·(angle error)."""
     return float(params.get(f"ATC_ANG_{_AXIS[axis]}_P", 4.5))
+
+
+def rate_feedforward(params: Mapping[str, float]) -> bool:
+    """Whether the attitude controller feeds the shaped target's rate forward (``ATC_RATE_FF_ENAB``, on by default).
+
+    With it on, the attitude loop a pilot flies is the P law plus that feed-forward: its response
+    to the (shaped) target is faster than the P law's alone. SYSTEMID's angle and recovery axes fly
+    without it, as ddtune's attitude model does.
+
+    Examples
+    --------
+    >>> from tuning import ardupilot
+    >>> ardupilot.rate_feedforward({"ATC_RATE_FF_ENAB": 1.0}), ardupilot.rate_feedforward({"ATC_RATE_FF_ENAB": 0})
+    (True, False)
+    """
+    return bool(params.get("ATC_RATE_FF_ENAB", 1.0))
 
 
 def loop_sample_time(params: Mapping[str, float]) -> float:

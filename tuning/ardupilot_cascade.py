@@ -31,10 +31,11 @@ from .cascade_policy import (
     recovered_reference_excitation,
     tune_with,
 )
+from .cascade_policy import predict_flown as _predict_flown
 from .exceptions import TuningInputError
 from .loops import LoopPair
 
-__all__ = ["ARDUPILOT_LAW", "tune"]
+__all__ = ["ARDUPILOT_LAW", "predict_flown", "tune"]
 
 
 class _ArduPilotLaw:
@@ -157,3 +158,17 @@ def tune(
     ('recommended', 0.036, 7.9)
     """
     return tune_with(ARDUPILOT_LAW, loop, kind, signals, Ts, parameters, version or "", options)
+
+
+def predict_flown(loop: str, parameters: Mapping[str, float], plant: dict, version: str | None = None):
+    """The gains in force predicted on another run's plant model (:func:`tuning.cascade_policy.predict_flown`).
+
+    The attitude loop's prediction is None where the log's attitude controller feeds its target's
+    rate forward (:func:`tuning.ardupilot.rate_feedforward`): the P law alone is not what it flew.
+    """
+    from . import ardupilot
+
+    predicted = _predict_flown(ARDUPILOT_LAW, loop, parameters, plant, version or "")
+    if predicted is not None and ardupilot.rate_feedforward(parameters):
+        predicted["outer"] = None
+    return predicted

@@ -50,6 +50,7 @@ __all__ = [
     "LoopReference",
     "MissingSignalsError",
     "model_from_document",
+    "predict_flown",
     "recovered_reference_excitation",
     "reference_from_document",
     "tune_with",
@@ -57,8 +58,10 @@ __all__ = [
 
 AUTO_FRACTION = 0.7  # of the certified bandwidth limit: margin for what one experiment cannot show
 AUTO_OUTER_RATIO = 0.5
-# position: thesis 6.3 flew 1.3 rad/s; models matched faster on a simple plant destabilised the real aircraft
-AUTO_BOUNDS = {"attitude": (10.0, 150.0), "position": (0.5, 2.0)}
+# position: thesis 6.3 flew 1.3 rad/s; models matched faster on a simple plant destabilised the real aircraft.
+# Yaw is slower than roll and pitch on every multirotor (drag torque, not thrust; PX4 low-passes its torque
+# at MC_YAW_TQ_CUTOFF, 2 Hz, and its autotuner designs yaw for a 0.2 s rise time against 0.14 s)
+AUTO_BOUNDS = {"attitude": (10.0, 150.0), "yaw": (2.0, 60.0), "position": (0.5, 2.0)}
 # A recommendation must not make the aircraft slower than what it flies: the tuned rate loop may
 # not cross over below this fraction of the flown one's, while the flown loop is this well damped.
 KEEP_CURRENT_CROSSOVER = 0.5
@@ -186,7 +189,9 @@ def recovered_reference_excitation(signals: Mapping[str, np.ndarray], attitude_p
             "no logged rate-setpoint excitation, and no rate and attitude setpoints to recover it",
             ("excitation", "r_outer"),
         )
-    return s["r_inner"] - attitude_p * (s["r_outer"] - s["y_outer"])
+    # the angle error wrapped to (−π, π]: a heading setpoint and estimate can sit either side of ±π
+    error = np.angle(np.exp(1j * (np.asarray(s["r_outer"], float) - np.asarray(s["y_outer"], float))))
+    return s["r_inner"] - attitude_p * error
 
 
 # --------------------------------------------------------------------------- the plan
@@ -407,7 +412,7 @@ def _tune_cascade(signals, plan: _Plan):
     ref_o = o.outer or _auto_reference(family, "outer")
     trace = ()
     if ref_i.wn is None:
-        lo, hi = ref_i.bounds or AUTO_BOUNDS[family]
+        lo, hi = ref_i.bounds or AUTO_BOUNDS["yaw" if plan.pair.axis == "yaw" else family]
 
         def attempt(wn: float):
             result = at(wn)
@@ -496,7 +501,7 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
     gains, gain_loops = _autopilot_gains(result, plan) if flyable else ({}, {})
     figures = _against_flown(result, plan) if status == "recommended" else None
     if figures is not None and figures["slower"]:
-        status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"])
+        status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"], trace)
     out_of_range = plan.law.violations(gains, plan.version)
     if status == "recommended" and out_of_range:
         status = "out of range"
@@ -604,16 +609,28 @@ def _against_flown(result, plan: _Plan) -> dict | None:
     }
 
 
-def _keep_current_reason(figures: dict, models: dict, inner_certificate) -> str:
+def _keep_current_reason(figures: dict, models: dict, inner_certificate, trace=()) -> str:
     wn_i = models["inner"][1]
     reach = inner_certificate.band[1]
-    return (
+    needed = 2 * figures["crossover_inner_flown"]
+    head = (
         f"the tuned rate loop crosses over at {figures['crossover_inner']:.3g} rad/s (phase margin "
         f"{figures['phase_margin_inner']:.0f}°), the gains in force at {figures['crossover_inner_flown']:.3g} rad/s "
         f"({figures['phase_margin_inner_flown']:.0f}°) on the data's model: the new gains would make the aircraft "
         f"slower, so keep the current ones. These data certified ω_n = {wn_i:.3g} rad/s and excite up to "
-        f"{reach:.3g} rad/s; an experiment exciting up to {2 * figures['crossover_inner_flown']:.3g} rad/s (shorter "
-        "steps or PRBS hold, more amplitude, a longer record) would allow gains at least as fast"
+        f"{reach:.3g} rad/s"
+    )
+    if reach < needed:
+        return (
+            f"{head}; an experiment exciting up to {needed:.3g} rad/s (shorter steps or PRBS hold, more amplitude, "
+            "a longer record) would allow gains at least as fast"
+        )
+    failed = sorted((s for s in trace if not s.passed), key=lambda s: s.wn)
+    stop = f": at ω_n = {failed[0].wn:.3g} rad/s, {failed[0].reason or failed[0].status}" if failed else ""
+    return (
+        f"{head}, past twice the flown crossover: the excitation is not what stops it; the certificates fail for "
+        f"faster reference models{stop}. A longer record (more averages at the binding frequency) or more amplitude "
+        "would let the data certify faster gains"
     )
 
 
@@ -707,6 +724,40 @@ def _predicted_closed_loop(result, plan: _Plan) -> dict | None:
         model, integrator, result.inner.family, result.inner.theta, result.outer.family, result.outer.theta
     )
     return {k: _model_document(T) for k, T in (("inner", Ti), ("outer", To))}
+
+
+def predict_flown(
+    law: AutopilotLaw, loop: str, parameters: Mapping[str, float], plant: dict, version: str
+) -> dict[str, object] | None:
+    """The gains in force of ``parameters`` predicted on a plant model another run identified: what they deliver.
+
+    A flight of gains ddtune did not tune (the autopilot's defaults, its own autotuner's) is held
+    to this prediction by a field check. ``plant`` is a run's artefact ``plant_model`` (a transfer
+    function at the rate loop's sample time), ``loop`` an attitude pair. Returns ``{"inner": T_i,
+    "outer": T_o}`` (rate setpoint → rate, attitude setpoint → attitude through the cascade) as
+    python-control transfer functions, or None when the model is not a transfer function or the
+    parameters lack a gain the law needs.
+    """
+    import control
+
+    from . import controllers, validate
+    from .loops import loop_pair
+
+    pair = loop_pair(loop)
+    model = model_from_document(plant)
+    if pair.family != "attitude" or not isinstance(model, control.TransferFunction):
+        return None
+    Ts = float(model.dt)
+    params = dict(parameters)
+    try:
+        family, theta = law.flown(pair, params, Ts, version)
+    except TuningInputError:
+        return None
+    integrator = control.TransferFunction([Ts], [1.0, -1.0], Ts)  # rate → angle, ZOH
+    Ti, To = validate.cascade_closed_loop(
+        model, integrator, family, theta, controllers.proportional(), [law.attitude_gain(params, pair.axis)]
+    )
+    return {"inner": Ti, "outer": To}
 
 
 def _finite(x) -> float | None:

@@ -260,6 +260,7 @@ def px4_rate(
     Ts: float,
     feedforward: bool = False,
     d_filter: float | control.TransferFunction | None = None,
+    output_filter: float | None = None,
 ) -> ControllerFamily:
     """PX4's rate law as a two-input family (thesis section 3.2 with PX4's D-term filter).
 
@@ -279,6 +280,9 @@ def px4_rate(
         None: D(z) = 1 (as in the thesis). A float: PX4's ``IMU_DGYRO_CUTOFF`` in Hz
         (:func:`d_term_filter`). A TransferFunction: D(z) itself. A kd tuned without the filter
         the aircraft runs belongs to a different controller.
+    output_filter : float, optional
+        A first-order low-pass on the whole output, in Hz (:func:`first_order_lowpass`): PX4
+        filters the yaw torque at ``MC_YAW_TQ_CUTOFF`` (:func:`tuning.px4.output_cutoff`).
 
     Examples
     --------
@@ -286,6 +290,17 @@ def px4_rate(
     >>> fam = controllers.px4_rate(0.004, feedforward=True, d_filter=30.0)
     >>> fam.names, fam.is_siso
     (('kff', 'kp', 'ki', 'kd'), False)
+
+    PX4's yaw, its torque low-passed at 2 Hz: at 2 Hz the output is 0.70 of the unfiltered law's
+
+    >>> import numpy as np
+    >>> z = np.exp(2j * np.pi * 2.0 * 0.004)
+    >>> def y_path(fam):
+    ...     num, den = fam.paths([0.2, 0.1, 0.0])[1]
+    ...     return np.polyval(num, z) / np.polyval(den, z)
+    >>> yaw, plain = controllers.px4_rate(0.004, output_filter=2.0), controllers.px4_rate(0.004)
+    >>> round(float(abs(y_path(yaw) / y_path(plain))), 2)
+    0.7
     """
     _check_Ts(Ts)
     deriv = _derivative(Ts)
@@ -308,6 +323,11 @@ def px4_rate(
     names += ["kp", "ki", "kd"]
     r_basis += [_ONE, _integral(Ts), _ZERO]
     y_basis += [_ONE, _integral(Ts), deriv]
+    if output_filter is not None:
+        lowpass = _lowpass(float(output_filter), Ts)
+        # one denominator for every term: the filter's pole would otherwise recur in the product
+        den = np.polymul(np.polymul(_integral(Ts)[1], deriv[1]), lowpass[1])
+        r_basis, y_basis = ([_over(_series(b, lowpass), den) for b in basis] for basis in (r_basis, y_basis))
     return ControllerFamily(tuple(names), tuple(r_basis), tuple(y_basis), float(Ts), "px4_rate")
 
 

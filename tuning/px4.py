@@ -25,10 +25,12 @@ __all__ = [
     "VelocityState",
     "attitude_gain",
     "attitude_step",
+    "autotuner_parameters",
     "d_term_cutoff",
     "gains_from_parameters",
     "hover_thrust",
     "integrator",
+    "output_cutoff",
     "parameters",
     "parse_version",
     "position_step",
@@ -71,6 +73,7 @@ class RateGains:
     ff: float = 0.0
     k: float = 1.0
     int_lim: float = 0.3
+    output_cutoff: float = 0.0  # Hz, a first-order low-pass on the output (yaw: MC_YAW_TQ_CUTOFF); 0 off
 
     @classmethod
     def from_parameters(cls, axis: str, params: Mapping[str, float]) -> RateGains:
@@ -81,7 +84,9 @@ class RateGains:
         >>> from tuning import px4
         >>> px4.RateGains.from_parameters("pitch", {"MC_PITCHRATE_P": 0.15, "MC_PITCHRATE_I": 0.2,
         ...                                          "MC_PITCHRATE_D": 0.003, "MC_PR_INT_LIM": 0.25})
-        RateGains(p=0.15, i=0.2, d=0.003, ff=0.0, k=1.0, int_lim=0.25)
+        RateGains(p=0.15, i=0.2, d=0.003, ff=0.0, k=1.0, int_lim=0.25, output_cutoff=0.0)
+        >>> px4.RateGains.from_parameters("yaw", {"MC_YAWRATE_P": 0.2, "MC_YAW_TQ_CUTOFF": 2.0}).output_cutoff
+        2.0
         """
         name = _AXIS_RATE.get(axis)
         if name is None:
@@ -94,7 +99,53 @@ class RateGains:
             ff=float(params.get(f"{base}FF", 0.0)),
             k=float(params.get(f"{base}K", 1.0)),
             int_lim=float(params.get(f"MC_{name[0]}R_INT_LIM", 0.3)),
+            # PX4 (v1.14+) low-passes the yaw torque setpoint of the rate controller at MC_YAW_TQ_CUTOFF
+            output_cutoff=max(float(params.get("MC_YAW_TQ_CUTOFF", 0.0) or 0.0), 0.0) if axis == "yaw" else 0.0,
         )
+
+
+def output_cutoff(params: Mapping[str, float], axis: str, Ts: float) -> float | None:
+    """The low-pass PX4 puts on the rate controller's output of ``axis``, in Hz, or None when there is none.
+
+    PX4 filters the yaw torque setpoint at ``MC_YAW_TQ_CUTOFF`` (a first-order AlphaFilter; v1.14
+    and later, 2 Hz by default); roll and pitch are not filtered. A replayed or tuned yaw law
+    without it is another controller: on PX4's SIH log, the unfiltered yaw law leaves 63 % of
+    the logged yaw torque unexplained, the law filtered at 2 Hz 3 %.
+
+    Examples
+    --------
+    >>> from tuning import px4
+    >>> params = {"MC_YAW_TQ_CUTOFF": 2.0}
+    >>> px4.output_cutoff(params, "yaw", 0.004), px4.output_cutoff(params, "roll", 0.004)
+    (2.0, None)
+    """
+    cutoff = RateGains.from_parameters(axis, params).output_cutoff
+    return cutoff if 0 < cutoff < 0.5 / Ts else None
+
+
+def autotuner_parameters(axis: str, kc: float, ki: float, kd: float, att_p: float) -> dict[str, float]:
+    """The parameters PX4's autotuner sets from the gains it computed for ``axis`` (its status topic's fields).
+
+    ``mc_autotune_attitude_control`` saves P = kc, I = kc·ki, D = kc·kd, ``MC_*RATE_K`` = 1 and the
+    attitude P = att_p (REFERENCES.md, PX4's autotuner).
+
+    Examples
+    --------
+    >>> from tuning import px4
+    >>> px4.autotuner_parameters("roll", 0.1047, 0.9437, 0.0, 6.5)
+    {'MC_ROLLRATE_P': 0.1047, 'MC_ROLLRATE_I': 0.098805, 'MC_ROLLRATE_D': 0.0, 'MC_ROLLRATE_K': 1.0, 'MC_ROLL_P': 6.5}
+    """
+    name = _AXIS_RATE.get(axis)
+    if name is None:
+        raise TuningInputError(f"axis must be one of {', '.join(_AXIS_RATE)}, got {axis!r}")
+    rate = f"MC_{name}RATE_"
+    return {
+        f"{rate}P": float(kc),
+        f"{rate}I": round(float(kc * ki), 6),
+        f"{rate}D": round(float(kc * kd), 6),
+        f"{rate}K": 1.0,
+        f"MC_{name}_P": float(att_p),
+    }
 
 
 def d_term_cutoff(params: Mapping[str, float], Ts: float) -> float | None:
@@ -253,12 +304,23 @@ def reconstruct_excitation(
                 state, r[k], w[k], wd[k], gains, Ts,
                 saturated_positive=bool(sat_p[k]), saturated_negative=bool(sat_n[k]),
             )  # fmt: skip
+    if 0 < gains.output_cutoff < 0.5 / Ts:
+        controller = _first_order_lowpass(controller, gains.output_cutoff, Ts, start=float(tau[0]))
     excitation = tau - controller
     if integral0 == "zero-mean":
         # The integral's initial value adds a constant to every sample of the controller's output
         # (while the clamp is not reached), so it is the mean that ū must not have.
         excitation -= np.mean(excitation)
     return excitation
+
+
+def _first_order_lowpass(x: np.ndarray, cutoff_hz: float, Ts: float, start: float) -> np.ndarray:
+    """PX4's AlphaFilter, y_k = y_{k−1} + α·(x_k − y_{k−1}) with α = Ts/(Ts + 1/(2π·f_c)), from ``start``."""
+    from scipy import signal
+
+    alpha = Ts / (Ts + 1.0 / (2.0 * np.pi * cutoff_hz))
+    y, _ = signal.lfilter([alpha], [1.0, alpha - 1.0], x, zi=[(1.0 - alpha) * start])
+    return y
 
 
 def _rate_law_unclamped(

@@ -5,7 +5,8 @@ certificate gate and the status — is :mod:`tuning.cascade_policy`'s, written o
 autopilot. This module is what PX4 brings to it (:data:`PX4_LAW`) and PX4's entry point :func:`tune`:
 
 * **The law.** PX4's rate law with its D term on the ``IMU_DGYRO_CUTOFF``-filtered derivative of
-  the measurement (:func:`tuning.px4.d_term_cutoff`), or for a position pair the thesis's velocity
+  the measurement (:func:`tuning.px4.d_term_cutoff`) and, for yaw, its torque low-passed at
+  ``MC_YAW_TQ_CUTOFF`` (:func:`tuning.px4.output_cutoff`), or for a position pair the thesis's velocity
   PID; C_d from the log's ``MC_*`` gains.
 * **The excitation.** ``closed-loop-input``: ū = τ − C_d(r, ω, ω̇) replayed with the gains in
   force (:func:`input_excitation`). ``closed-loop-reference``: the autotuner's logged rate_sp,
@@ -36,6 +37,7 @@ from .cascade_policy import (
     reference_from_document,
     tune_with,
 )
+from .cascade_policy import predict_flown as _predict_flown
 from .exceptions import TuningInputError
 from .loops import LoopPair
 
@@ -52,6 +54,7 @@ __all__ = [
     "MissingSignalsError",
     "input_excitation",
     "model_from_document",
+    "predict_flown",
     "reference_excitation",
     "reference_from_document",
     "tune",
@@ -99,7 +102,12 @@ class _PX4Law:
 
         if pair.family == "position":
             return controllers.px4_rate(Ts)
-        return controllers.px4_rate(Ts, feedforward=options.feedforward, d_filter=px4.d_term_cutoff(params, Ts))
+        return controllers.px4_rate(
+            Ts,
+            feedforward=options.feedforward,
+            d_filter=px4.d_term_cutoff(params, Ts),
+            output_filter=px4.output_cutoff(params, pair.axis, Ts),
+        )
 
     def flown(self, pair: LoopPair, params: dict[str, float], Ts: float, version: str):
         from . import controllers, px4
@@ -108,7 +116,8 @@ class _PX4Law:
         missing = {"kp", "ki", "kd"} - set(flown)
         if missing:
             raise TuningInputError(f"the log lacks the rate gains in force ({sorted(missing)}) that C_d needs")
-        family = controllers.px4_rate(Ts, d_filter=px4.d_term_cutoff(params, Ts))
+        output_filter = px4.output_cutoff(params, pair.axis, Ts) if pair.family == "attitude" else None
+        family = controllers.px4_rate(Ts, d_filter=px4.d_term_cutoff(params, Ts), output_filter=output_filter)
         return family, [flown["kp"], flown["ki"], flown["kd"]]
 
     def attitude_gain(self, params: dict[str, float], axis: str) -> float:
@@ -205,3 +214,8 @@ def tune(
     (True, 'out of range', 0.0015)
     """
     return tune_with(PX4_LAW, loop, kind, signals, Ts, parameters, version or "v1.14.0", options)
+
+
+def predict_flown(loop: str, parameters: Mapping[str, float], plant: dict, version: str | None = None):
+    """The gains in force predicted on another run's plant model (:func:`tuning.cascade_policy.predict_flown`)."""
+    return _predict_flown(PX4_LAW, loop, parameters, plant, version or "v1.14.0")
