@@ -38,7 +38,8 @@ def test_open_loop_rate_dataset(small):
 
 @needs_data
 def test_a_coarse_channel_is_refused_with_the_profile_to_log_it(small):
-    with pytest.raises(DatasetError, match=r"rates_setpoint.q_sp \(from vehicle_rates_setpoint\) is logged every 19.\d ms.*HIGH_RATE \(bit 16\)"):
+    coarse = r"rates_setpoint.q_sp \(from vehicle_rates_setpoint\) is logged every 19.\d ms.*HIGH_RATE \(bit 16\)"
+    with pytest.raises(DatasetError, match=coarse):
         extract(small, "pitch-attitude", "closed-loop-reference", window=(1.0, 6.0), sample_time=0.004)
 
 
