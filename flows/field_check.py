@@ -84,9 +84,12 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                 )
                 out.append(_entry(log_id, name, run, "no data", why))
                 continue
+            promise = _promised(run, flown, role)
+            length = _horizon(promise)
             estimate = estimate_step_response(
-                data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role]
-            )
+                data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role],
+                length=length, window=3 * length,
+            )  # fmt: skip
             if run is None and flown is not None and estimate.windows_used > 0 and flown[1][role] is not None:
                 source, predicted = flown
                 model = source["reference_models"].get(role)
@@ -133,6 +136,38 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                 }
             )
     return out
+
+
+SHORTEST_HORIZON, LONGEST_HORIZON = 0.5, 4.0  # s of step response estimated: a rate loop's to a slow yaw's
+
+
+def _promised(run: dict | None, flown, role: str):
+    """The closed loop a check holds the flight to (a transfer function), or None."""
+    from tuning.px4_cascade import model_from_document
+
+    if run is not None:
+        document = (run.get("predicted_closed_loop") or {}).get(role)
+        return model_from_document(document) if document else None
+    return flown[1][role] if flown is not None else None
+
+
+def _horizon(promised) -> float:
+    """How long a step response to estimate: past the promised loop's 5 % settling time (0.5 s for a rate loop).
+
+    A slow loop (a yaw attitude loop settles in seconds) compared over half a second would be held
+    to the start of its rise, never to what it settles to.
+    """
+    import control
+
+    if promised is None:
+        return SHORTEST_HORIZON
+    t = float(promised.dt) * np.arange(int(LONGEST_HORIZON / float(promised.dt)) + 1)
+    step = np.asarray(control.step_response(promised, T=t).outputs, float).ravel()
+    if not np.all(np.isfinite(step)) or abs(step[-1]) < 1e-9:
+        return SHORTEST_HORIZON
+    outside = np.flatnonzero(np.abs(step - step[-1]) > 0.05 * abs(step[-1]))
+    settled = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else LONGEST_HORIZON
+    return float(np.clip(1.2 * settled, SHORTEST_HORIZON, LONGEST_HORIZON))
 
 
 def _why_no_run(loop: str, role: str, flown, models: list[dict], meta) -> str:

@@ -55,26 +55,18 @@ RULES: tuple[MessageRule, ...] = (
     MessageRule("rates_setpoint", "RATE", {"p_sp": "RDes", "q_sp": "PDes", "r_sp": "YDes"}, "deg/s"),
     MessageRule("torque_setpoint", "RATE", {"tau_x": "ROut", "tau_y": "POut", "tau_z": "YOut"}, ""),
     # Copter 4.5+ logs the loop-rate attitude as ANG (ATTITUDE_FAST) and ATT at 10 Hz only: ANG first
-    MessageRule(
-        "attitude", "ANG", {"roll": "Roll", "pitch": "Pitch", "yaw": "Yaw"}, "deg", euler=True, generations="4.5+"
-    ),
-    MessageRule("attitude", "ATT", {"roll": "Roll", "pitch": "Pitch", "yaw": "Yaw"}, "deg", euler=True),
-    MessageRule(
-        "attitude_setpoint",
-        "ANG",
-        {"roll": "DesRoll", "pitch": "DesPitch", "yaw": "DesYaw"},
-        "deg",
-        euler=True,
-        suffix="_sp",
-        generations="Copter 4.5+",
-    ),
-    MessageRule(
-        "attitude_setpoint",
-        "ATT",
-        {"roll": "DesRoll", "pitch": "DesPitch", "yaw": "DesYaw"},
-        "deg",
-        euler=True,
-        suffix="_sp",
+    *(
+        MessageRule(
+            group,
+            message,
+            {a: f"{prefix}{a.title()}" for a in ("roll", "pitch", "yaw")},
+            "deg",
+            euler=True,
+            suffix=suffix,
+            generations=generations,
+        )
+        for group, prefix, suffix in (("attitude", "", ""), ("attitude_setpoint", "Des", "_sp"))
+        for message, generations in (("ANG", "Copter 4.5+"), ("ATT", "all"))
     ),
 )
 _GROUPS = tuple(dict.fromkeys(r.group for r in RULES))

@@ -351,6 +351,11 @@ def _coarse_remedy(meta: LogMeta, group: str, median: float) -> str:
     """What logs a group at the loop rate, on the log's autopilot."""
     if group == "mocap_pose":
         return f"give a sample_time of at least {1e3 * median:.1f} ms (a mocap stream is as fine as its cameras)"
+    if group == "autotune_status":
+        return (
+            "PX4 logs its autotuner's status at about 10 Hz whatever the profile: the excitation is recovered as "
+            "r − K_P·(θ_sp − θ) from the rate and attitude setpoints instead"
+        )
     if meta.format == "dataflash":
         if meta.groups.get(group) == "ATT":
             return (

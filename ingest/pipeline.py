@@ -194,10 +194,9 @@ def ingest_dataflash(
     sysid = system_id_group(log.tables.get(("SIDD", None), {}), log.systemid)
     if sysid is not None:
         groups["system_id"] = ("SIDD", sysid)
-    if log.modes:
-        mode = log.tables[("MODE", None)]
-        groups["flight_mode"] = ("MODE", {"timestamp_us": mode["timestamp_us"], "mode": mode["ModeNum"],
-                                          "reason": mode.get("Rsn", np.zeros(mode["ModeNum"].size))})  # fmt: skip
+    if log.modes:  # the modes as read (Copter 3.2's MODE has Mode, the number, and no ModeNum)
+        times, numbers, reasons = (np.array(column) for column in zip(*log.modes, strict=True))
+        groups["flight_mode"] = ("MODE", {"timestamp_us": times, "mode": numbers, "reason": reasons})
     raw = []
     with lake.TableWriter() as writer:
         for (name, instance), table in log.tables.items():

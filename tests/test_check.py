@@ -68,12 +68,15 @@ def test_a_pilot_flight_of_the_tuned_gains_delivers_what_the_tuning_predicted(tu
         assert "delivered" in html and ("Field checks" in html or "field checks of its recommended gains" in html)
 
 
-def test_a_flight_of_other_gains_is_matched_to_no_run_and_a_hover_is_not_enough_excitation(tuned):
+def test_a_flight_of_other_gains_is_held_to_their_prediction_and_a_hover_is_not_enough_excitation(tuned):
+    """The defaults flown: no run tuned them, so they are held to their prediction on the run's plant model."""
     home, root, run = tuned
     write_scenario("pilot-pitch", root / "old", seed=53, sys_uuid=UUID, start_utc=_day(3))  # the defaults flown
     rc, result = _check(home, root / "old" / "pilot-pitch.ulg")
-    assert rc == 0 and {c["verdict"] for c in result["checks"]} == {"no run"}
-    assert all(c["run_id"] is None and c["estimated_rise_time"] > 0 for c in result["checks"])
+    assert rc == 0 and {c["verdict"] for c in result["checks"]} == {"delivered"}, result["checks"]
+    assert all(c["run_id"] is None and c["model_run_id"] == run["run_id"] for c in result["checks"])
+    assert all("the gains in force (no run of ddtune's) predicted on the plant model of run" in c["reason"]
+               for c in result["checks"])  # fmt: skip
     hover = replace(SCENARIOS["pilot-pitch"], amplitude=0.0)  # the stick never moves
     flight = simulate_flight(hover, duration=20.0, seed=54, parameters=run["gains"])
     log = write_flight_ulog(flight, root / "hover" / "hover.ulg", sys_uuid=UUID, start_utc=_day(4))

@@ -221,6 +221,17 @@ def check_against_reference(
             "not enough excitation", why, None, target, None, None, estimate.windows_used, against, expected
         )
     found = response_metrics(t, estimate.mean)
+    if found.rise_time < max(2 * Ts, 0.1 * target.rise_time):
+        # no autopilot loop answers within a couple of samples, nor ten times faster than its own model says:
+        # a setpoint that moved with the measurement followed the aircraft (a heading held where it drifted)
+        why = (
+            f"the measured response rises in {found.rise_time * 1e3:.0f} ms against {target.rise_time * 1e3:.0f} ms "
+            "expected: the setpoint moved with the aircraft (it followed the measurement, as a held heading does), "
+            "not before it; fly inputs on this axis to check it"
+        )
+        return FieldCheck(
+            "not enough excitation", why, found, target, None, None, estimate.windows_used, against, expected
+        )
     error = float(np.sqrt(np.mean((estimate.mean - expected) ** 2)))
     off_model = float(np.sqrt(np.mean((estimate.mean - model_step) ** 2)))
     if error <= tolerance:
