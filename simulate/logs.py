@@ -265,20 +265,24 @@ def write_flight_ulog(
     ]
     if flight.scenario.excitation_at == "rate_setpoint":
         # PX4's autotuner (v1.13+) publishes the excitation it adds to the rate setpoint, and its state
-        # (STATE_PITCH = 4 in the v1.13–v1.15 enum) while it excites the pitch axis
+        # (STATE_PITCH = 4) while it excites the pitch axis; PX4 logs that status at 10 Hz whatever the
+        # profile (as its SIH log shows), so the excitation itself must be recovered from the setpoints
         exciting = s["excitation"] != 0.0
         active = np.zeros(n, bool)
         a, b = (round(x / flight.sample_time) for x in flight.excitation_window)
         active[a:b] = True
+        slow = np.arange(0, n, max(1, round(0.1 / flight.sample_time)))
         topics.append(
             Topic(
                 "autotune_attitude_control_status",
                 [(_U64, "timestamp"), (_F, "rate_sp[3]"), (_F, "att_p"), ("uint8_t", "state")],
                 {
-                    "timestamp": ts,
-                    "rate_sp": np.column_stack([np.zeros(n), np.where(exciting, s["excitation"], 0.0), np.zeros(n)]),
-                    "att_p": np.full(n, float(flight.parameters["MC_PITCH_P"])),
-                    "state": np.where(active, 4, 0),
+                    "timestamp": ts[slow],
+                    "rate_sp": np.column_stack(
+                        [np.zeros(slow.size), np.where(exciting, s["excitation"], 0.0)[slow], np.zeros(slow.size)]
+                    ),
+                    "att_p": np.full(slow.size, float(flight.parameters["MC_PITCH_P"])),
+                    "state": np.where(active, 4, 0)[slow],
                 },
             )
         )
