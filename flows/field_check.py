@@ -60,12 +60,19 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
     where, kind = LakeLog(lake, log_id), "closed-loop-reference"  # the kind whose dataset carries the setpoints
     out = []
     for pair in (p for p in LOOP_PAIRS.values() if p.family == "attitude" and p.tuned):
+        coarse = _too_coarse(where, meta, pair.name)
+        if len(coarse) == 2:  # neither loop is logged finely enough: said before any window is cut
+            out += [_entry(log_id, name, None, "no data", coarse[role]) for role, name in (("inner", pair.inner),
+                    ("outer", pair.outer))]  # fmt: skip
+            continue
         try:
             window = span(where, pair.name, kind, also=("r_outer",))  # the attitude setpoint may stop sooner
             data = extract(where, pair.name, kind, window=window, gap_limit=1.0)
         except DatasetError as exc:
-            if any(r["loop"] == pair.name for r in runs):
-                out += [_entry(log_id, name, None, "no data", str(exc)) for name in (pair.inner, pair.outer)]
+            tuned = any(r["loop"] == pair.name for r in runs)
+            for role, name in (("inner", pair.inner), ("outer", pair.outer)):
+                if role in coarse or tuned:
+                    out.append(_entry(log_id, name, None, "no data", coarse.get(role, str(exc))))
             continue
         run = flown_run(data.gains_in_force, runs, pair.name)
         flown = None if run is not None else _flown_prediction(meta, pair.name, data.gains_in_force, models)
@@ -80,7 +87,7 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                 grid, needed = 1e3 * data.sample_time, 1e3 * FINEST_NEEDED[role]
                 why = (
                     f"the log's {setpoint} and {measured} are on a {grid:.0f} ms grid, too coarse for this loop's "
-                    f"step (≤ {needed:.0f} ms): log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+                    f"step (≤ {needed:.0f} ms): {_finer_logging(meta)}"
                 )
                 out.append(_entry(log_id, name, run, "no data", why))
                 continue
@@ -135,6 +142,36 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                     "step": _curves(estimate, check),
                 }
             )
+    return out
+
+
+def _finer_logging(meta) -> str:
+    """What logs a loop's setpoint and measurement finely enough, on the log's autopilot."""
+    if meta.format == "dataflash":
+        return "log RATE and the attitude (ANG on 4.5+, ATT before) every loop: LOG_BITMASK with ATTITUDE_FAST (1)"
+    return "log with SDLOG_PROFILE HIGH_RATE (bit 16)"
+
+
+def _too_coarse(where: LakeLog, meta, loop: str) -> dict[str, str]:
+    """{role: why} for each loop whose setpoint or measurement the whole log records too coarsely for its step."""
+    from ingest import lake as lake_io
+    from ingest.datasets import CHANNELS
+
+    out = {}
+    for role, roles in _ROLES.items():
+        for r in roles:
+            group, column, _ = CHANNELS[loop][r]
+            found = lake_io.read_column(where.lake, group, where.log_id, column)
+            if found is None or found[0].size < 3:
+                break
+            interval = float(np.median(np.diff(np.sort(found[0]))))
+            if interval > FINEST_NEEDED[role]:
+                source = meta.groups.get(group, group)
+                out[role] = (
+                    f"{source} ({group}.{column}) is logged every {1e3 * interval:.0f} ms, too coarse for this loop's "
+                    f"step (≤ {1e3 * FINEST_NEEDED[role]:.0f} ms): {_finer_logging(meta)}"
+                )
+                break
     return out
 
 

@@ -218,3 +218,8 @@ def test_every_real_dataflash_log_is_read_in_si_and_says_what_to_fly(name, firmw
     assert tuned.returncode == 1 and "Traceback" not in tuned.stderr
     out = tuned.stdout + tuned.stderr
     assert "ordinary flight: no experiment found" in out and "fly SYSTEMID (flight mode 25)" in out
+    # and a check says what the log records too coarsely for a step, and the bit that would log it
+    checked = _json(ddtune("check", path, "--aircraft", "x", "--json", home=tmp_path))
+    assert checked["checks"] and {c["verdict"] for c in checked["checks"]} == {"no data"}
+    assert all("too coarse for this loop's step" in c["reason"] and "LOG_BITMASK with ATTITUDE_FAST" in c["reason"]
+               for c in checked["checks"])  # fmt: skip
