@@ -179,12 +179,17 @@ def _certificates(documents: dict) -> list[str]:
 
 
 def _gains(run: dict) -> str:
+    """The gains table: in the log, tuned, the change, and what the flight stack itself chose where it did."""
+    stack = (run.get("artefacts") or {}).get("flight_stack") or {}
+    chose = stack.get("gains") or {}
     rows = []
     for g in run["gains"]:
         before, after = g.get("log_value"), g["value"]
         change = f"{(after - before) / abs(before):+.0%}" if before not in (None, 0) else ""
-        rows.append((g["parameter"], g["loop"], before, after, change))
-    return section("Gains", table(["parameter", "loop", "in the log", "tuned", "change"], rows))
+        theirs = (chose.get(g["parameter"]),) if chose else ()
+        rows.append((g["parameter"], g["loop"], before, after, change, *theirs))
+    columns = ["parameter", "loop", "in the log", "tuned", "change", *((f"{stack['source']} chose",) if chose else ())]
+    return section("Gains", table(columns, rows))
 
 
 def _words(run: dict, documents: dict) -> str:

@@ -90,6 +90,10 @@ def test_px4s_autotuner_gains_stand_beside_ddtunes_as_it_saved_them(px4):
     # and in the text a user reads, under each run
     text = ddtune("runs", home=home).stdout + ddtune("show", str(tuned["runs"][0]["run_id"]), home=home).stdout
     assert "PX4's autotuner chose (saved at 93.3 s): MC_ROLLRATE_P 0.1021" in text
+    page = home / "run.html"
+    assert ddtune("report", str(tuned["runs"][0]["run_id"]), "--out", page, home=home).returncode == 0
+    html = page.read_text()
+    assert "<th>PX4&#x27;s autotuner chose</th>" in html and ">0.1021</td>" in html
 
 
 def test_the_autotuners_excitation_is_recovered_from_the_setpoints_px4_logs(px4):
