@@ -93,9 +93,10 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                 continue
             promise = _promised(run, flown, role)
             length = _horizon(promise)
+            # PID-Analyzer's 1.5 s windows for a 0.5 s response, shifted 0.2 s; a longer response, longer windows
             estimate = estimate_step_response(
                 data.signals[setpoint], data.signals[measured], data.sample_time, min_movement=MIN_MOVEMENT[role],
-                length=length, window=3 * length,
+                length=length, window=max(1.5, 2 * length), shift=max(0.2, length / 4),
             )  # fmt: skip
             if run is None and flown is not None and estimate.windows_used > 0 and flown[1][role] is not None:
                 source, predicted = flown
@@ -175,7 +176,7 @@ def _too_coarse(where: LakeLog, meta, loop: str) -> dict[str, str]:
     return out
 
 
-SHORTEST_HORIZON, LONGEST_HORIZON = 0.5, 4.0  # s of step response estimated: a rate loop's to a slow yaw's
+SHORTEST_HORIZON, LONGEST_HORIZON = 0.5, 2.0  # s of step response estimated: a rate loop's to a slow yaw's
 
 
 def _promised(run: dict | None, flown, role: str):
@@ -189,10 +190,10 @@ def _promised(run: dict | None, flown, role: str):
 
 
 def _horizon(promised) -> float:
-    """How long a step response to estimate: past the promised loop's 5 % settling time (0.5 s for a rate loop).
+    """How long a step response to estimate: four of the promised loop's rise times (0.5 s for a rate loop, ≤ 2 s).
 
-    A slow loop (a yaw attitude loop settles in seconds) compared over half a second would be held
-    to the start of its rise, never to what it settles to.
+    A slow loop (a yaw attitude loop rises in about half a second) compared over half a second
+    would be held to the start of its rise, never to where it goes.
     """
     import control
 
@@ -202,9 +203,8 @@ def _horizon(promised) -> float:
     step = np.asarray(control.step_response(promised, T=t).outputs, float).ravel()
     if not np.all(np.isfinite(step)) or abs(step[-1]) < 1e-9:
         return SHORTEST_HORIZON
-    outside = np.flatnonzero(np.abs(step - step[-1]) > 0.05 * abs(step[-1]))
-    settled = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else LONGEST_HORIZON
-    return float(np.clip(1.2 * settled, SHORTEST_HORIZON, LONGEST_HORIZON))
+    rise = float(control.step_info(step, T=t)["RiseTime"])
+    return float(np.clip(4 * rise, SHORTEST_HORIZON, LONGEST_HORIZON)) if np.isfinite(rise) else SHORTEST_HORIZON
 
 
 def _why_no_run(loop: str, role: str, flown, models: list[dict], meta) -> str:

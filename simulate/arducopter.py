@@ -110,6 +110,7 @@ _MESSAGES = (
     ),
 )
 _ALT_HOLD, _SYSTEMID = 2, 25
+_FIRMWARE = {"4.7": b"ArduCopter V4.7.0-dev (90700977)", "4.4": b"ArduCopter V4.4.4 (52b2fc7e)"}
 
 
 def write_systemid_log(
@@ -125,6 +126,7 @@ def write_systemid_log(
     start_utc: datetime | None = None,
     truncate_to: int | None = None,
     runs: int = 1,
+    layout: str = "4.7",
 ) -> tuple[Path, Path]:
     """Fly a SYSTEMID scenario and write ``<scenario>.bin`` and ``<scenario>.truth.json``; returns both paths.
 
@@ -135,9 +137,11 @@ def write_systemid_log(
     ``truncate_to`` cuts the file to that many bytes (a log whose battery died); ``runs`` engages
     SYSTEMID that many times in the flight, ``lead`` seconds of ALT_HOLD between them.
 
-    The layout is ArduCopter 4.7's (its SITL's log, LOG_BITMASK 145407): RATE, ANG and SIDD every
-    loop, ATT at 10 Hz, IMU at 50 Hz.
+    ``layout`` "4.7" is ArduCopter 4.7's (its SITL's log, LOG_BITMASK 145407): RATE, ANG and SIDD
+    every loop, ATT at 10 Hz, IMU at 50 Hz; "4.4" is the older one, ATT every loop and no ANG.
     """
+    if layout not in ("4.7", "4.4"):
+        raise ValueError(f"layout must be '4.7' or '4.4', got {layout!r}")
     sc = SYSTEMID_SCENARIOS[scenario]
     params = {**ARDUCOPTER_PARAMETERS, **(parameters or {})}
     if sc.sid_axis:
@@ -185,8 +189,8 @@ def write_systemid_log(
     w.add(
         "MSG",
         [boot] * 4,
-        [b"ArduCopter V4.7.0-dev (90700977)", b"ChibiOS: 6d2a5d1e",
-         f"CubeOrange {uid[:8]} {uid[8:16]} {uid[16:]}".encode(), b"Frame: QUAD/X"],
+        [_FIRMWARE[layout], b"ChibiOS: 6d2a5d1e", f"CubeOrange {uid[:8]} {uid[8:16]} {uid[16:]}".encode(),
+         b"Frame: QUAD/X"],
     )  # fmt: skip
     names = sorted(params)
     w.add("PARM", np.full(len(names), boot), [p.encode() for p in names], [float(params[p]) for p in names])
@@ -216,11 +220,13 @@ def write_systemid_log(
         np.degrees(flight["rate_target"]), np.degrees(flight["q_meas"]), flight["u"],
         np.degrees(quiet["yaw"]["target"]), np.degrees(quiet["yaw"]["rate"]), quiet["yaw"]["out"], zeros, zeros, zeros,
     )  # fmt: skip
-    w.add(
-        "ANG", times, zeros, zeros, np.degrees(flight["theta_target"]), np.degrees(flight["theta_est"]), zeros,
-        zeros, np.full(n, Ts),
-    )  # fmt: skip
-    att = np.arange(0, n, max(1, round(0.1 / Ts)))  # ATT at 10 Hz beside ANG, as Copter 4.5+ logs it
+    if layout == "4.7":
+        w.add(
+            "ANG", times, zeros, zeros, np.degrees(flight["theta_target"]), np.degrees(flight["theta_est"]), zeros,
+            zeros, np.full(n, Ts),
+        )  # fmt: skip
+    # ATT at 10 Hz beside ANG, as Copter 4.5+ logs it; every loop before
+    att = np.arange(0, n, max(1, round(0.1 / Ts))) if layout == "4.7" else np.arange(n)
     w.add(
         "ATT", times[att], zeros[att], zeros[att], np.degrees(flight["theta_target"][att]),
         np.degrees(flight["theta_est"][att]), zeros[att], zeros[att], np.full(att.size, 3),

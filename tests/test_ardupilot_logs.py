@@ -126,3 +126,24 @@ def test_logs_without_a_board_id_need_an_aircraft(tmp_path):
     assert out.returncode == 1 and "give the aircraft an id with --aircraft" in out.stderr
     named = ddtune("ingest", path, "--aircraft", "copter-7", "--json", home=tmp_path / "home")
     assert json.loads(named.stdout)["ingested"][0]["aircraft_id"] == "copter-7"
+
+
+@pytest.mark.parametrize("layout", ["4.7", "4.4"])
+def test_every_systemid_run_of_a_log_is_its_own_experiment_in_either_attitude_layout(layout, tmp_path):
+    """Three SYSTEMID engagements in one flight give three runs; 4.7 logs the loop-rate attitude as ANG (ATT at
+    10 Hz), 4.4 as ATT every loop: both tune."""
+    from simulate.arducopter import write_systemid_log
+
+    log, truth = write_systemid_log("systemid-mixer", tmp_path / "logs", seed=31, runs=3, layout=layout,
+                                    parameters={"SID_T_REC": 30.0}, board_id=BOARD)  # fmt: skip
+    windows = json.loads(truth.read_text())["excitation_windows"]
+    out = ddtune("tune", log, "--json", home=tmp_path / "home")
+    assert "Traceback" not in out.stderr, out.stderr
+    runs = json.loads(out.stdout)["runs"]
+    assert [r["window"] for r in runs] == pytest.approx(windows, abs=0.01)
+    assert all(r["status"] == "recommended" and r["certificate"]["passed"] for r in runs), [r["reason"] for r in runs]
+    from ingest.meta import read_log_meta
+
+    meta = read_log_meta(tmp_path / "home" / "lake", runs[0]["log_id"])
+    assert meta.groups["attitude"] == {"4.7": "ANG", "4.4": "ATT"}[layout]
+

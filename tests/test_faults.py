@@ -54,7 +54,9 @@ def _finish(fleet: Path, home: Path, store_url: str) -> dict:
 def test_kill_9_at_random_points_of_backfill_tune_and_retune_leaves_a_consistent_lake_and_store(
     fleet, store_url, tmp_path
 ):
-    """20 kills per store back end at seeded random times, each command in turn; afterwards a backfill finishes."""
+    """12 kills per store back end at seeded random times, each command in turn; afterwards a backfill finishes.
+
+    (Twelve, four per command, keep the suite inside its 20 minutes; the soak and the fuzzers kill harder.)"""
     home = tmp_path / "home"
     commands = (
         ["backfill", str(fleet), "--json"],
@@ -63,7 +65,7 @@ def test_kill_9_at_random_points_of_backfill_tune_and_retune_leaves_a_consistent
     )
     rng = np.random.default_rng(2026)
     finished = 0
-    for point in range(20):
+    for point in range(12):
         proc = _start(commands[point % 3], home, store_url)
         try:
             proc.wait(timeout=rng.uniform(0.3, 7.0))  # start-up, hashing, ingest, tuning, store writes
@@ -74,7 +76,7 @@ def test_kill_9_at_random_points_of_backfill_tune_and_retune_leaves_a_consistent
         proc.communicate()
         state = consistent(home, store_url)  # every lake part reads, every stored log is whole, nothing twice
         assert state["logs"] <= 2 and state["tuning_run"] <= 2
-    assert finished < 20  # most points interrupted something
+    assert finished < 12  # most points interrupted something
     result = _finish(fleet, home, store_url)
     assert consistent(home, store_url) == _DONE
     assert len(result["runs"]) == 2 and {r["status"] for r in result["runs"]} == {"recommended"}

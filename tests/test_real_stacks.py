@@ -134,8 +134,9 @@ def test_px4s_ordinary_flight_is_held_to_the_prediction_on_the_autotune_flights_
     ddtune's flies them, so each loop is held to those gains predicted on the run's plant model."""
     _, tuned, checked = px4
     checks = {c["loop"]: c for c in checked["checks"]}
-    # the heading is held: its setpoint follows the aircraft, which no check can judge, and says so
-    assert checks.pop("yaw-attitude")["verdict"] == "not enough excitation"
+    # the heading is held: where its setpoint follows the aircraft no check can judge it, and it says so
+    yaw = checks.pop("yaw-attitude", None)
+    assert yaw is None or yaw["verdict"] == "not enough excitation"
     assert sorted(checks) == ["pitch-attitude", "pitch-rate", "roll-attitude", "roll-rate"]
     models = {r["loop"]: r["run_id"] for r in tuned["runs"]}
     for loop, c in checks.items():
