@@ -105,3 +105,25 @@ def test_linear_family_and_gains_round_trip():
 def test_errors(call, message):
     with pytest.raises(TuningInputError, match=message):
         call()
+
+
+def test_px4_yaw_output_filter_is_the_whole_law_low_passed_once():
+    """MC_YAW_TQ_CUTOFF: the family's output on (r, y) equals the unfiltered law's, then PX4's first-order filter."""
+    from scipy import signal
+
+    Ts, theta = 0.004, [0.2, 0.1, 0.002]
+    rng = np.random.default_rng(3)
+    r, y = rng.standard_normal(600), rng.standard_normal(600)
+
+    def output(fam):
+        (nr, dr), (ny, dy) = fam.paths(theta)
+        return signal.lfilter(nr, dr, r) - signal.lfilter(ny, dy, y)
+
+    filtered = controllers.px4_rate(Ts, d_filter=30.0, output_filter=2.0)
+    F = controllers.first_order_lowpass(2.0, Ts)
+    expected = signal.lfilter(F.num[0][0], F.den[0][0], output(controllers.px4_rate(Ts, d_filter=30.0)))
+    assert np.allclose(output(filtered), expected, atol=1e-12)
+    # one denominator for every term: the filter's pole appears once, not once per term
+    den = filtered.paths(theta)[1][1]
+    alpha = Ts / (Ts + 1 / (2 * np.pi * 2.0))
+    assert sum(np.isclose(np.roots(den), 1 - alpha, atol=1e-9)) == 1

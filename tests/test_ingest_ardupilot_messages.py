@@ -69,3 +69,34 @@ def test_a_unit_ddtune_cannot_convert_leaves_its_group_out_and_says_so():
     assert "angular_velocity" not in groups and "rates_setpoint" in groups
     assert said == ["RATE → angular_velocity left out: unit '1 deg/s' has no conversion to SI here (the log's unit "
                     "metadata is damaged)"]  # fmt: skip
+
+
+def _rate_without_units(scale: float) -> dict:
+    """RATE and IMU of a log without FMTU (Copter 3.4 and older): RATE ``scale`` × the gyro in deg/s."""
+    t = np.arange(0, 5_000_000, 20_000, dtype=np.int64)
+    gyro = 0.4 * np.sin(t / 2e5)
+    rate = {c: scale * np.degrees(gyro) for c in ("R", "P", "Y", "RDes", "PDes", "YDes")}
+    return {
+        ("RATE", None): {"timestamp_us": t, **rate, "ROut": np.zeros(t.size), "POut": np.zeros(t.size),
+                         "YOut": np.zeros(t.size)},
+        ("IMU", None): {"timestamp_us": t, "GyrX": gyro, "GyrY": gyro, "GyrZ": gyro},
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("scale", "unit", "said"),
+    [(1.0, "deg/s", None), (100.0, "cdeg/s", "RATE is logged in centidegrees/s on this firmware (RATE.R/P/Y = 100.0"),
+     (10.0, None, "RATE's unit could not be settled: the log has no FMTU and RATE.R/P/Y is 10 × the IMU gyro")],
+)  # fmt: skip
+def test_a_rate_without_fmtu_is_checked_against_the_gyro_corrected_or_refused_and_said(scale, unit, said):
+    warnings: list[str] = []
+    groups = canonical_groups(_rate_without_units(scale), {}, warnings)
+    assert (said is None) == (not warnings), warnings
+    assert said is None or warnings[0].startswith(said)
+    if unit is None:  # left out, once: the rate comes from the IMU instead, in rad/s
+        assert groups["angular_velocity"][0] == "IMU" and "rates_setpoint" not in groups
+        assert len(warnings) == 1
+    else:
+        source, rates = groups["angular_velocity"]
+        assert source == "RATE"
+        np.testing.assert_allclose(rates["p"], _rate_without_units(1.0)[("IMU", None)]["GyrX"], atol=1e-12)

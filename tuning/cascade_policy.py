@@ -737,6 +737,17 @@ def predict_flown(
     "outer": T_o}`` (rate setpoint → rate, attitude setpoint → attitude through the cascade) as
     python-control transfer functions, or None when the model is not a transfer function or the
     parameters lack a gain the law needs.
+
+    Examples
+    --------
+    PX4's default pitch gains on a first-order rate plant: both loops follow their setpoints at DC.
+
+    >>> from tuning import px4_cascade
+    >>> plant = {"num": [0.0, 0.02], "den": [1.0, -0.99], "dt": 0.004}
+    >>> flown = {"MC_PITCHRATE_P": 0.15, "MC_PITCHRATE_I": 0.2, "MC_PITCHRATE_D": 0.003, "MC_PITCH_P": 6.5}
+    >>> T = px4_cascade.predict_flown("pitch-attitude", {**flown, "IMU_DGYRO_CUTOFF": 30.0}, plant)
+    >>> round(float(T["inner"].dcgain()), 6), round(float(T["outer"].dcgain()), 6)
+    (1.0, 1.0)
     """
     import control
 
