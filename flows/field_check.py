@@ -56,7 +56,8 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
     if meta is None:
         raise DatasetError(f"log {log_id} is not in the lake at {lake}: ingest it first")
     runs = recommended_runs(engine, meta.aircraft_id)
-    models = modelled_runs(engine, meta.aircraft_id)
+    # an autopilot's plant model serves its own law only (one aircraft id may have flown both)
+    models = [m for m in modelled_runs(engine, meta.aircraft_id) if m["format"] == meta.format]
     where, kind = LakeLog(lake, log_id), "closed-loop-reference"  # the kind whose dataset carries the setpoints
     out = []
     for pair in (p for p in LOOP_PAIRS.values() if p.family == "attitude" and p.tuned):

@@ -493,15 +493,15 @@ def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
 
 
 def modelled_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
-    """The runs of an aircraft that kept a plant model, latest first: {"run_id", "loop", "status", "plant_model",
-    "reference_models"}.
+    """The runs of an aircraft that kept a plant model, latest first: {"run_id", "loop", "status", "format",
+    "plant_model", "reference_models"} (``format``: the tuned log's, ``ulog`` or ``dataflash``).
 
     Every status but ``failed`` and ``rejected``: a ``keep current`` run identified the aircraft as well
     as a recommended one, and a field check of gains nobody tuned is held to that model's prediction.
     """
     with engine.connect() as conn:
         rows = conn.execute(
-            sa.select(tuning_run.c.id, tuning_run.c.status, dataset.c.loop)
+            sa.select(tuning_run.c.id, tuning_run.c.status, dataset.c.loop, log.c.format)
             .select_from(tuning_run.join(dataset, tuning_run.c.dataset_id == dataset.c.id).join(
                 log, dataset.c.log_id == log.c.id))
             .where(log.c.aircraft_id == aircraft_id, tuning_run.c.status.notin_(("failed", "rejected")))
@@ -514,7 +514,8 @@ def modelled_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:
     for r in rows:
         document = _as_object(documents.get(r.id) or {})
         if document.get("plant_model"):
-            out.append({"run_id": r.id, "loop": r.loop, "status": r.status, "plant_model": document["plant_model"],
+            out.append({"run_id": r.id, "loop": r.loop, "status": r.status, "format": r.format,
+                        "plant_model": document["plant_model"],
                         "reference_models": document.get("reference_models", {})})  # fmt: skip
     return out
 

@@ -258,3 +258,19 @@ def sweep_experiment(seed: int, where: str, amplitude: float | None = None, Ts: 
         input_disturbance=0.005 * rng.standard_normal(t.size),
     )  # fmt: skip
     return G, chirp, exp
+
+
+# --------------------------------------------------------------------------- scheduling
+# pytest-xdist (--dist loadfile) hands out whole files in collection order: the longest first, so that
+# no worker starts one of them when the others are nearly done (the suite's wall time is its longest
+# worker's). Seconds each took in a full run on this 2-core machine, longest first.
+_LONGEST_FILES = (
+    "test_faults.py", "test_backfill.py", "test_real_stacks.py", "test_retune.py", "test_demo_cli.py",
+    "test_testbed_logs.py", "test_new_user.py", "test_check.py", "test_serve.py", "test_ardupilot_logs.py",
+    "test_flows.py", "test_fleet_flows.py", "test_cli.py", "test_fuzz_atheris.py", "test_ardupilot_cascade.py",
+)  # fmt: skip
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(_LONGEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order kept

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 
+import numpy as np
 import pytest
 from conftest import DDTUNE, ddtune
 from pymavlink import mavparm
@@ -140,7 +141,7 @@ def test_every_systemid_run_of_a_log_is_its_own_experiment_in_either_attitude_la
     out = ddtune("tune", log, "--json", home=tmp_path / "home")
     assert "Traceback" not in out.stderr, out.stderr
     runs = json.loads(out.stdout)["runs"]
-    assert [r["window"] for r in runs] == pytest.approx(windows, abs=0.01)
+    assert np.allclose([r["window"] for r in runs], windows, atol=0.01)
     assert all(r["status"] == "recommended" and r["certificate"]["passed"] for r in runs), [r["reason"] for r in runs]
     from ingest.meta import read_log_meta
 

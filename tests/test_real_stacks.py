@@ -34,25 +34,30 @@ def _json(done) -> dict:
 
 
 @pytest.fixture(scope="module")
-def px4(tmp_path_factory):
-    """PX4's autotune flight tuned, then its ordinary (OFFBOARD steps) flight checked, one aircraft."""
-    home = tmp_path_factory.mktemp("px4")
+def stacks(tmp_path_factory):
+    """One home: ``ddtune backfill`` over the stacks' folder (every log, .ulg and .BIN, one aircraft id)."""
+    home = tmp_path_factory.mktemp("stacks")
+    result = _json(ddtune("backfill", shared_data(SITL), "--aircraft", "sitl", "--json", home=home))
+    return home, result
+
+
+@pytest.fixture(scope="module")
+def px4(stacks):
+    """PX4's autotune flight tuned (the stored runs: ``tune`` again costs a lookup), its OFFBOARD steps checked."""
+    home, _ = stacks
     folder = shared_data(SITL)
-    tuned = _json(ddtune("tune", folder / PX4_AUTOTUNE, "--aircraft", "sih", "--json", home=home))
-    checked = _json(ddtune("check", folder / PX4_STEPS, "--aircraft", "sih", "--json", home=home))
+    tuned = _json(ddtune("tune", folder / PX4_AUTOTUNE, "--json", home=home))
+    checked = _json(ddtune("check", folder / PX4_STEPS, "--json", home=home))
     return home, tuned, checked
 
 
 @pytest.fixture(scope="module")
-def arducopter(tmp_path_factory):
-    """ArduCopter's two SYSTEMID flights tuned as one aircraft, then its ALT_HOLD stick-step flight checked."""
-    home = tmp_path_factory.mktemp("ap")
+def arducopter(stacks):
+    """ArduCopter's two SYSTEMID flights tuned, then its ALT_HOLD stick-step flight checked (PX4's models aside)."""
+    home, _ = stacks
     folder = shared_data(SITL)
-    tuned = {
-        name: _json(ddtune("tune", folder / name, "--aircraft", "sitl-copter", "--json", home=home))
-        for name in (AP_MIXER, AP_RATE)
-    }
-    checked = _json(ddtune("check", folder / AP_STEPS, "--aircraft", "sitl-copter", "--json", home=home))
+    tuned = {name: _json(ddtune("tune", folder / name, "--json", home=home)) for name in (AP_MIXER, AP_RATE)}
+    checked = _json(ddtune("check", folder / AP_STEPS, "--json", home=home))
     return home, tuned, checked
 
 
@@ -177,16 +182,18 @@ def test_arducopters_ordinary_flight_checks_the_rate_loop_on_the_systemid_model(
     assert checks["roll-attitude"]["verdict"] == "no run"
     assert "ATC_RATE_FF_ENAB 1" in checks["roll-attitude"]["reason"]
     # pitch was never identified: nothing to hold it to, and said
-    assert "no run of this aircraft (sitl-copter) has tuned pitch-attitude" in checks["pitch-rate"]["reason"]
+    assert "no run of this aircraft (sitl) has tuned pitch-attitude" in checks["pitch-rate"]["reason"]
 
 
-def test_a_backfill_over_the_stacks_folder_tunes_what_tune_tunes(tmp_path):
-    folder = shared_data(SITL)
-    result = _json(ddtune("backfill", folder, "--aircraft", "sitl", "--json", home=tmp_path))
+def test_a_backfill_over_the_stacks_folder_tunes_what_tune_tunes(stacks, px4, arducopter):
+    _, result = stacks
     names = sorted(p.rsplit("/", 1)[-1] for p in (e["path"] for e in result["ingested"]))
     assert names == sorted([PX4_AUTOTUNE, PX4_STEPS, AP_MIXER, AP_RATE, AP_STEPS])  # .ulg and .BIN alike
     loops = sorted(r["loop"] for r in result["runs"])
     assert loops == ["pitch-attitude", "roll-attitude", "roll-attitude", "roll-attitude", "yaw-attitude"]
+    # the runs tune returns are the backfill's, stored once
+    tuned = {r["run_id"] for r in px4[1]["runs"]} | {r["runs"][0]["run_id"] for r in arducopter[1].values()}
+    assert tuned == {r["run_id"] for r in result["runs"]}
     assert all(r["status"] in ANSWERS for r in result["runs"])
     ordinary = {f["log_id"] for f in result["failed"]}  # the two field-check flights: no experiment, said so
     assert len(ordinary) == 2
