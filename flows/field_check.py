@@ -50,7 +50,7 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
     """
     from store.queries import modelled_runs, recommended_runs
     from tuning.field import check_against_reference, estimate_step_response, response_metrics
-    from tuning.px4_cascade import model_from_document, reference_from_document
+    from tuning.px4_cascade import reference_from_document
 
     meta = read_log_meta(lake, log_id)
     if meta is None:
@@ -134,9 +134,7 @@ def check_log(log_id: str, lake: Folder, engine) -> list[dict]:
                 out.append(_entry(log_id, name, run, "no data", f"run {run['run_id']} kept no {role} reference model"))
                 continue
             M = reference_from_document(model, data.sample_time)
-            promised = (run.get("predicted_closed_loop") or {}).get(role)
-            predicted = model_from_document(promised) if promised else None
-            check = check_against_reference(estimate, M, predicted=predicted)
+            check = check_against_reference(estimate, M, predicted=promise)  # the run's prediction, read once above
             out.append(
                 {
                     **_entry(log_id, name, run, check.verdict, check.reason),
