@@ -12,6 +12,7 @@ import numpy as np
 
 from .flight import Flight, simulate_flight
 from .mcap_writer import write_pose_bag
+from .scenarios import Scenario
 from .ulog_writer import Topic, write_ulog
 
 __all__ = ["SimulatedLogs", "write_flight_ulog", "write_mocap_bag", "write_scenario"]
@@ -345,7 +346,7 @@ def write_mocap_bag(
 
 
 def write_scenario(
-    scenario: str,
+    scenario: str | Scenario,
     out_dir: str | os.PathLike,
     *,
     seed: int = 0,
@@ -364,6 +365,7 @@ def write_scenario(
     (default: derived from the seed, and 2026-06-01 12:00 UTC).
     """
     flight = simulate_flight(scenario, seed=seed, duration=duration, **flight_options)
+    scenario = flight.scenario.name
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ulog = write_flight_ulog(flight, out / f"{scenario}.ulg", profile=profile, sys_uuid=sys_uuid, start_utc=start_utc)

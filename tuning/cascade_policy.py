@@ -21,7 +21,9 @@ recovered from a log, the parameter names and their documented ranges — comes 
 * **Refinement.** VRFT's gains of an attitude cascade are refined on the data's plant model
   (:func:`tuning.refine.model_matching`) unless ``refine`` is off.
 * **Status.** ``recommended`` when both certificates pass, every gain lies inside the autopilot's
-  documented range and the rate loop is not slower than the one flown; else ``out of range``,
+  documented range and the rate loop is no worse than the one flown on the data's model
+  (:func:`tuning.scorecard.judge`: 40° and 6 dB of margin, a crossover at least 0.9 × the flown
+  one's unless the flown loop is short of margin); else ``out of range``,
   ``keep current``, ``rejected`` (a certificate fails), ``uncertified`` (the data cannot
   decide), ``comparison only`` (a structure the autopilot cannot fly) or ``failed`` (tuning raised).
 """
@@ -42,8 +44,6 @@ __all__ = [
     "AUTO_BOUNDS",
     "AUTO_FRACTION",
     "AUTO_OUTER_RATIO",
-    "KEEP_CURRENT_CROSSOVER",
-    "KEEP_CURRENT_PHASE_MARGIN",
     "AutopilotLaw",
     "CascadeOptions",
     "CascadeTuning",
@@ -62,10 +62,6 @@ AUTO_OUTER_RATIO = 0.5
 # Yaw is slower than roll and pitch on every multirotor (drag torque, not thrust; PX4 low-passes its torque
 # at MC_YAW_TQ_CUTOFF, 2 Hz, and its autotuner designs yaw for a 0.2 s rise time against 0.14 s)
 AUTO_BOUNDS = {"attitude": (10.0, 150.0), "yaw": (2.0, 60.0), "position": (0.5, 2.0)}
-# A recommendation must not make the aircraft slower than what it flies: the tuned rate loop may
-# not cross over below this fraction of the flown one's, while the flown loop is this well damped.
-KEEP_CURRENT_CROSSOVER = 0.5
-KEEP_CURRENT_PHASE_MARGIN = 30.0  # degrees
 _SEARCH_RTOL = 0.05
 _COLLAPSED = 1e-6  # a rate gain at or below this has hit the refinement's bound at 0
 # the velocity reference's zero, as a multiple of its ω_n (thesis 6.3)
@@ -500,8 +496,10 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
         reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
     gains, gain_loops = _autopilot_gains(result, plan) if flyable else ({}, {})
     figures = _against_flown(result, plan) if status == "recommended" else None
-    if figures is not None and figures["slower"]:
+    if figures is not None and not figures["judgement"].better:
         status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"], trace)
+    elif figures is not None and figures["judgement"].cause == "restores margin":  # the run says so
+        reason = f"{reason}; {figures['judgement'].reason}"
     out_of_range = plan.law.violations(gains, plan.version)
     if status == "recommended" and out_of_range:
         status = "out of range"
@@ -530,7 +528,7 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
     for k, (_, wn) in models.items():
         metrics[f"wn_{k}"] = float(wn)
     if figures is not None:
-        metrics.update({k: v for k, v in figures.items() if k != "slower" and np.isfinite(v)})
+        metrics.update(_scorecard_metrics(figures))
     warnings = tuple(f"inner: {w}" for w in result.inner.warnings) + tuple(f"outer: {w}" for w in result.outer.warnings)
     artefacts = {
         "warnings": list(warnings),
@@ -548,6 +546,15 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
         "instrument": plan.instrument_name,
         "plant_model": _model_document(result.plant_model),
         "predicted_closed_loop": _predicted_closed_loop(result, plan),
+        "scorecard": None
+        if figures is None
+        else {
+            "tuned": figures["tuned"].document(),
+            "flown": figures["flown"].document(),
+            "better": figures["judgement"].better,
+            "verdict": figures["judgement"].reason,
+            "cause": figures["judgement"].cause,
+        },
         "gains_tuned": {"inner": result.inner.gains, "outer": result.outer.gains},
         "bandwidth_search": [
             {"wn": s.wn, "passed": s.passed, "status": s.status, "margin": _finite(s.margin), "reason": s.reason}
@@ -582,8 +589,8 @@ def _certificate_document(c) -> dict:
 
 
 def _against_flown(result, plan: _Plan) -> dict | None:
-    """The tuned and the flown rate loop on the certificates' model: crossovers, phase margins, "slower"."""
-    from . import validate
+    """The tuned and the flown rate loop scored on the certificates' model, and the judgement between them."""
+    from . import scorecard
 
     model = result.plant_model
     if model is None or plan.position:
@@ -592,34 +599,33 @@ def _against_flown(result, plan: _Plan) -> dict | None:
         flown_family, theta_flown = plan.law.flown(plan.pair, plan.params, plan.Ts, plan.version)
     except TuningInputError:
         return None
-    family = result.inner.family
-    new = validate.loop_figures(model, family, result.inner.theta)
-    old = validate.loop_figures(model, flown_family, theta_flown)
-    slower = (
-        old.stable
-        and old.phase_margin >= KEEP_CURRENT_PHASE_MARGIN
-        and new.crossover < KEEP_CURRENT_CROSSOVER * old.crossover
-    )
-    return {
-        "crossover_inner": new.crossover,
-        "phase_margin_inner": new.phase_margin,
-        "crossover_inner_flown": old.crossover,
-        "phase_margin_inner_flown": old.phase_margin,
-        "slower": bool(slower),
-    }
+    tuned = scorecard.score(model, result.inner.family, result.inner.theta)
+    flown = scorecard.score(model, flown_family, theta_flown)
+    return {"tuned": tuned, "flown": flown, "judgement": scorecard.judge(tuned, flown)}
+
+
+def _scorecard_metrics(figures: dict) -> dict[str, float]:
+    """The scorecard's figures as run metrics: ``crossover_inner``, ``…_flown`` and the rest."""
+    out = {}
+    for name in ("crossover", "phase_margin", "gain_margin", "rise_time", "overshoot", "disturbance_peak"):
+        for which, suffix in (("tuned", ""), ("flown", "_flown")):
+            value = float(getattr(figures[which], name))
+            if np.isfinite(value):
+                out[f"{name}_inner{suffix}"] = value
+    return out
 
 
 def _keep_current_reason(figures: dict, models: dict, inner_certificate, trace=()) -> str:
+    flown = figures["flown"]
     wn_i = models["inner"][1]
     reach = inner_certificate.band[1]
-    needed = 2 * figures["crossover_inner_flown"]
+    needed = 2 * flown.crossover
     head = (
-        f"the tuned rate loop crosses over at {figures['crossover_inner']:.3g} rad/s (phase margin "
-        f"{figures['phase_margin_inner']:.0f}°), the gains in force at {figures['crossover_inner_flown']:.3g} rad/s "
-        f"({figures['phase_margin_inner_flown']:.0f}°) on the data's model: the new gains would make the aircraft "
-        f"slower, so keep the current ones. These data certified ω_n = {wn_i:.3g} rad/s and excite up to "
-        f"{reach:.3g} rad/s"
+        f"{figures['judgement'].reason}: keep the current gains. These data certified ω_n = {wn_i:.3g} rad/s and "
+        f"excite up to {reach:.3g} rad/s"
     )
+    if figures["judgement"].cause != "slower":  # margins, not speed, stop it: a better damped model would do
+        return f"{head}; a reference model with more damping (a spec's inner.reference zeta) would keep the margins"
     if reach < needed:
         return (
             f"{head}; an experiment exciting up to {needed:.3g} rad/s (shorter steps or PRBS hold, more amplitude, "

@@ -57,14 +57,16 @@ from ._lti import (
     check_signals,
     excited_band,
     feedback_filters,
-    spectral_gain,
     welch_segment,
 )
 from ._lti import crossover as loop_crossover
+from .confidence import gain_estimate
 from .controllers import ControllerFamily
 from .exceptions import NotIdentifiableError
 
-__all__ = ["Certificate", "check", "plant_model", "uncertified"]
+__all__ = ["RESOLUTION", "Certificate", "check", "plant_model", "uncertified"]
+
+RESOLUTION = 0.35  # a frequency decides when its bound is within ±RESOLUTION·threshold of the estimate
 
 
 @dataclass(frozen=True)
@@ -74,12 +76,14 @@ class Certificate:
     Attributes
     ----------
     status : {"pass", "fail", "uncertified"}
-        "pass" only when the estimated ‖Δ‖∞ is below ``threshold``; "uncertified" when the data
-        or the plant's structure cannot support a small-gain argument (never read it as stable).
+        "pass" only when the upper confidence bound of |Δ| is below ``threshold`` at every resolved
+        frequency; "fail" only when a lower bound (Bonferroni over the frequencies) is above it;
+        "uncertified" otherwise, or when the data or the plant's structure cannot support a
+        small-gain argument (never read it as stable).
     delta : float
-        The estimated ‖Δ‖∞ over ``band`` (nan when not computed).
+        The estimated ‖Δ‖∞ over the resolved frequencies (nan when not computed).
     margin : float
-        threshold − delta: how far inside the test the controller is (negative: outside).
+        threshold − the binding bound: how far inside the test the controller is (negative: outside).
     threshold : float
         1 − α.
     band : (float, float)
@@ -93,6 +97,10 @@ class Certificate:
     curve : tuple of (float, float)
         (frequency [rad/s], estimated |Δ(e^{jωTs})|) at every frequency the supremum was taken
         over, by frequency: what a report plots against ``threshold`` (empty when not computed).
+    bounds : tuple of (float, float)
+        (frequency [rad/s], upper confidence bound of |Δ|) at the same frequencies.
+    confidence : float
+        The level of each frequency's bound (1 − α of :meth:`tuning.confidence.GainEstimate.radius`).
     """
 
     status: str
@@ -104,6 +112,8 @@ class Certificate:
     reason: str
     assumptions: tuple[str, ...] = field(default=())
     curve: tuple[tuple[float, float], ...] = field(default=(), repr=False)
+    bounds: tuple[tuple[float, float], ...] = field(default=(), repr=False)
+    confidence: float = 0.95
 
     @property
     def passed(self) -> bool:
@@ -122,6 +132,7 @@ def check(
     integrator: control.TransferFunction | None = None,
     plant_integrates: bool = False,
     threshold: float = 0.95,
+    confidence: float = 0.95,
     orders: tuple[int, int] = (5, 5),
     power_floor: float = 1e-2,
     nperseg: int = 512,
@@ -154,7 +165,9 @@ def check(
         The plant u → y itself integrates and no factorisation is given: the small-gain theorem
         does not apply and the result is "uncertified".
     threshold : float
-        1 − α (α = 0.05 by default): the margin for the estimate's error.
+        The small-gain bound |Δ| must stay under (0.95: a margin for what the linear test leaves out).
+    confidence : float
+        The level of each frequency's confidence bound (:mod:`tuning.confidence`).
     orders, power_floor, nperseg
         OE orders (nb, nf); the excited band is where the excitation's smoothed spectrum is at
         least ``power_floor`` of its peak; Welch segment length of the spectral estimates.
@@ -181,7 +194,6 @@ def check(
     u, y = sig["u"], sig["y"]
     assumptions = [
         "the plant u → y is linear, time-invariant and stable over the experiment",
-        "the estimate of ‖Δ‖∞ errs by less than 1 − threshold",
         "the loop's behaviour outside the excited band is no worse than inside it",
     ]
     if plant_integrates and integrator is None:
@@ -240,25 +252,93 @@ def check(
         )
     # ε = M_c·u − K·(1 − M_c)·y
     eps = closed_loop(u) - sensitivity(y)
-    freqs = np.concatenate([wb, w_long[below]])
-    low = spectral_gain(x, eps, u, Ts, nper_long)[below] if below.any() else np.zeros(0)
-    delta_w = np.concatenate([spectral_gain(x, eps, u, Ts, nper)[band], low])
-    k = int(np.argmax(delta_w))
-    delta = float(delta_w[k])
-    if delta < threshold:
-        reason = f"estimated ‖Δ‖∞ = {delta:.3f} < {threshold:.2f} (at {freqs[k]:.3g} rad/s)"
-        status = "pass"
-    else:
-        reason = (
-            f"estimated ‖Δ‖∞ = {delta:.3f} ≥ {threshold:.2f} at {freqs[k]:.3g} rad/s: the data do not confirm "
-            "stability; relax the reference model or collect richer data"
-        )
-        status = "fail"
+    short = gain_estimate(x, eps, u, Ts, nper)
+    estimates = [(short, band)]
+    if below.any():
+        estimates.append((gain_estimate(x, eps, u, Ts, nper_long), below))
+    return _verdict(estimates, threshold, confidence, u.size * Ts, hi, tuple(assumptions))
+
+
+def _verdict(estimates, threshold: float, confidence: float, seconds: float, hi: float, assumptions) -> Certificate:
+    """pass, fail or uncertified from the bins' confidence bounds (module docstring: which frequencies decide)."""
+    alpha = 1.0 - confidence
+    freqs = np.concatenate([e.w[m] for e, m in estimates])
+    gain = np.concatenate([e.gain[m] for e, m in estimates])
+    radius = np.concatenate([e.radius(alpha)[m] for e, m in estimates])
+    averages = np.concatenate([np.full(int(m.sum()), e.averages) for e, m in estimates])
     order = np.argsort(freqs)
-    curve = tuple((float(freqs[i]), float(delta_w[i])) for i in order)
-    return Certificate(
-        status, delta, threshold - delta, threshold, (resolved, hi), float(freqs[k]), reason, tuple(assumptions), curve
+    freqs, gain, radius, averages = freqs[order], gain[order], radius[order], averages[order]
+    # fail needs every bin's lower bound at once (Bonferroni): one noisy bin among a hundred must not reject
+    alpha_fail = alpha / freqs.size
+    fail_radius = np.concatenate([e.radius(alpha_fail)[m] for e, m in estimates])[order]
+    lower, upper = np.maximum(gain - fail_radius, 0.0), gain + radius
+    resolved = radius <= RESOLUTION * threshold
+    curve = tuple((float(w), float(d)) for w, d in zip(freqs, gain, strict=True))
+    bounds = tuple((float(w), float(b)) for w, b in zip(freqs, upper, strict=True))
+    level = f"{100 * confidence:.0f} %"
+    notes = [
+        f"at each frequency the data resolve, |Δ| lies below the estimate's {level} upper bound "
+        "(F-distributed error from the Welch segments' residuals)"
+    ]
+    if not resolved.all():
+        loose = freqs[~resolved]
+        notes.append(
+            f"{loose.size} of {freqs.size} frequencies ({_span(loose)}) are estimated too loosely to decide "
+            f"(bound wider than ±{RESOLUTION * threshold:.2f}): there the verdict rests on the model"
+        )
+    assumptions = (*assumptions, *notes)
+    band = (float(freqs[resolved].min()) if resolved.any() else float("nan"), hi)
+    if np.any(lower >= threshold):
+        k = int(np.argmax(np.where(lower >= threshold, lower, -np.inf)))
+        reason = (
+            f"estimated ‖Δ‖∞ = {gain[k]:.3f} at {freqs[k]:.3g} rad/s, at least {lower[k]:.3f} ≥ {threshold:.2f} at "
+            f"{level} over every frequency: the data do not confirm stability; relax the reference model or collect "
+            "richer data"
+        )
+        return Certificate(
+            "fail", float(gain[k]), threshold - float(lower[k]), threshold, band, float(freqs[k]), reason,
+            assumptions, curve, bounds, confidence,
+        )  # fmt: skip
+    if resolved.sum() < 3:
+        return Certificate(
+            "uncertified", float("nan"), float("nan"), threshold, band, float("nan"),
+            f"the data resolve Δ at {int(resolved.sum())} frequencies (bounds within ±{RESOLUTION * threshold:.2f}): "
+            f"record longer or excite harder ({seconds:.0f} s were given)",
+            assumptions, curve, bounds, confidence,
+        )  # fmt: skip
+    k = int(np.argmax(np.where(resolved, upper, -np.inf)))
+    delta = float(np.max(gain[resolved]))
+    if upper[k] < threshold:
+        reason = (
+            f"estimated ‖Δ‖∞ = {delta:.3f}, at most {upper[k]:.3f} < {threshold:.2f} at {level} "
+            f"(binding at {freqs[k]:.3g} rad/s)"
+        )
+        return Certificate(
+            "pass", delta, threshold - float(upper[k]), threshold, band, float(freqs[k]), reason, assumptions, curve,
+            bounds, confidence,
+        )  # fmt: skip
+    open_bins = resolved & (upper >= threshold)
+    # the radius shrinks as 1/√K: the record that would put the bound on one side of the threshold
+    gap = np.abs(threshold - gain[open_bins])
+    factor = float(np.max((radius[open_bins] / np.maximum(gap, 1e-3)) ** 2))
+    needed = seconds * max(factor, 1.0)
+    reason = (
+        f"estimated ‖Δ‖∞ = {delta:.3f}, but the {level} bound reaches {upper[k]:.3f} ≥ {threshold:.2f} at "
+        f"{_span(freqs[open_bins])} ({int(averages[k])} averages at {freqs[k]:.3g} rad/s): the data cannot decide "
+        f"there. About {needed:.0f} s of the same excitation (now {seconds:.0f} s), or more excitation at those "
+        "frequencies, would decide it"
     )
+    return Certificate(
+        "uncertified", delta, threshold - float(upper[k]), threshold, band, float(freqs[k]), reason, assumptions,
+        curve, bounds, confidence,
+    )  # fmt: skip
+
+
+def _span(freqs: np.ndarray) -> str:
+    """'0.409 rad/s' or '0.409–2.45 rad/s (5 frequencies)'."""
+    if freqs.size == 1:
+        return f"{freqs[0]:.3g} rad/s"
+    return f"{freqs.min():.3g}–{freqs.max():.3g} rad/s ({freqs.size} frequencies)"
 
 
 def plant_model(
