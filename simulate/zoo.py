@@ -21,8 +21,9 @@ tuning, gives.
 Examples
 --------
 >>> from simulate import zoo
->>> len(zoo.AIRCRAFT) >= 9, sorted({a.prop_inch for a in zoo.AIRCRAFT.values()})[::4]
-(True, [3.0, 7.0, 15.0])
+>>> fleet = zoo.AIRCRAFT.values()
+>>> len(fleet), min(a.prop_inch for a in fleet), max(a.prop_inch for a in fleet), max(a.mass_kg for a in fleet)
+(9, 3.0, 15.0, 10.0)
 >>> racer = zoo.AIRCRAFT["racer-5in"]
 >>> G = racer.plant(0.004)
 >>> G.dt, racer.delay_samples(0.004)

@@ -345,14 +345,17 @@ def _certify_pair(
 def _refined(res: vrft.VRFTResult, model, M, W) -> vrft.VRFTResult:
     """``res`` with its gains moved to the least model-matching cost on ``model`` (PID gains kept ≥ 0)."""
     family = res.family
-    lower = [1e-9 if n == "kp" else 0.0 if n in ("ki", "kd", "kff") else None for n in family.names]
-    fixed = tuple(n for n in ("ki",) if n in family.names)  # J_MR cannot see it (tuning.refine)
-    found = _refine.model_matching(model, family, res.theta, M, W=W, lower=lower, fixed=fixed)
+    # ki may rise from VRFT's, never fall below it: J_MR barely sees ki on a plant like (6.5), and a free
+    # search there drives it to 0 (tuning.refine); on a near-integrator it matters, and more is what M needs
+    start = dict(zip(family.names, res.theta, strict=True))
+    floors = {"kp": 1e-9, "ki": max(float(start.get("ki", 0.0)), 0.0), "kd": 0.0, "kff": 0.0}
+    lower = [floors.get(n) for n in family.names]
+    found = _refine.model_matching(model, family, res.theta, M, W=W, lower=lower)
     if not found.improved:
         return res
     note = (
         f"gains refined on the plant model to the least model-matching cost: J_MR {found.cost_start:.4g} → "
-        f"{found.cost:.4g}, {', '.join(fixed) or 'no gain'} kept (VRFT's {family.gains(res.theta)})"
+        f"{found.cost:.4g}, ki no lower than VRFT's (VRFT's {family.gains(res.theta)})"
     )
     return replace(
         res,
