@@ -50,10 +50,13 @@ FAST = LoopScore(40.0, 45.0, 8.0, True, 0.03, 20.0, 0.2, 0.02, 0.5)
         (LoopScore(40.0, 39.0, 8.0, True, 0.03, 20.0, 0.2, 0.02, 0.5), FAST, False, "short of margin"),
         (LoopScore(40.0, 45.0, 5.9, True, 0.03, 20.0, 0.2, 0.02, 0.5), FAST, False, "short of margin"),
         # the flown loop short of margin: slower but better damped is the improvement
+        (LoopScore(22.0, 50.0, 9.0, True, 0.05, 5.0, 0.2, 0.03, 0.6), LoopScore(42.0, 34.0, 2.8, True, 0.02, 81.0,
+         0.4, 0.02, 0.5), True, "restores margin"),
+        (LoopScore(22.0, 50.0, 9.0, True, 0.05, 5.0, 0.2, 0.03, 0.6), LoopScore(42.0, 29.0, 9.0, True, 0.02, 81.0,
+         0.4, 0.02, 0.5), True, "restores margin"),
+        # … but not at any price: below half the flown crossover it is slower all the same
         (LoopScore(20.0, 50.0, 9.0, True, 0.05, 5.0, 0.2, 0.03, 0.6), LoopScore(42.0, 34.0, 2.8, True, 0.02, 81.0,
-         0.4, 0.02, 0.5), True, "restores margin"),
-        (LoopScore(20.0, 50.0, 9.0, True, 0.05, 5.0, 0.2, 0.03, 0.6), LoopScore(42.0, 29.0, 9.0, True, 0.02, 81.0,
-         0.4, 0.02, 0.5), True, "restores margin"),
+         0.4, 0.02, 0.5), False, "slower"),
     ],
 )  # fmt: skip
 def test_the_rule(tuned, flown, better, cause):

@@ -32,6 +32,8 @@ from .exceptions import TuningInputError
 
 __all__ = ["Refinement", "model_matching"]
 
+_RESTARTS = 4
+
 
 @dataclass(frozen=True)
 class Refinement:
@@ -137,21 +139,29 @@ def model_matching(
     original = cost(theta0)
     theta0 = np.clip(theta0, low, high)  # a start outside the bounds starts from the nearest point inside
     start = cost(theta0)
-    scale = np.where(np.abs(theta0) > 0, np.abs(theta0), 1e-3)
+    # Nelder–Mead's simplex collapses on a ridge (a gain at its bound, scales decades apart): restart it
+    # from where it stopped, rescaled there, until a restart gains nothing (the standard remedy)
+    best, value = theta0, start
+    for _ in range(_RESTARTS):
+        scale = np.where(np.abs(best) > 0, np.abs(best), np.where(np.abs(theta0) > 0, np.abs(theta0), 1e-3))
+        origin = best
 
-    def full(x: np.ndarray) -> np.ndarray:
-        theta = theta0.copy()
-        theta[free] = x * scale[free]
-        return theta
+        def full(x: np.ndarray, origin=origin, scale=scale) -> np.ndarray:
+            theta = origin.copy()
+            theta[free] = x * scale[free]
+            return theta
 
-    res = optimize.minimize(
-        lambda x: cost(full(x)),
-        np.ones(int(free.sum())),
-        method="Nelder-Mead",
-        options={"xatol": 1e-6, "fatol": 1e-12 * (start if np.isfinite(start) else 1.0), "maxfev": max_evaluations},
-    )
-    best = full(res.x)
-    value = cost(best)
+        res = optimize.minimize(
+            lambda x, full=full: cost(full(x)),
+            np.ones(int(free.sum())),
+            method="Nelder-Mead",
+            options={"xatol": 1e-6, "fatol": 1e-12 * (start if np.isfinite(start) else 1.0), "maxfev": max_evaluations},
+        )
+        found = full(res.x)
+        found_value = cost(found)
+        if not found_value < value - 1e-6 * abs(value):
+            break
+        best, value = found, found_value
     if not np.isfinite(value) or value >= start - 1e-9 * start - 1e-20:  # no gain beyond rounding
         moved = not np.array_equal(theta0, np.asarray(theta_start, float)) and np.isfinite(start)
         return Refinement(theta0, start, original, moved)

@@ -10,7 +10,8 @@ the time until it stays within 5 % of that peak). :func:`judge` applies the rule
 * the tuned loop keeps a ``MIN_PHASE_MARGIN`` = 40° phase margin and ``MIN_GAIN_MARGIN`` = 6 dB, and
 * it crosses over at no less than ``MIN_CROSSOVER_RATIO`` = 0.9 × the flown loop's, unless the
   flown loop is itself short of margin (below ``POOR_PHASE_MARGIN`` = 30° or ``POOR_GAIN_MARGIN``
-  = 6 dB): then more margin is the improvement, and the verdict says so.
+  = 6 dB): then more margin is the improvement, and the verdict says so — down to
+  ``RESTORED_CROSSOVER_RATIO`` = 0.5 × the flown crossover, not at any price in speed.
 
 Examples
 --------
@@ -42,6 +43,7 @@ __all__ = [
     "MIN_PHASE_MARGIN",
     "POOR_GAIN_MARGIN",
     "POOR_PHASE_MARGIN",
+    "RESTORED_CROSSOVER_RATIO",
     "Judgement",
     "LoopScore",
     "judge",
@@ -53,6 +55,7 @@ MIN_PHASE_MARGIN = 40.0  # degrees
 MIN_GAIN_MARGIN = 6.0  # dB
 POOR_PHASE_MARGIN = 30.0  # degrees
 POOR_GAIN_MARGIN = 6.0  # dB
+RESTORED_CROSSOVER_RATIO = 0.5
 _DISTURBANCE_HORIZON = 5.0  # seconds: past it, a disturbance "never" recovers (inf)
 
 
@@ -184,10 +187,11 @@ def judge(tuned: LoopScore, flown: LoopScore) -> Judgement:
     if short:
         reason = f"the tuned loop has only {' and '.join(short)} on the data's model ({figures})"
         return Judgement(False, reason, "short of margin")
+    ratio = tuned.crossover / flown.crossover if flown.crossover > 0 else float("inf")
     flown_poor = flown.stable and not (
         flown.phase_margin >= POOR_PHASE_MARGIN and flown.gain_margin >= POOR_GAIN_MARGIN
     )
-    if not flown.stable or flown_poor:
+    if (not flown.stable or flown_poor) and ratio >= RESTORED_CROSSOVER_RATIO:
         what = (
             "unstable on the data's model"
             if not flown.stable
@@ -198,11 +202,11 @@ def judge(tuned: LoopScore, flown: LoopScore) -> Judgement:
             f"the flown loop is {what}: the tuned one restores the margins, the improvement ({figures})",
             "restores margin",
         )
-    ratio = tuned.crossover / flown.crossover if flown.crossover > 0 else float("inf")
-    if ratio < MIN_CROSSOVER_RATIO:
+    needed = RESTORED_CROSSOVER_RATIO if flown_poor else MIN_CROSSOVER_RATIO
+    if ratio < needed:
         return Judgement(
             False,
-            f"the tuned loop crosses over at {ratio:.2f} × the flown one's (needs {MIN_CROSSOVER_RATIO:g} ×): "
+            f"the tuned loop crosses over at {ratio:.2f} × the flown one's (needs {needed:g} ×): "
             f"the aircraft would be slower ({figures})",
             "slower",
         )
