@@ -5,7 +5,8 @@ python benchmarks/zoo.py --seeds 3       # a quicker look
 python benchmarks/zoo.py --aircraft racer-5in,quad-450 --experiments inflight-torque
 
 Each log is flown by :mod:`simulate.zoo` (gyro noise 0.005–0.03 rad/s by seed, the excitation at
-full and at half amplitude by seed), written as ULog, ingested and tuned as ``ddtune tune`` does
+full and at half amplitude by seed): PX4's experiments written as ULog, ArduCopter's SYSTEMID
+chirps (at the mixer, on the rate target) as DataFlash; ingested and tuned as ``ddtune tune`` does
 (automatic reference models), then judged on the true plant (:mod:`simulate.judge`): J_i ÷ the
 class optimum of PX4's rate law as flown for the reference model ddtune chose, J_o ÷ the best for
 its rate gains, the tuned rate loop's crossover over the flown one's and its phase margin, and
@@ -24,6 +25,7 @@ import numpy as np
 
 from flows import experiments, steps
 from ingest import ingest_ulog
+from ingest.pipeline import ingest_dataflash
 from ingest.meta import read_log_meta
 from simulate import judge, zoo
 from tuning.cascade_policy import model_from_document
@@ -35,10 +37,14 @@ SCALES = (1.0, 0.5)
 def tune_log(aircraft: zoo.Aircraft, experiment: str, seed: int, root: Path):
     """(run, scale, noise): one zoo log flown, ingested and tuned with the defaults."""
     noise, scale = NOISES[seed % len(NOISES)], SCALES[(seed // len(NOISES)) % len(SCALES)]
-    path = zoo.fly_px4(aircraft, experiment, root / f"{aircraft.name}-{experiment}-{seed}", seed=seed,
-                       gyro_noise=noise, scale=scale)  # fmt: skip
+    folder = root / f"{aircraft.name}-{experiment}-{seed}"
     lake = root / "lake"
-    res = ingest_ulog(path, lake)
+    if experiment in zoo.ARDUPILOT_EXPERIMENTS:
+        path = zoo.fly_ardupilot(aircraft, experiment, folder, seed=seed, gyro_noise=noise, scale=scale)
+        res = ingest_dataflash(path, lake)
+    else:
+        path = zoo.fly_px4(aircraft, experiment, folder, seed=seed, gyro_noise=noise, scale=scale)
+        res = ingest_ulog(path, lake)
     meta = read_log_meta(lake, res.log_id)
     survey = experiments.experiments_for(lake, res.log_id, None)
     pitch = [e for e in survey.experiments if e.loop == "pitch-attitude"]
@@ -55,8 +61,10 @@ def evaluate(aircraft: zoo.Aircraft, run) -> dict:
     if run is None or not run.gains or "reference_models" not in run.artefacts:
         return out
     plant = aircraft.plant()
-    j = judge.judge_px4(plant, run.artefacts, run.gains, aircraft.px4_parameters())
-    collapsed = min(run.gains["MC_PITCHRATE_P"], run.gains["MC_PITCHRATE_I"]) <= 1e-6
+    flown = aircraft.px4_parameters() if run.autopilot == "px4" else aircraft.ardupilot_parameters()
+    j = judge.judge(plant, run.artefacts, run.gains, flown, run.autopilot)
+    prefix = "MC_PITCHRATE_" if run.autopilot == "px4" else "ATC_RAT_PIT_"
+    collapsed = min(run.gains[f"{prefix}P"], run.gains[f"{prefix}I"]) <= 1e-6
     speed = j.tuned.crossover / j.flown.crossover if j.flown.crossover else np.nan
     out.update(stable=j.stable, inner=j.inner_ratio, outer=j.outer_ratio, speed=speed, pm=j.tuned.phase_margin)
     out["collapsed"] = collapsed
@@ -76,7 +84,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--aircraft", default=",".join(zoo.AIRCRAFT))
-    parser.add_argument("--experiments", default=",".join(zoo.PX4_EXPERIMENTS))
+    parser.add_argument("--experiments", default=",".join(zoo.PX4_EXPERIMENTS + zoo.ARDUPILOT_EXPERIMENTS))
     args = parser.parse_args()
     head = (
         f"{'aircraft':<14} {'experiment':<23} {'n':>3} {'recommended':>11} {'J_i/J_i* med (max)':>19} "

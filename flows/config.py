@@ -17,6 +17,7 @@ def code_version() -> str:
     except metadata.PackageNotFoundError:  # a source tree that was never installed
         return "0+unknown"
 
+
 __all__ = ["Settings", "code_version"]
 
 if TYPE_CHECKING:

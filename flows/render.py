@@ -23,6 +23,7 @@ __all__ = [
     "missing",
     "number",
     "run_rows_text",
+    "scorecard_line",
     "table_text",
     "tune_runs_text",
 ]
@@ -60,14 +61,30 @@ def tune_runs_text(runs: list[dict]) -> str:
         stack = flight_stack_line(r.get("flight_stack"))
         if stack:
             lines.append(f"      {stack}")
+        card = scorecard_line(r.get("scorecard"))
+        if card:
+            lines.append(f"      {card}")
         if r["status"] != "recommended":
             lines.append(f"      {r['reason']}")
     lines.append(f"\n{RUNS_LEGEND}")
     return "\n".join(lines) + "\n"
 
 
+def scorecard_line(card: dict | None) -> str:
+    """ "tuned ← flown on the data's model: crossover 25.6 ← 42 rad/s, …": the scorecard in one line, or ""."""
+    if not card:
+        return ""
+    from tuning.scorecard import FIGURES
+
+    shown = [
+        f"{label} {number(card['tuned'].get(key))} ← {number(card['flown'].get(key))} {unit}"
+        for key, label, unit in FIGURES[:5]
+    ]
+    return "tuned ← flown, on the data's model: " + ", ".join(shown)
+
+
 def flight_stack_line(choice: dict | None) -> str:
-    """"PX4's autotuner chose (saved at 93.3 s): MC_ROLLRATE_P 0.1021, …": the stack's own gains, or ""."""
+    """ "PX4's autotuner chose (saved at 93.3 s): MC_ROLLRATE_P 0.1021, …": the stack's own gains, or ""."""
     if not choice or not choice.get("gains"):
         return ""
     when = f"saved at {choice['saved_at_s']:.1f} s" if choice.get("saved_at_s") is not None else "computed, not saved"
@@ -107,6 +124,7 @@ def backfill_text(root: str, result: dict) -> str:
         f"backfill {root}: {counts['ingested']} ingested, {counts['skipped']} already in the lake, "
         f"{counts['duplicates']} duplicates, {counts['failed']} failed; {len(result['runs'])} runs"
     ]
+
     def shown(path: str) -> str:  # a path under DIR (or a URL's prefix) as the user sees it, relative to DIR
         if "://" in root:
             return path.removeprefix(root.rstrip("/") + "/")
@@ -193,6 +211,9 @@ def describe_run(run: dict) -> str:
     stack = flight_stack_line(a.get("flight_stack"))
     if stack:
         lines.append(f"  {stack}")
+    card = scorecard_line(a.get("scorecard"))
+    if card:
+        lines += [f"  {card}", f"    {a['scorecard']['verdict']}"]
     for loop, c in (a.get("certificates") or {}).items():
         band = [x for x in c.get("band") or [] if x is not None]
         figures = [

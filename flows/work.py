@@ -167,6 +167,7 @@ def run_entry(run: steps.TunedRun, run_id: int | None, aircraft_name: str | None
         "wn": {"inner": run.metrics.get("wn_inner"), "outer": run.metrics.get("wn_outer")},
         "warnings": list(run.warnings),
         "flight_stack": run.artefacts.get("flight_stack"),
+        "scorecard": run.artefacts.get("scorecard"),
     }
 
 

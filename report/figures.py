@@ -93,12 +93,21 @@ def step_figure(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str,
 
 
 def certificate_figure(
-    w: Sequence[float], delta: Sequence[float], threshold: float, binding: float | None, title: str
+    w: Sequence[float],
+    delta: Sequence[float],
+    threshold: float,
+    binding: float | None,
+    title: str,
+    upper: Sequence[float] | None = None,
+    confidence: float | None = None,
 ) -> str:
-    """The estimated |Δ(e^{jω})| over the excited band against the threshold, the binding frequency marked."""
+    """The estimated |Δ(e^{jω})| and its upper confidence bound against the threshold, the binding frequency marked."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.0))
     ax.semilogx(w, delta, ".-", ms=3, label="estimated |Δ|")
+    if upper:
+        level = f"{100 * confidence:.0f} % " if confidence else ""
+        ax.semilogx(w, upper, "-", lw=0.8, color="tab:orange", label=f"{level}upper bound")
     ax.axhline(threshold, color="tab:red", ls="--", label=f"threshold {threshold:.2f}")
     if binding is not None:
         ax.axvline(binding, color="tab:gray", ls=":", label=f"binding at {binding:.3g} rad/s")

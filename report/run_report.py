@@ -48,6 +48,8 @@ def run_report(engine, lake: Folder, run_id: int) -> str:
             )
         )
     parts.append(_gains(run))
+    if documents.get("scorecard"):
+        parts.append(_scorecard(documents["scorecard"]))
     checks = field_checks(engine, run_id)
     if checks:
         parts.append(_field_checks(checks))
@@ -163,15 +165,16 @@ def _certificates(documents: dict) -> list[str]:
         if band[0] is not None:
             body.append(paragraph(f"excited band {band[0]:.3g}–{band[1]:.3g} rad/s", "note"))
         if curve.get("w"):
-            threshold = (c.get("margin") or 0.0) + (c.get("delta") or 0.0) if c.get("delta") is not None else 0.95
             body.insert(
                 0,
                 figures.certificate_figure(
                     curve["w"],
                     curve["delta"],
-                    threshold,
+                    c.get("threshold") or 0.95,
                     c.get("binding_frequency"),
                     f"{role} loop: the data-driven stability test",
+                    curve.get("upper"),
+                    c.get("confidence"),
                 ),
             )
         parts.append(section(f"Certificate, {role} loop", *body))
@@ -190,6 +193,16 @@ def _gains(run: dict) -> str:
         rows.append((g["parameter"], g["loop"], before, after, change, *theirs))
     columns = ["parameter", "loop", "in the log", "tuned", "change", *((f"{stack['source']} chose",) if chose else ())]
     return section("Gains", table(columns, rows))
+
+
+def _scorecard(card: dict) -> str:
+    """Tuned against flown on the data's model: the figures ``recommended`` rests on, and the verdict."""
+    from tuning.scorecard import FIGURES
+
+    rows = [(f"{label} [{unit}]", card["tuned"].get(key), card["flown"].get(key)) for key, label, unit in FIGURES]
+    return section(
+        "Tuned against flown", table(["on the data's model", "tuned", "flown"], rows), paragraph(card["verdict"])
+    )
 
 
 def _words(run: dict, documents: dict) -> str:

@@ -23,6 +23,7 @@ import os
 from datetime import UTC, datetime
 from pathlib import Path
 
+import control
 import numpy as np
 from scipy import signal
 
@@ -127,6 +128,7 @@ def write_systemid_log(
     truncate_to: int | None = None,
     runs: int = 1,
     layout: str = "4.7",
+    plant: control.TransferFunction | None = None,
 ) -> tuple[Path, Path]:
     """Fly a SYSTEMID scenario and write ``<scenario>.bin`` and ``<scenario>.truth.json``; returns both paths.
 
@@ -139,6 +141,8 @@ def write_systemid_log(
 
     ``layout`` "4.7" is ArduCopter 4.7's (its SITL's log, LOG_BITMASK 145407): RATE, ANG and SIDD
     every loop, ATT at 10 Hz, IMU at 50 Hz; "4.4" is the older one, ATT every loop and no ANG.
+    ``plant`` is the torque → pitch-rate plant at the loop's rate (default plant (6.5)); a zoo
+    aircraft's (:mod:`simulate.zoo`) with its ``ardupilot_parameters``.
     """
     if layout not in ("4.7", "4.4"):
         raise ValueError(f"layout must be '4.7' or '4.4', got {layout!r}")
@@ -149,7 +153,9 @@ def write_systemid_log(
         if "SID_MAGNITUDE" not in (parameters or {}):
             params["SID_MAGNITUDE"] = sc.magnitude
     Ts = ardupilot.loop_sample_time(params)
-    G = px4.thesis_pitch_plant(Ts)
+    G = px4.thesis_pitch_plant(Ts) if plant is None else plant
+    if not np.isclose(float(G.dt), Ts):
+        raise ValueError(f"the plant's dt {G.dt} is not the loop's {Ts} s (SCHED_LOOP_RATE)")
     rng = np.random.default_rng(seed)
     t_rec = float(params["SID_T_REC"])
     chirp_span = t_rec + ardupilot.SYSTEM_ID_DELAY + 1.0 if sc.sid_axis else 10.0

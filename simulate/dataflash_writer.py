@@ -161,4 +161,3 @@ def _stored(char: str, column: Sequence | np.ndarray) -> list:
     if char in "fd":
         return values.astype(float).tolist()
     return np.round(values.astype(float) * scale).astype(np.int64).tolist()
-

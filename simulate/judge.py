@@ -1,10 +1,10 @@
-"""How good a tuned PX4 pitch cascade is on the true plant, against the class optimum of the family it flies.
+"""How good a tuned pitch cascade is on the true plant, against the class optimum of the family it flies.
 
 A tuning is judged where a user's aircraft would judge it: on the plant that flew, not on the
 model the data gave. For the reference models the run chose (its ``reference_models`` artefact),
-the class optimum is the least model-matching cost J_MR = mean |T − M|² that PX4's rate law as
-flown (D on the derivative low-passed at 30 Hz, ``IMU_DGYRO_CUTOFF``; P > 0, I ≥ 0, D ≥ 0) reaches
-on the true plant — Nelder–Mead from the tuned gains and from the flown ones. The outer loop is
+the class optimum is the least model-matching cost J_MR = mean |T − M|² that the rate law as
+flown reaches on the true plant (P > 0, I ≥ 0, D ≥ 0): PX4's with D on the derivative low-passed
+at 30 Hz (``IMU_DGYRO_CUTOFF``), or ArduCopter's AC_PID with its 20 Hz target and D filters — Nelder–Mead from the tuned gains and from the flown ones. The outer loop is
 judged against the best attitude P for the tuned rate gains, with the thesis's outer weight (a
 9th-order Butterworth at 200 rad/s).
 
@@ -31,7 +31,7 @@ from scipy import optimize
 from tuning import controllers, px4, reference, scorecard, validate
 from tuning.cascade_policy import reference_from_document
 
-__all__ = ["Judged", "judge_px4", "model_error"]
+__all__ = ["Judged", "judge", "judge_px4", "model_error"]
 
 _TS = 0.004
 
@@ -67,23 +67,38 @@ def _costs(plant, family, theta, kp_o: float, Mi, Mo, Wo) -> tuple[float, float]
     return validate.model_matching_cost(Ti, Mi), jo
 
 
-def judge_px4(plant: control.TransferFunction, run: dict, gains: dict, flown: dict | None = None) -> Judged:
-    """Judge a PX4 run's pitch gains on ``plant``: the run's artefacts (reference models) and its gains.
+# autopilot: (the rate law as flown, its rate gains' names, its attitude P's name)
+_LAWS = {
+    "px4": (lambda: controllers.px4_rate(_TS, d_filter=30.0), "MC_PITCHRATE_", "MC_PITCH_P"),
+    "ardupilot": (lambda: controllers.ac_pid(_TS, 20.0, 0.0, 20.0), "ATC_RAT_PIT_", "ATC_ANG_PIT_P"),
+}
 
-    ``flown`` is the parameter set in force (its MC_PITCHRATE_*), scored beside the tuned one;
-    default the tuned gains themselves.
+
+def judge_px4(plant: control.TransferFunction, run: dict, gains: dict, flown: dict | None = None) -> Judged:
+    """:func:`judge` for a PX4 run."""
+    return judge(plant, run, gains, flown, "px4")
+
+
+def judge(
+    plant: control.TransferFunction, run: dict, gains: dict, flown: dict | None = None, autopilot: str = "px4"
+) -> Judged:
+    """Judge a run's pitch gains on ``plant``: the run's artefacts (reference models) and its gains.
+
+    ``flown`` is the parameter set in force (its rate gains), scored beside the tuned one; default
+    the tuned gains themselves. ``autopilot`` "px4" or "ardupilot" names the law and parameters.
     """
-    family = controllers.px4_rate(_TS, d_filter=30.0)
+    make_family, prefix, attitude = _LAWS[autopilot]
+    family = make_family()
     models = run["reference_models"]
     Mi = reference_from_document(models["inner"], _TS)
     Mo = reference_from_document(models["outer"], _TS)
     Wo = reference.butterworth(9, 200.0, _TS)
-    k = float(gains.get("MC_PITCHRATE_K", 1.0))
-    theta = [k * gains["MC_PITCHRATE_P"], k * gains["MC_PITCHRATE_I"], k * gains["MC_PITCHRATE_D"]]
-    theta_flown = theta if flown is None else [flown[f"MC_PITCHRATE_{n}"] for n in "PID"]
+    k = float(gains.get(f"{prefix}K", 1.0))  # PX4's MC_PITCHRATE_K scales all three
+    theta = [k * gains[f"{prefix}{n}"] for n in "PID"]
+    theta_flown = theta if flown is None else [flown[f"{prefix}{n}"] for n in "PID"]
     tuned_score = scorecard.score(plant, family, theta)
     flown_score = scorecard.score(plant, family, theta_flown)
-    ji, jo = _costs(plant, family, theta, gains["MC_PITCH_P"], Mi, Mo, Wo)
+    ji, jo = _costs(plant, family, theta, gains[attitude], Mi, Mo, Wo)
     if not np.isfinite(ji) or not np.isfinite(jo):
         return Judged(False, np.inf, np.inf, tuned_score, flown_score)
     best = ji

@@ -113,7 +113,6 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 
-
 @dataclass(frozen=True)
 class SystemIdScenario:
     """One ArduCopter SYSTEMID flight (:mod:`simulate.arducopter`): the ``SID_AXIS`` flown, its chirp

@@ -43,11 +43,20 @@ import numpy as np
 
 from tuning import controllers, px4, validate
 
+from .arducopter import SYSTEMID_SCENARIOS, write_systemid_log
 from .flight import DEFAULT_PARAMETERS
 from .logs import write_scenario
 from .scenarios import SCENARIOS, Scenario
 
-__all__ = ["AIRCRAFT", "PX4_EXPERIMENTS", "Aircraft", "fly_px4", "zoo_scenario"]
+__all__ = [
+    "AIRCRAFT",
+    "ARDUPILOT_EXPERIMENTS",
+    "PX4_EXPERIMENTS",
+    "Aircraft",
+    "fly_ardupilot",
+    "fly_px4",
+    "zoo_scenario",
+]
 
 _TS = 0.004  # PX4's IMU_GYRO_RATEMAX = 250 Hz in the simulator, ArduCopter's SCHED_LOOP_RATE 250 too
 _TARGET_CROSSOVER = 20.0  # rad/s: the untuned loops' crossover, where the plant allows it
@@ -231,6 +240,39 @@ def fly_px4(
         lead=0.0 if scenario == "testbed-open-loop" else 2.0,
     )
     return logs.ulog
+
+
+ARDUPILOT_EXPERIMENTS = ("systemid-mixer", "systemid-rate")
+
+
+def fly_ardupilot(
+    aircraft: Aircraft,
+    scenario: str,
+    out_dir: str | os.PathLike,
+    *,
+    seed: int = 0,
+    gyro_noise: float = 0.01,
+    scale: float = 1.0,
+) -> Path:
+    """Fly an ArduCopter SYSTEMID ``scenario`` (one of :data:`ARDUPILOT_EXPERIMENTS`) on ``aircraft``; the .bin.
+
+    The chirp's magnitude is the scenario's times ``scale``; at the mixer it is sized to the
+    aircraft's authority as the torque PRBS is (:meth:`Aircraft.torque_amplitude`, ×1.7 for a chirp's
+    crest factor). The board id names the aircraft.
+    """
+    sc = SYSTEMID_SCENARIOS[scenario]
+    magnitude = 1.7 * aircraft.torque_amplitude() if sc.sid_axis == 11 else sc.magnitude
+    board = f"{zlib.crc32(aircraft.name.encode()):08x}" + f"{seed:016x}"
+    log, _ = write_systemid_log(
+        scenario,
+        out_dir,
+        seed=seed,
+        parameters={**aircraft.ardupilot_parameters(), "SID_MAGNITUDE": scale * magnitude},
+        gyro_noise=gyro_noise,
+        board_id=board,
+        plant=aircraft.plant(),
+    )
+    return log
 
 
 def zoo_scenario(aircraft: Aircraft, scenario: str, scale: float = 1.0) -> Scenario:

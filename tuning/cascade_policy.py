@@ -584,7 +584,13 @@ def _certificate_document(c) -> dict:
         "margin": _finite(c.margin),
         "band": [_finite(x) for x in c.band],
         "binding_frequency": _finite(c.binding_frequency),
-        "curve": {"w": [round(w, 4) for w, _ in c.curve], "delta": [round(d, 5) for _, d in c.curve]},
+        "threshold": c.threshold,
+        "confidence": c.confidence,
+        "curve": {
+            "w": [round(w, 4) for w, _ in c.curve],
+            "delta": [round(d, 5) for _, d in c.curve],
+            "upper": [round(b, 5) for _, b in c.bounds],
+        },
     }
 
 

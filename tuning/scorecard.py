@@ -38,6 +38,7 @@ from ._lti import as_state_space, crossover, feedback_poles, freqresp, state_spa
 from .controllers import ControllerFamily
 
 __all__ = [
+    "FIGURES",
     "MIN_CROSSOVER_RATIO",
     "MIN_GAIN_MARGIN",
     "MIN_PHASE_MARGIN",
@@ -56,6 +57,17 @@ MIN_GAIN_MARGIN = 6.0  # dB
 POOR_PHASE_MARGIN = 30.0  # degrees
 POOR_GAIN_MARGIN = 6.0  # dB
 RESTORED_CROSSOVER_RATIO = 0.5
+# (field, label, unit): what a scorecard shows, in this order
+FIGURES = (
+    ("crossover", "crossover", "rad/s"),
+    ("phase_margin", "phase margin", "°"),
+    ("gain_margin", "gain margin", "dB"),
+    ("rise_time", "rise 10–90 %", "s"),
+    ("overshoot", "overshoot", "%"),
+    ("settling_time", "within 5 %", "s"),
+    ("disturbance_peak", "torque-step peak", "rad/s"),
+    ("disturbance_recovery", "torque-step recovery", "s"),
+)
 _DISTURBANCE_HORIZON = 5.0  # seconds: past it, a disturbance "never" recovers (inf)
 
 
