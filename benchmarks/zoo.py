@@ -25,8 +25,8 @@ import numpy as np
 
 from flows import experiments, steps
 from ingest import ingest_ulog
-from ingest.pipeline import ingest_dataflash
 from ingest.meta import read_log_meta
+from ingest.pipeline import ingest_dataflash
 from simulate import judge, zoo
 from tuning.cascade_policy import model_from_document
 

@@ -4,7 +4,8 @@ A tuning is judged where a user's aircraft would judge it: on the plant that fle
 model the data gave. For the reference models the run chose (its ``reference_models`` artefact),
 the class optimum is the least model-matching cost J_MR = mean |T − M|² that the rate law as
 flown reaches on the true plant (P > 0, I ≥ 0, D ≥ 0): PX4's with D on the derivative low-passed
-at 30 Hz (``IMU_DGYRO_CUTOFF``), or ArduCopter's AC_PID with its 20 Hz target and D filters — Nelder–Mead from the tuned gains and from the flown ones. The outer loop is
+at 30 Hz (``IMU_DGYRO_CUTOFF``), or ArduCopter's AC_PID with its 20 Hz target and D filters —
+Nelder–Mead from the tuned gains and from the flown ones. The outer loop is
 judged against the best attitude P for the tuned rate gains, with the thesis's outer weight (a
 9th-order Butterworth at 200 rad/s).
 
