@@ -210,3 +210,70 @@ def test_the_outer_loops_remainder_realisation_is_the_inner_closed_loop(feedthro
     w = np.linspace(0.1, 700.0, 50)
     realised = state_space_freqresp(family_closed_loop(as_state_space(G), fam.paths(theta)), w, TS)
     np.testing.assert_allclose(realised, freqresp(as_poly(validate.closed_loop(G, fam, theta)), w, TS), atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------------ the zoo
+def _zoo_gain_sets(aircraft, rng, n: int = 60):
+    """(destabilising, well-margined) PX4 rate gains for ``aircraft``, judged on its true plant."""
+    from simulate import zoo
+
+    G, base = aircraft.plant(TS), np.array(aircraft.untuned_rate_gains(TS))
+    bad, good = [], []
+    for _ in range(n):
+        theta = base * np.array([rng.uniform(0.3, 8.0), rng.uniform(0.0, 4.0), 0.0])
+        theta[2] = rng.uniform(0.0, 0.05) * theta[0]
+        score = validate.loop_figures(G, zoo._px4_family(TS), theta)
+        if not score.stable:
+            bad.append(theta)
+        else:
+            from tuning import scorecard
+
+            s = scorecard.score(G, zoo._px4_family(TS), theta)
+            if s.phase_margin >= 30.0 and s.gain_margin >= 6.0:
+                good.append(theta)
+    return bad[:12], good[:12]
+
+
+@pytest.fixture(scope="module")
+def zoo_verdicts():
+    """Each zoo aircraft flown in closed loop with a torque PRBS (two seeds, gyro noise 0.01 and 0.03 rad/s),
+    and gain sets drawn around its untuned gains, certified on those data."""
+    from simulate import zoo
+    from simulate.flight import simulate_flight
+
+    out = {"unstable": [], "stable": []}
+    for k, aircraft in enumerate(zoo.AIRCRAFT.values()):
+        bad, good = _zoo_gain_sets(aircraft, np.random.default_rng(k))
+        for seed, noise in ((k, 0.01), (100 + k, 0.03)):
+            flight = simulate_flight(
+                zoo.zoo_scenario(aircraft, "inflight-torque"),
+                plant=aircraft.plant(TS),
+                parameters=aircraft.px4_parameters(),
+                seed=seed,
+                gyro_noise=noise,
+                lead=0.0,
+            )
+            s = flight.signals
+            u, y, x = s["tau_y"], s["q"], s["excitation"]
+            model = certify.plant_model(u, y, TS, excitation=x)
+            for key, group in (("unstable", bad), ("stable", good)):
+                out[key] += [
+                    (aircraft.name, certify.check(u, y, FLOWN, th, TS, model=model, excitation=x)) for th in group
+                ]
+    return out
+
+
+@pytest.mark.slow
+def test_no_false_pass_over_the_zoo(zoo_verdicts):
+    """At least 100 destabilising gain sets over the nine aircraft: none passes."""
+    verdicts = zoo_verdicts["unstable"]
+    assert len(verdicts) >= 100 and len({name for name, _ in verdicts}) >= 8
+    assert [name for name, c in verdicts if c.status == "pass"] == []
+
+
+@pytest.mark.slow
+def test_power_over_the_zoo(zoo_verdicts):
+    """Stabilising gain sets with ≥ 30° and ≥ 6 dB on the true plant: ≥ 95 % pass."""
+    verdicts = zoo_verdicts["stable"]
+    passed = [c.status == "pass" for _, c in verdicts]
+    assert len(verdicts) >= 100 and np.mean(passed) >= 0.95, [(n, c.reason) for n, c in verdicts if not c.passed][:5]
