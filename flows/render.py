@@ -30,7 +30,8 @@ __all__ = [
 
 RUNS_LEGEND = (
     "margin: the smaller of the two loops' certificate margins, 0.95 − the largest 95 % upper bound of"
-    " |Δ(e^jω)| over the frequencies the data resolve (> 0 certified; – not computed). cost J_i: the rate loop's virtual-reference cost. ω_n i/o: the inner"
+    " |Δ(e^jω)| over the frequencies the data resolve (> 0 certified; – not computed). cost J_i: the rate"
+    " loop's virtual-reference cost. ω_n i/o: the inner"
     " and outer reference models' natural frequencies, rad/s."
 )
 

@@ -62,6 +62,7 @@ _TS = 0.004  # PX4's IMU_GYRO_RATEMAX = 250 Hz in the simulator, ArduCopter's SC
 _TARGET_CROSSOVER = 20.0  # rad/s: the untuned loops' crossover, where the plant allows it
 _UNTUNED_PHASE_MARGIN = 45.0  # degrees
 _THESIS_GAINS = tuple(float(DEFAULT_PARAMETERS[f"MC_PITCHRATE_{k}"]) for k in "PID")
+_THESIS_DC_GAIN = 4.5  # plant (6.5)'s
 _RATE_RMS = 0.25  # rad/s: the pitch-rate excursion a torque PRBS is sized to give (well above gyro noise)
 
 
@@ -85,7 +86,9 @@ class Aircraft:
     frame_mode : (float, float) or None
         (ω [rad/s], ζ) of a lightly damped frame resonance, or None.
     testbed : bool
-        Whether the aircraft can sit on a test bed (the thesis's gimbal takes small frames).
+        Whether the aircraft can be identified on a test bed with its controllers off: only a plant
+        damped enough that a torque PRBS moves the rate well above gyro noise while the angle stays
+        within a gimbal's travel (a near-integrator wanders off: its DC gain b/a is over 100).
     identified : control.TransferFunction or None
         A discrete plant identified on a real aircraft (plant (6.5)), used instead of the formula.
     """
@@ -184,6 +187,10 @@ def _plant(aircraft: Aircraft, Ts: float) -> control.TransferFunction:
     return control.tf(num, den, Ts)
 
 
+def _dc_gain(aircraft: Aircraft) -> float:
+    return float(np.real(aircraft.plant().dcgain()))
+
+
 def _px4_family(Ts: float):
     return controllers.px4_rate(Ts, d_filter=30.0)
 
@@ -278,7 +285,12 @@ def fly_ardupilot(
 def zoo_scenario(aircraft: Aircraft, scenario: str, scale: float = 1.0) -> Scenario:
     """``scenario`` sized for ``aircraft`` (a torque PRBS to its authority), its amplitude times ``scale``."""
     sc = SCENARIOS[scenario]
-    amplitude = aircraft.torque_amplitude() if sc.excitation_at == "torque" else sc.amplitude
+    if not sc.controllers:  # the thesis's test-bed level, scaled to keep the angle's wander as on plant (6.5)
+        amplitude = sc.amplitude * _THESIS_DC_GAIN / _dc_gain(aircraft)
+    elif sc.excitation_at == "torque":
+        amplitude = aircraft.torque_amplitude()
+    else:
+        amplitude = sc.amplitude
     return replace(sc, amplitude=scale * amplitude)
 
 
@@ -286,14 +298,13 @@ AIRCRAFT: dict[str, Aircraft] = {
     a.name: a
     for a in (
         Aircraft("whoop-3in", "3-inch ducted cinewhoop, 250 g: quick motors, duct damping", 3.0, 0.25,
-                 1100.0, 6.0, 0.010, 0.004, testbed=True),
+                 1100.0, 6.0, 0.010, 0.004),
         Aircraft("racer-5in", "5-inch racer, 650 g: nearly an integrator, 8 ms to the gyro", 5.0, 0.65,
                  1500.0, 0.8, 0.015, 0.008),
         Aircraft("ducted-4in", "4-inch shrouded quad, 500 g: strong aerodynamic damping", 4.0, 0.5,
                  600.0, 14.0, 0.020, 0.004, testbed=True),
         Aircraft("longrange-7in", "7-inch long-range quad, 900 g", 7.0, 0.9, 800.0, 1.2, 0.025, 0.008),
-        Aircraft("quad-450", "450 mm quad on 10-inch props, 1.5 kg", 10.0, 1.5, 250.0, 2.0, 0.035, 0.008,
-                 testbed=True),
+        Aircraft("quad-450", "450 mm quad on 10-inch props, 1.5 kg", 10.0, 1.5, 250.0, 2.0, 0.035, 0.008),
         Aircraft("coax-x8-13in", "X8 coaxial lifter on 13-inch props, 6 kg: a lightly damped arm mode at 55 rad/s",
                  13.0, 6.0, 110.0, 1.0, 0.050, 0.008, frame_mode=(55.0, 0.03)),
         Aircraft("hexa-12in", "hexacopter on 12-inch props, 5 kg: slow motors, 16 ms delay", 12.0, 5.0, 90.0, 3.0,

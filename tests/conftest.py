@@ -219,6 +219,7 @@ def consistent(home, store_url: str | None = None, lake=None) -> dict[str, int]:
             return {"logs": 0, "dataset": 0, "tuning_run": 0}
         with engine.connect() as conn:
             logs = [r[0] for r in conn.execute(sa.text("SELECT log_id FROM log"))]
+
             def count(query: str) -> int:
                 return conn.execute(sa.text(query)).scalar_one()
 

@@ -147,4 +147,3 @@ def test_every_systemid_run_of_a_log_is_its_own_experiment_in_either_attitude_la
 
     meta = read_log_meta(tmp_path / "home" / "lake", runs[0]["log_id"])
     assert meta.groups["attitude"] == {"4.7": "ANG", "4.4": "ATT"}[layout]
-

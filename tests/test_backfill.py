@@ -209,6 +209,7 @@ def test_a_fleet_in_object_storage_gives_the_store_a_local_folder_gives(fleet, t
     assert "s3://fleet/logs/bravo/junk.ulg" in {f.get("path") for f in result["failed"]}
     remote, local = store_contents(home), store_contents(threaded[0])
     mirror = home / "mirror" / "s3" / "fleet" / "logs"  # the store names the mirrored copy the readers read
+
     def relative(rows: list[tuple], root: Path) -> list[tuple]:  # (path, sha256, error, open) under root
         return [(Path(p).relative_to(root), sha, error.replace(str(root), ""), *rest) for p, sha, error, *rest in rows]
 

@@ -45,5 +45,7 @@ def test_a_few_samples_at_the_limit_are_a_warning():
     run = px4_cascade.tune("pitch-attitude", "open-loop", {"u": u, "y_inner": q, "y_outer": np.cumsum(q) * TS}, TS,
                            {"IMU_DGYRO_CUTOFF": 30.0})  # fmt: skip
     assert run.status != "failed", run.reason
-    assert run.warnings[0] == "the torque setpoint sits at its limit (±1) in 1.0 % of the record: those samples are " \
+    assert (
+        run.warnings[0] == "the torque setpoint sits at its limit (±1) in 1.0 % of the record: those samples are "
         "not what the plant saw"
+    )

@@ -38,8 +38,6 @@ def test_planned_command_exits_2_with_a_message(capsys, monkeypatch):
     assert "not available yet" in capsys.readouterr().err
 
 
-
-
 def test_console_script_is_installed():
     out = subprocess.run([str(DDTUNE), "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.startswith("ddtune ")

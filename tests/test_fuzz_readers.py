@@ -156,13 +156,11 @@ MOTIVE = (
     ",,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body\n"
     ",,drone,drone,drone,drone,drone,drone,drone\n,,1,1,1,1,1,1,1\n"
     ",,Rotation,Rotation,Rotation,Rotation,Position,Position,Position\n"
-    "Frame,Time (Seconds),X,Y,Z,W,X,Y,Z\n"
-    + "".join(f"{k},{k / 120:.6f},0,0,0,1,{k},1000,2000\n" for k in range(40))
+    "Frame,Time (Seconds),X,Y,Z,W,X,Y,Z\n" + "".join(f"{k},{k / 120:.6f},0,0,0,1,{k},1000,2000\n" for k in range(40))
 )
 VICON = (
     "Trajectories\n100\n,,drone:m0,,,drone:m1,,,drone:m2,,\nFrame,Sub Frame,X,Y,Z,X,Y,Z,X,Y,Z\n"
-    ",,mm,mm,mm,mm,mm,mm,mm,mm,mm\n"
-    + "".join(f"{k + 1},0,100,0,0,-50,80,0,-50,-80,{10 + k}\n" for k in range(40))
+    ",,mm,mm,mm,mm,mm,mm,mm,mm,mm\n" + "".join(f"{k + 1},0,100,0,0,-50,80,0,-50,-80,{10 + k}\n" for k in range(40))
 )
 
 

@@ -1,6 +1,5 @@
 """MCAP bags: real ROS 2 files, the ENU/FLU → NED/FRD conversion, truncated bags, bags without poses."""
 
-
 import numpy as np
 import pytest
 from conftest import SHARED_DATA, shared_data

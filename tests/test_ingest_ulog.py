@@ -1,6 +1,5 @@
 """ULog ingestion: every real log in ../shared/data/ulog, the topic map per generation, damage, idempotency."""
 
-
 import numpy as np
 import pytest
 from conftest import shared_data

@@ -139,6 +139,7 @@ def test_a_write_callbacks_own_error_stays_its_own_and_the_lakes_writes_name_the
 
     with pytest.raises(ConnectionError, match="the server went away"):
         lake.write_atomic(tmp_path / "x.ulg", download)
+
     def full(tmp: str) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 

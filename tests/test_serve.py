@@ -83,6 +83,7 @@ def test_the_prefect_yaml_deploys_both_flows_to_a_work_pool(tmp_path):
            "DDTUNE_STORE_URL": f"sqlite:///{tmp_path / 'home' / 'store.db'}"}  # fmt: skip
     env["PREFECT_API_URL"] = start_local_server(env=env)  # its database under this test's PREFECT_HOME
     try:
+
         def prefect(*args: str) -> subprocess.CompletedProcess:
             return subprocess.run([str(PREFECT), "--no-prompt", *args], capture_output=True, text=True, env=env,
                                   cwd=repo, timeout=180)  # fmt: skip

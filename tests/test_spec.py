@@ -57,7 +57,7 @@ def test_the_architecture_example_parses_into_typed_values(tmp_path):
         ({"experiment": [{"loop": "pitch-attitude", "source": "mocap"}]}, "experiment[0].source: 'mocap' is for"),
         (
             {"experiment": [{"loop": "pitch-attitude", "tuning": {"inner": {"reference": {"wn": -1, "zeta": 0.5}}}}]},
-            "experiment[0].tuning.inner.reference.wn: must be > 0 (rad/s) or \"auto\"",
+            'experiment[0].tuning.inner.reference.wn: must be > 0 (rad/s) or "auto"',
         ),
         (
             {"experiment": [{"loop": "pitch-attitude", "tuning": {"oe": {"nb": 0}}}]},

@@ -69,7 +69,7 @@ def test_the_known_revisions_are_alembics_scripts():
 
 
 def test_0003_admits_the_new_statuses_and_its_downgrade_folds_them_into_uncertified(store_url):
-    """"out of range" and "keep current" are refused at 0002 and stored from 0003; a downgrade keeps the rows."""
+    """ "out of range" and "keep current" are refused at 0002 and stored from 0003; a downgrade keeps the rows."""
     engine = sa.create_engine(store_url)
     migrate.upgrade(engine)
     insert = sa.text(

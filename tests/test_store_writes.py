@@ -247,7 +247,7 @@ def test_bulk_writes_of_many_rows_keep_every_value_and_write_nothing_twice(store
         total = conn.execute(sa.text("SELECT sum(value) FROM gain")).scalar_one()
         j = conn.execute(sa.text("SELECT max(value) FROM metric WHERE name = 'J_MR'")).scalar_one()
     assert quality.scalar_one() == {"gaps": [299, 0.5]}
-    assert attributes == {"payload": 0, "name": "it's \"quoted\"\ttab"}
+    assert attributes == {"payload": 0, "name": 'it\'s "quoted"\ttab'}
     assert follows == 250 and total == pytest.approx(0.001 * sum(range(300))) and j == pytest.approx(299 / 7)
     if store_url.startswith("postgresql"):  # every table with ≥ 200 new rows went through COPY
         assert set(staged) == {"log", "dataset", "tuning_run", "gain", "metric"}

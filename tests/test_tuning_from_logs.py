@@ -176,7 +176,13 @@ def test_position_cascade_through_a_log_is_certified(tmp_path):
     plain = cascade.tune(s["u"], s["y_inner"], s["y_outer"], Mi, Mo, inner_plant_integrates=True, **kwargs)
     assert (plain.inner.certificate.status, plain.outer.certificate.status) == ("uncertified", "uncertified")
     res = cascade.tune(
-        s["u"], s["y_inner"], s["y_outer"], Mi, Mo, inner_plant_integrates=True, inner_output_rate=s["y_inner_dot"],
+        s["u"],
+        s["y_inner"],
+        s["y_outer"],
+        Mi,
+        Mo,
+        inner_plant_integrates=True,
+        inner_output_rate=s["y_inner_dot"],
         **kwargs,
     )
     assert res.inner.certificate.status == "pass", res.inner.certificate.reason

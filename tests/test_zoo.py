@@ -30,7 +30,7 @@ def test_the_zoo_spans_what_people_fly():
     assert min(a.delay for a in made) == 0.004 and max(a.delay for a in made) == 0.016
     assert min(a.damping for a in made) < 0.5 and max(a.damping for a in made) > 10.0
     assert sum(a.frame_mode is not None for a in fleet) >= 1
-    assert zoo.AIRCRAFT["thesis-ant1"].testbed
+    assert [a.name for a in fleet if a.testbed] == ["ducted-4in", "thesis-ant1"]
 
 
 @pytest.mark.parametrize("name", [n for n in zoo.AIRCRAFT if n != "thesis-ant1"])

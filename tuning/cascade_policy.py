@@ -17,7 +17,9 @@ recovered from a log, the parameter names and their documented ranges — comes 
   data), ζ = 0.5 (attitude) or 0.7 with a zero at 1.4·ω_n (velocity); ω_n is ``AUTO_FRACTION`` of
   the largest ω_n in ``AUTO_BOUNDS`` whose cascade passes both certificates
   (:func:`tuning.reference.search_bandwidth`; an ω_n whose gains exceed a documented maximum
-  counts as too fast), the outer model at ``AUTO_OUTER_RATIO``·ω_n,i with ζ = 0.7.
+  counts as too fast), the outer model at ``AUTO_OUTER_RATIO``·ω_n,i with ζ = 0.7. Where the
+  tuned rate loop lacks 40° or 6 dB of margin on the data's model, ω_n,i steps down by 10 % until
+  it has them (at most six steps, each still certified).
 * **Refinement.** VRFT's gains of an attitude cascade are refined on the data's plant model
   (:func:`tuning.refine.model_matching`) unless ``refine`` is off.
 * **Status.** ``recommended`` when both certificates pass, every gain lies inside the autopilot's
@@ -63,6 +65,7 @@ AUTO_OUTER_RATIO = 0.5
 # at MC_YAW_TQ_CUTOFF, 2 Hz, and its autotuner designs yaw for a 0.2 s rise time against 0.14 s)
 AUTO_BOUNDS = {"attitude": (10.0, 150.0), "yaw": (2.0, 60.0), "position": (0.5, 2.0)}
 _SEARCH_RTOL = 0.05
+_MARGIN_STEPS = 6  # 10 % each: down to 0.53 × the first pick for the margins
 _COLLAPSED = 1e-6  # a rate gain at or below this has hit the refinement's bound at 0
 # the velocity reference's zero, as a multiple of its ω_n (thesis 6.3)
 _VELOCITY_ZERO_RATIO = 1.4
@@ -426,11 +429,32 @@ def _tune_cascade(signals, plan: _Plan):
         trace = search.trace
         if search.wn is None:
             raise ValueError(_nothing_certified(search.trace, lo, hi))
-        wn_i = AUTO_FRACTION * search.wn
+        wn_i, result = _with_margins(at, AUTO_FRACTION * search.wn, lo)
     else:
         wn_i = float(ref_i.wn)
+        result = at(wn_i)
     wn_o = _outer_wn(ref_o, wn_i)
-    return at(wn_i), {"inner": (ref_i, wn_i), "outer": (ref_o, wn_o)}, trace
+    return result, {"inner": (ref_i, wn_i), "outer": (ref_o, wn_o)}, trace
+
+
+def _with_margins(at, wn: float, lowest: float):
+    """(ω_n, result) at ``wn``, or slower in steps of 10 % while the tuned rate loop lacks the margins a
+    recommendation needs on the data's model (:mod:`tuning.scorecard`) and the slower cascade stays certified."""
+    from . import scorecard
+
+    result = at(wn)
+    for _ in range(_MARGIN_STEPS):
+        model = result.plant_model
+        if model is None or not result.inner.family.autopilot_law:
+            break
+        s = scorecard.score(model, result.inner.family, result.inner.theta)
+        if s.phase_margin >= scorecard.MIN_PHASE_MARGIN and s.gain_margin >= scorecard.MIN_GAIN_MARGIN:
+            break
+        slower = at(max(0.9 * wn, lowest))
+        if not (slower.inner.certificate.passed and slower.outer.certificate.passed) or wn <= lowest:
+            break
+        wn, result = max(0.9 * wn, lowest), slower
+    return wn, result
 
 
 def _nothing_certified(trace, lo: float, hi: float) -> str:
