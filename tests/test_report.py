@@ -4,29 +4,33 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from conftest import ddtune
 
-from simulate.flight import SCENARIOS, simulate_flight
-from simulate.logs import write_flight_ulog, write_scenario
+from simulate.logs import write_scenario
 
 UUID = "e5" * 12
 
 
 @pytest.fixture(scope="module")
 def home(tmp_path_factory) -> tuple[Path, dict]:
-    """A home with a recommended run and one the data cannot support (steps held too long: "keep current")."""
+    """A home with a recommended run and one slower than what flies (a spec's slow reference model: "keep current")."""
     root = tmp_path_factory.mktemp("report")
     home = root / "home"
     write_scenario("inflight-torque", root / "ok", seed=61, duration=30.0, sys_uuid=UUID)
-    slow = replace(SCENARIOS["inflight-rate-setpoint"], hold=0.4)  # excites only up to ≈ 28 rad/s
-    write_flight_ulog(simulate_flight(slow, seed=62), root / "slow" / "steps.ulg", sys_uuid=UUID)
-    out = ddtune("tune", root / "ok", root / "slow", "--json", home=home)
-    runs = {r["status"]: r for r in json.loads(out.stdout)["runs"]}
-    assert "recommended" in runs and len(runs) == 2, runs
+    write_scenario("inflight-torque", root / "slow", seed=62, duration=30.0, sys_uuid=UUID)
+    spec = root / "slow.toml"
+    spec.write_text(
+        '[[experiment]]\nloop = "pitch-attitude"\nkind = "closed-loop-input"\n[experiment.tuning]\n'
+        "inner.reference = { wn = 12.0, zeta = 0.7 }\n",
+        encoding="utf-8",
+    )
+    first = json.loads(ddtune("tune", root / "ok", "--json", home=home).stdout)["runs"]
+    second = json.loads(ddtune("tune", root / "slow", "--spec", spec, "--json", home=home).stdout)["runs"]
+    runs = {r["status"]: r for r in first + second}
+    assert "recommended" in runs and "keep current" in runs, runs
     return home, runs
 
 
