@@ -222,7 +222,7 @@ def excitation_notes(u: np.ndarray, Mp: Poly, Ts: float, floor: float = 0.1) -> 
     return [
         f"the excitation's spectrum falls to {100 * ratio[worst]:.1f}% of its median at {w[band][worst]:.3g} rad/s, "
         f"inside the band {w[band].min():.3g}-{w[band].max():.3g} rad/s that M shapes: the tuning is "
-        "extrapolated there; excite with a shorter PRBS hold or a richer signal"
+        "extrapolated there; excite that band (a shorter PRBS hold, or a sweep that covers it)"
     ]
 
 

@@ -428,7 +428,7 @@ def _tune_cascade(signals, plan: _Plan):
         search = reference.search_bandwidth(attempt, bounds=(lo, hi), rtol=_SEARCH_RTOL, on_step=shown)
         trace = search.trace
         if search.wn is None:
-            raise ValueError(_nothing_certified(search.trace, lo, hi))
+            raise ValueError(_nothing_certified(search.trace, lo, hi, plan.law.closed_loop_identification == "sweep"))
         wn_i, result = _with_margins(at, AUTO_FRACTION * search.wn, lo)
     else:
         wn_i = float(ref_i.wn)
@@ -457,16 +457,27 @@ def _with_margins(at, wn: float, lowest: float):
     return wn, result
 
 
-def _nothing_certified(trace, lo: float, hi: float) -> str:
-    """Why the search found no ω_n: the verdict at the slowest ω_n tried, and what would change it."""
+def _nothing_certified(trace, lo: float, hi: float, sweep: bool = False) -> str:
+    """Why the search found no ω_n: the verdict at the slowest ω_n tried, and what would change it.
+
+    ``sweep``: the experiment is a frequency sweep (ArduPilot's SYSTEMID chirp), advised in its terms.
+    """
     slowest = min(trace, key=lambda s: s.wn) if trace else None
     if slowest is None:
         return f"no ω_n in {lo:g}–{hi:g} rad/s was tried: give the reference models in a spec"
     why = slowest.reason or slowest.status
     if "resolve" in why or "below" in why:
-        advice = "a longer experiment, or more low-frequency excitation (a longer PRBS hold)"
+        advice = (
+            "a longer sweep starting lower (SID_T_REC, SID_F_START_HZ)"
+            if sweep
+            else "a longer experiment, or more low-frequency excitation (a longer PRBS hold)"
+        )
     elif "crossover" in why or "fewer than three" in why:
-        advice = "excitation up to the loop's crossover (a shorter PRBS hold) and a longer experiment"
+        advice = (
+            "a sweep that reaches past twice the loop's crossover (SID_F_STOP_HZ), and a longer SID_T_REC"
+            if sweep
+            else "excitation up to the loop's crossover (a shorter PRBS hold) and a longer experiment"
+        )
     elif "documented range" in why:
         advice = "a reference model that needs gains inside the documented ranges (a spec with its ω_n)"
     else:
