@@ -314,12 +314,15 @@ def _certify_pair(
             model = certify.plant_model(u, measured, Ts, excitation=excitation, identification=identification)
         except NotIdentifiableError:
             model = None  # check() says why, as "uncertified"
+    # a sweep measures nothing below its start: the certificate is not to judge there
+    lowest = getattr(model, "band", (None,))[0] if identification == "sweep" else None
     inner_res = vrft.attach_certificate(
         inner_res,
         u,
         measured,
         Ts,
         excitation=excitation,
+        lowest=lowest,
         model=model,
         plant_integrates=inner_plant_integrates and inner_integrator is None,
         integrator=inner_integrator,
@@ -337,7 +340,7 @@ def _certify_pair(
     # r̄_i → y_i, realised as one interconnection: its poles cluster near 1 (integrators, slow modes)
     remainder = family_closed_loop(as_state_space(model), inner_res.family.paths(inner_res.theta))
     outer_res = vrft.attach_certificate(
-        outer_res, rbar, y_inner, Ts, excitation=exogenous, model=remainder, integrator=integrator
+        outer_res, rbar, y_inner, Ts, excitation=exogenous, model=remainder, integrator=integrator, lowest=lowest
     )
     return inner_res, outer_res, model
 

@@ -136,6 +136,7 @@ def check(
     orders: tuple[int, int] = (5, 5),
     power_floor: float = 1e-2,
     nperseg: int = 512,
+    lowest: float | None = None,
 ) -> Certificate:
     """Certify from data that the feedback part of ``family(θ)`` stabilises the plant behind (u, y).
 
@@ -171,6 +172,11 @@ def check(
     orders, power_floor, nperseg
         OE orders (nb, nf); the excited band is where the excitation's smoothed spectrum is at
         least ``power_floor`` of its peak; Welch segment length of the spectral estimates.
+    lowest : float, optional
+        The lowest frequency [rad/s] the experiment excites by design (a sweep's start): below it
+        the long segments see only what leaks from the sweep's low end, where the closed loop's
+        sensitivity changes fast, and Δ's estimate there is biased. Those bins are left out (the
+        verdict there rests on the model).
 
     Returns
     -------
@@ -215,6 +221,8 @@ def check(
     x = u if excitation is None else sig["excitation"]
     nper = welch_segment(u.size, nperseg)
     w, band = excited_band(x, Ts, power_floor, nper)
+    if lowest is not None:
+        band &= w >= lowest
     if band.sum() < 3:
         return _undecided(
             "the excitation has power at fewer than three frequencies: excite a wider band", threshold, assumptions
@@ -236,7 +244,7 @@ def check(
     # slow closed-loop modes (an integrator closing onto a slow plant zero) are decided there.
     nper_long = _long_segment(u.size, nper)
     w_long, band_long = excited_band(x, Ts, power_floor, nper_long)
-    below = band_long & (w_long < lo)
+    below = band_long & (w_long < lo) & (w_long >= (lowest or 0.0))
     resolved = float(w_long[below].min()) if below.any() else lo
     # M_c = KĜ/(1 + KĜ) and K(1 − M_c) = K/(1 + KĜ), from the interconnection's eigenvalues
     poles, closed_loop, sensitivity = feedback_filters(K, G)

@@ -138,7 +138,8 @@ def sweep_model(
 
     Third order by default, the thesis's rate plant (6.5): on plant (6.5) swept from 0.2 Hz a
     (5, 5) fit trades numerator terms for delay (nk 4 instead of 6) and misplaces the slow modes
-    below the band, where the closed loop's slowest pole lives.
+    below the band, where the closed loop's slowest pole lives. The model's ``band`` attribute is
+    the (lowest, highest) frequency [rad/s] the sweep measured it over.
     """
     key = record_key(excitation, u, y, Ts=float(Ts), orders=tuple(orders))
     return _SWEEP_MODELS.get_or_make(key, lambda: _sweep_model(excitation, u, y, Ts, orders))
@@ -154,7 +155,8 @@ def _sweep_model(excitation, u, y, Ts: float, orders: tuple[int, int]) -> contro
     for lower in range(0, min(nb, nf)):
         model = fit_frequency_response(g, nb - lower, nf - lower)
         if np.max(np.abs(np.roots(np.asarray(model.den[0][0], float))), initial=0.0) < 1.0:
-            return model
+            break
+    model.band = (float(g.w.min()), float(g.w.max()))  # where the sweep measured the plant [rad/s]
     return model
 
 

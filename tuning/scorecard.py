@@ -80,8 +80,8 @@ class LoopScore:
     crossover : float
         Highest frequency [rad/s] where |C_y·G| falls through 1 (0 without one).
     phase_margin, gain_margin : float
-        180° + ∠C_y·G at the crossover; −20·log₁₀|C_y·G| at the phase crossovers, the least
-        (inf when the phase never crosses −180°).
+        180° + ∠C_y·G at the crossover; −20·log₁₀|C_y·G| at the phase crossovers where the loop
+        gain is below 1, the least (inf when there is none): how much more gain the loop takes.
     stable : bool
     rise_time, overshoot, settling_time : float
         The closed loop's unit step: 10–90 % rise, overshoot [%], last entry into ±5 %.
@@ -228,13 +228,19 @@ def judge(tuned: LoopScore, flown: LoopScore) -> Judgement:
 
 
 def _gain_margin(loop: np.ndarray) -> float:
-    """−20·log₁₀|L| at the frequencies where L's unwrapped phase crosses −180° (mod 360°): the least."""
+    """−20·log₁₀|L| at the phase crossovers (∠L = −180° mod 360°) where |L| < 1: the least.
+
+    Only the gain-increase margin: a crossing where |L| > 1 (an integrator's −180° at low frequency
+    on a near-integrating plant) bounds how far the gain may fall, which no tuning here risks.
+    """
     phase = np.unwrap(np.angle(loop))
     turns = np.floor((phase + np.pi) / (2 * np.pi))  # which −180° − 360°·k band the phase is in
     crossings = np.nonzero(np.diff(turns) != 0)[0]
-    if not crossings.size:
+    magnitudes = np.abs(loop[crossings])
+    above = magnitudes[magnitudes < 1.0]
+    if not above.size:
         return float("inf")
-    return float(np.min(-20.0 * np.log10(np.abs(loop[crossings]))))
+    return float(np.min(-20.0 * np.log10(above)))
 
 
 def _step_figures(t: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
