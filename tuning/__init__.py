@@ -3,7 +3,8 @@
 Pure numerics on numpy, scipy and python-control: no files, no database, no orchestration.
 VRFT (``vrft``, ``cascade``), correlation-based tuning (``cbt``), controller unfalsification
 (``unfalsify``), instruments (``instruments``), identification (``identify``: ARX, OE, PBSID), the
-stability gate (``certify``), reference models (``reference``), controller families
+stability gate (``certify``) with its per-frequency confidence bounds (``confidence``), the tuned loop
+scored against the flown one (``scorecard``), reference models (``reference``), controller families
 (``controllers``), closed-loop simulation (``simulation``), model-based checks (``validate``) and
 model-matching refinement on an identified model (``refine``), and PX4's control laws and
 parameters (``px4``) with their documented ranges (``px4_ranges``) and vehicle types
@@ -19,9 +20,9 @@ from .exceptions import FalsifiedError, NonMinimumPhaseError, NotIdentifiableErr
 # px4_vehicle or px4_ranges about two seconds; ``from tuning import cascade`` works as before.
 _SUBMODULES = frozenset(
     {
-        "ardupilot", "ardupilot_cascade", "cascade", "cascade_policy", "cbt", "certify", "controllers", "exceptions",
-        "identify", "instruments", "px4", "px4_ranges", "px4_vehicle", "ranges", "reference", "refine", "result",
-        "simulation", "unfalsify", "validate", "vrft",
+        "ardupilot", "ardupilot_cascade", "cascade", "cascade_policy", "cbt", "certify", "confidence", "controllers",
+        "exceptions", "identify", "instruments", "px4", "px4_ranges", "px4_vehicle", "ranges", "reference", "refine",
+        "result", "scorecard", "simulation", "unfalsify", "validate", "vrft",
     }
 )  # fmt: skip
 
@@ -44,6 +45,7 @@ __all__ = [
     "cascade",
     "cbt",
     "certify",
+    "confidence",
     "controllers",
     "exceptions",
     "identify",
@@ -54,6 +56,7 @@ __all__ = [
     "reference",
     "refine",
     "result",
+    "scorecard",
     "simulation",
     "unfalsify",
     "validate",
