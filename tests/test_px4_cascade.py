@@ -54,7 +54,9 @@ def test_the_automatic_search_stays_inside_px4s_ranges_and_records_its_steps():
     trace = run.artefacts["bandwidth_search"]
     assert [s[2] for s in steps] == [s["wn"] for s in trace] and steps[0][:2] == (1, steps[0][1])
     passed = max(s["wn"] for s in trace if s["passed"])
-    assert run.metrics["wn_inner"] == pytest.approx(px4_cascade.AUTO_FRACTION * passed)
+    # AUTO_FRACTION of the fastest certified ω_n, less 10 % per step while the loop lacks 40°/6 dB (at most 6)
+    picks = [px4_cascade.AUTO_FRACTION * passed * 0.9**k for k in range(7)]
+    assert min(abs(run.metrics["wn_inner"] - p) for p in picks) < 1e-6 * passed
     assert run.metrics["wn_outer"] == pytest.approx(px4_cascade.AUTO_OUTER_RATIO * run.metrics["wn_inner"])
 
 

@@ -13,14 +13,16 @@ FLOWN = controllers.px4_rate(TS, d_filter=30.0)
 
 def test_the_thesis_plants_flown_gains_are_short_of_gain_margin():
     """PX4's law with (0.06, 0.08, 0.0015) on plant (6.5): 42 rad/s, 34° and 2.8 dB (python-control's
-    margin() agrees), an 81 % overshoot on the rate step."""
+    margin() agrees); the rate step peaks 3.6 % over the DC gain and then creeps (the plant's slow zero at
+    z = 0.9976 under the PI): not within 5 % in 3 s."""
     G = px4.thesis_pitch_plant(TS)
     s = scorecard.score(G, FLOWN, [0.06, 0.08, 0.0015])
     (_, Dc), (Ny, _) = FLOWN.paths([0.06, 0.08, 0.0015])
     gm, pm, *_ = control.margin(control.tf(Ny, Dc, TS) * G)
     assert s.crossover == pytest.approx(42.04, abs=0.05)
     assert s.phase_margin == pytest.approx(pm, abs=0.1) and s.gain_margin == pytest.approx(20 * np.log10(gm), abs=0.1)
-    assert s.overshoot == pytest.approx(81.2, abs=0.5) and s.stable
+    assert s.overshoot == pytest.approx(3.6, abs=0.2) and s.rise_time == pytest.approx(0.04, abs=0.0041)
+    assert s.settling_time == np.inf and s.stable
 
 
 def test_a_p_loop_on_a_lag_has_the_textbook_figures():

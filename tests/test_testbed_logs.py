@@ -97,24 +97,28 @@ def test_a_reference_too_fast_for_the_plant_is_never_recommended(tmp_path):
     _write_logs(tmp_path / "logs", LOGS[:2])
     spec = tmp_path / "fast.toml"
     spec.write_text(THESIS_SPEC.replace("wn = 56.0", "wn = 300.0"), encoding="utf-8")
-    result = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec), exit_code=1)  # a tuning that fails is exit 1
-    assert len(result["runs"] + result["failed"]) == 2
-    for entry in result["runs"] + result["failed"]:
-        assert entry.get("status") != "recommended" and entry["reason"]
+    result = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec))  # rejected runs are answers, exit 0
+    assert len(result["runs"]) == 2 and result["failed"] == []
+    for entry in result["runs"]:
+        assert entry["status"] == "rejected" and "destabilises the plant model" in entry["reason"]
 
 
 def test_gains_slower_than_those_flown_are_kept_current_with_the_figures(tmp_path):
-    """PX4's autotuner-style steps held 0.4 s excite the loop only up to ~28 rad/s: the certified design
-    (ω_n ≈ 13 rad/s) crosses over at a quarter of the flown loop's 42 rad/s — "keep current", with the
-    crossovers, what the data reach and what experiment would allow more; export refuses it."""
-    scenario = replace(SCENARIOS["inflight-rate-setpoint"], hold=0.4)
-    (tmp_path / "logs").mkdir()
-    write_flight_ulog(simulate_flight(scenario, seed=14), tmp_path / "logs" / "autotune.ulg")
-    (run,) = _tune(tmp_path, tmp_path / "logs")["runs"]
+    """A spec's slow reference model (ω_n 12 rad/s) on a test-bed log: certified, but the tuned loop crosses
+    over at about a quarter of the flown loop's 42 rad/s — below even the half that a flown loop short of
+    margin allows — so "keep current", with both loops' figures and what the data reach; export refuses it."""
+    _write_logs(tmp_path / "logs", LOGS[:1])
+    spec = tmp_path / "slow.toml"
+    spec.write_text(
+        '[[experiment]]\nloop = "pitch-attitude"\nkind = "open-loop"\n[experiment.tuning]\n'
+        "inner.reference = { wn = 12.0, zeta = 0.7 }\n",
+        encoding="utf-8",
+    )
+    (run,) = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec))["runs"]
     assert run["status"] == "keep current" and run["certificate"]["passed"]
-    assert "crosses over at" in run["reason"] and "the gains in force at 42 rad/s" in run["reason"]
-    assert "excite up to" in run["reason"] and "an experiment exciting up to" in run["reason"]
-    assert run["wn"]["inner"] < 20.0
+    assert "the tuned loop crosses over at 0.2" in run["reason"] and "(needs 0.5 ×)" in run["reason"]
+    assert "flown 42 rad/s, 34°, 2.8 dB" in run["reason"] and "excite up to" in run["reason"]
+    assert run["scorecard"]["cause"] == "slower" and run["scorecard"]["flown"]["crossover"] > 40.0
     refused = ddtune("export", run["run_id"], "--out", tmp_path / "x.params", home=tmp_path / "home")
     assert refused.returncode != 0 and "keep current" in refused.stderr
 

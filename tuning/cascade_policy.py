@@ -530,11 +530,7 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
         status = "uncertified"
         reason = "; ".join(f"{k}: {c.reason}" for k, c in certs.items() if c.status != "pass")
     gains, gain_loops = _autopilot_gains(result, plan) if flyable else ({}, {})
-    figures = _against_flown(result, plan) if status == "recommended" else None
-    if figures is not None and not figures["judgement"].better:
-        status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"], trace)
-    elif figures is not None and figures["judgement"].cause == "restores margin":  # the run says so
-        reason = f"{reason}; {figures['judgement'].reason}"
+    # a gain the autopilot refuses decides first: such a run cannot fly, however it would score
     out_of_range = plan.law.violations(gains, plan.version)
     if status == "recommended" and out_of_range:
         status = "out of range"
@@ -543,6 +539,11 @@ def _outcome(plan: _Plan, result, models, trace, seconds: float) -> CascadeTunin
             + f": both loops certified, but {plan.law.name} does not accept the value as documented (export refuses it "
             "unless --force); give a slower or faster reference model in a spec"
         )
+    figures = _against_flown(result, plan) if status in ("recommended", "out of range") else None
+    if status == "recommended" and figures is not None and not figures["judgement"].better:
+        status, reason = "keep current", _keep_current_reason(figures, models, certs["inner"], trace)
+    elif status == "recommended" and figures is not None and figures["judgement"].cause == "restores margin":
+        reason = f"{reason}; {figures['judgement'].reason}"  # the run says so
     previous = {name: (float(params[name]) if name in params else None) for name in gains}
     margins = [float(c.margin) for c in certs.values() if np.isfinite(c.margin)]
     deltas = [float(c.delta) for c in certs.values() if np.isfinite(c.delta)]

@@ -151,12 +151,17 @@ def model_matching(
             theta[free] = x * scale[free]
             return theta
 
-        res = optimize.minimize(
-            lambda x, full=full: cost(full(x)),
-            np.ones(int(free.sum())),
-            method="Nelder-Mead",
-            options={"xatol": 1e-6, "fatol": 1e-12 * (start if np.isfinite(start) else 1.0), "maxfev": max_evaluations},
-        )
+        with np.errstate(invalid="ignore"):  # a simplex of infeasible (inf) points: inf − inf in its test
+            res = optimize.minimize(
+                lambda x, full=full: cost(full(x)),
+                np.ones(int(free.sum())),
+                method="Nelder-Mead",
+                options={
+                    "xatol": 1e-6,
+                    "fatol": 1e-12 * (start if np.isfinite(start) else 1.0),
+                    "maxfev": max_evaluations,
+                },
+            )
         found = full(res.x)
         found_value = cost(found)
         if not found_value < value - 1e-6 * abs(value):

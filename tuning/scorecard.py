@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass
 import control
 import numpy as np
 
-from ._lti import as_state_space, crossover, feedback_poles, freqresp, state_space_freqresp
+from ._lti import as_state_space, crossover, family_closed_loop, feedback_poles, freqresp, state_space_freqresp
 from .controllers import ControllerFamily
 
 __all__ = [
@@ -128,7 +128,8 @@ def score(model, family: ControllerFamily, theta: Sequence[float], horizon: floa
     family, theta : ControllerFamily, array_like
         The controller; the step goes through its reference path, the margins through C_y only.
     horizon : float, optional
-        Seconds simulated for the steps (default: 10 / crossover, within 0.5–5 s).
+        Seconds simulated for the reference step (default: 10 / crossover, within 3–5 s: the PI
+        zero's slow creep decides the time to within 5 %).
 
     Returns
     -------
@@ -144,7 +145,7 @@ def score(model, family: ControllerFamily, theta: Sequence[float], horizon: floa
     """
     G = as_state_space(model, "model")
     Ts = float(model.dt)
-    (Nr, Dc), (Ny, _) = family.paths(theta)
+    (_, Dc), (Ny, _) = family.paths(theta)
     w = (np.arange(8192) + 0.5) * np.pi / (8192 * Ts)
     w_c, at_c = crossover((Ny, Dc), G, w, Ts)
     poles = feedback_poles((Ny, Dc), G)
@@ -155,18 +156,16 @@ def score(model, family: ControllerFamily, theta: Sequence[float], horizon: floa
     nan = float("nan")
     if not stable:
         return LoopScore(w_c, pm, gm, False, nan, nan, nan, nan, nan)
-    t_end = horizon if horizon is not None else float(np.clip(10.0 / max(w_c, 1e-3), 0.5, 5.0))
+    t_end = horizon if horizon is not None else float(np.clip(10.0 / max(w_c, 1e-3), 3.0, 5.0))
     t = np.arange(0.0, t_end + 0.5 * Ts, Ts)
-    C_y = control.tf(Ny, Dc, Ts)
-    C_r = control.tf(Nr, Dc, Ts)
-    Gt = control.ss2tf(control.ss(*G, Ts))
-    reference = control.minreal(C_r * Gt / (1 + C_y * Gt), verbose=False)
-    disturbance = control.minreal(Gt / (1 + C_y * Gt), verbose=False)
+    # in state space throughout: a polynomial product of an identified model's slow modes is ill-conditioned
+    reference = control.ss(*family_closed_loop(G, family.paths(theta)), Ts)
+    disturbance = control.feedback(control.ss(*G, Ts), control.ss(*as_state_space((Ny, Dc), "C_y"), Ts))
     y = np.squeeze(control.forced_response(reference, T=t, U=np.ones_like(t)).outputs)
     # the integrator takes the disturbance out over seconds, whatever the crossover
     t_d = np.arange(0.0, _DISTURBANCE_HORIZON + 0.5 * Ts, Ts)
     d = np.squeeze(control.forced_response(disturbance, T=t_d, U=np.ones_like(t_d)).outputs)
-    rise, overshoot, settle = _step_figures(t, y)
+    rise, overshoot, settle = _step_figures(t, y, float(np.real(control.dcgain(reference))))
     peak = float(np.max(np.abs(d)))
     outside = np.nonzero(np.abs(d) > 0.05 * peak)[0]
     recovery = float(t_d[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t_d.size else float("inf")
@@ -243,16 +242,24 @@ def _gain_margin(loop: np.ndarray) -> float:
     return float(np.min(-20.0 * np.log10(above)))
 
 
-def _step_figures(t: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    final = float(y[-1])
+def _step_figures(t: np.ndarray, y: np.ndarray, final: float) -> tuple[float, float, float]:
+    """Rise 10–90 %, overshoot [%] and last entry into ±5 %, against the loop's DC gain ``final``
+    (an integrator's slow creep has not settled within a few crossover periods)."""
     if not abs(final) > 1e-9:
         return float("nan"), float("nan"), float("nan")
     r = y / final
-    t10, t90 = (float(t[np.argmax(r >= level)]) for level in (0.1, 0.9))
+
+    def first(level: float) -> float:
+        reached = np.nonzero(r >= level)[0]
+        return float(t[reached[0]]) if reached.size else float("inf")
+
     overshoot = float(max(0.0, (np.max(r) - 1.0) * 100.0))
     outside = np.nonzero(np.abs(r - 1.0) > 0.05)[0]
-    settle = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else float(t[0])
-    return t90 - t10, overshoot, settle
+    if not outside.size:
+        settle = float(t[0])
+    else:
+        settle = float(t[outside[-1] + 1]) if outside[-1] + 1 < t.size else float("inf")
+    return first(0.9) - first(0.1), overshoot, settle
 
 
 def _finite(x) -> float | None:
