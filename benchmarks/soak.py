@@ -272,22 +272,16 @@ def main() -> None:
         r = soak(kind, fleet, corrupt, spare, args.minutes, root)
         quarantine_ok = r["quarantine"] == len(corrupt) if r["finished"] else r["quarantine"] <= len(corrupt)
         ratio = r["runs_per_s"] / alone_rate if alone_rate else float("nan")
-        print(
-            f"[{kind}] {'finished' if r['finished'] else 'stopped at the deadline'} after {r['wall']:.0f} s: "
-            f"{r['logs']} logs ingested, {r['runs']} tuned and stored (the backfill's and the retunes'): "
-            f"{r['runs_per_s']:.2f} runs/s (the backfill of {args.alone} logs alone: {alone_rate:.2f} runs/s; "
-            f"ratio {ratio:.2f})"
-        )
+        print(f"[{kind}] {'finished' if r['finished'] else 'stopped at the deadline'} after {r['wall']:.0f} s: "
+              f"{r['logs']} logs ingested, {r['runs']} tuned and stored (the backfill's and the retunes'): "
+              f"{r['runs_per_s']:.2f} runs/s (the backfill of {args.alone} logs alone: {alone_rate:.2f} runs/s; "
+              f"ratio {ratio:.2f})")
         print(f"  retunes: {len(r['retunes'])} done, {_percentiles(r['retunes'])} (p50 / p90 / p99)")
         ratio = np.median(r["latencies"]) / np.median(alone_latency) if r["latencies"] else float("nan")
-        print(
-            f"  analyst queries: {len(r['latencies'])}, {_percentiles(r['latencies'])}; idle store "
-            f"{_percentiles(alone_latency)}; median ratio {ratio:.2f}"
-        )
-        print(
-            f"  quarantine: {r['quarantine']} rows for {len(corrupt)} corrupt files "
-            f"({'each once' if quarantine_ok else 'MISMATCH'})"
-        )
+        print(f"  analyst queries: {len(r['latencies'])}, {_percentiles(r['latencies'])}; idle store "
+              f"{_percentiles(alone_latency)}; median ratio {ratio:.2f}")
+        print(f"  quarantine: {r['quarantine']} rows for {len(corrupt)} corrupt files "
+              f"({'each once' if quarantine_ok else 'MISMATCH'})")
         for phase, tuning in (("ingesting", False), ("tuning", True)):
             print(f"  backfill RSS while {phase} (from 30 s on), with its children: "
                   f"{_flatness([(t, mb) for t, mb, _, k in r['rss'] if k == tuning])}; its own process: "

@@ -342,7 +342,7 @@ def _logged_as_published(meta: LogMeta, group: str) -> bool:
 
 
 def _source(meta: LogMeta, group: str) -> str:
-    """ " (from ATT)": the message or topic a group was read from, where the log's meta.json names it."""
+    """" (from ATT)": the message or topic a group was read from, where the log's meta.json names it."""
     source = meta.groups.get(group)
     return f" (from {source})" if source and source != group else ""
 

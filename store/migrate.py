@@ -19,6 +19,8 @@ REVISIONS = ("0001", "0002", "0003", "0004", "0005", "0006")
 _MIGRATION_LOCK = 0x6464_7475_6E65  # "ddtune": the advisory lock a PostgreSQL migration holds
 
 
+
+
 def _config(connection: sa.Connection):
     from alembic.config import Config
 

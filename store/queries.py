@@ -44,6 +44,8 @@ AUTOPILOT_FORMATS = {"px4": ("ulog",), "ardupilot": ("dataflash",)}
 GAIN_COLUMNS = ["time", "aircraft", "configuration", "loop", "parameter", "value", "run", "status"]
 
 
+
+
 def parse_since(since: str | datetime | None) -> datetime | None:
     """A UTC datetime from ``YYYY-MM-DD`` or an ISO 8601 timestamp (naive means UTC)."""
     if since is None or isinstance(since, datetime):
@@ -375,39 +377,33 @@ def find_run(
 def run_details(engine: sa.Engine, run_id: int) -> dict:
     """One run as a document: its dataset, status and reason, gains, metrics and artefacts (parsed JSON)."""
     with engine.connect() as conn:
-        row = (
-            conn.execute(
-                sa.select(
-                    *_run_identity(),
-                    tuning_run.c.method,
-                    tuning_run.c.spec,
-                    tuning_run.c.code_version,
-                    tuning_run.c.started_at,
-                    tuning_run.c.finished_at,
-                    log.c.start_utc,
-                    aircraft_table.c.name.label("aircraft_name"),
-                    dataset.c.window_start,
-                    dataset.c.window_end,
-                    dataset.c.sample_time,
-                )
-                .select_from(_runs_with_their_data())
-                .where(tuning_run.c.id == run_id)
+        row = conn.execute(
+            sa.select(
+                *_run_identity(),
+                tuning_run.c.method,
+                tuning_run.c.spec,
+                tuning_run.c.code_version,
+                tuning_run.c.started_at,
+                tuning_run.c.finished_at,
+                log.c.start_utc,
+                aircraft_table.c.name.label("aircraft_name"),
+                dataset.c.window_start,
+                dataset.c.window_end,
+                dataset.c.sample_time,
             )
-            .mappings()
-            .first()
-        )
+            .select_from(_runs_with_their_data())
+            .where(tuning_run.c.id == run_id)
+        ).mappings().first()
         if row is None:
             raise StoreQueryError(f"no tuning run {run_id} in the store: list runs with `ddtune runs`")
-        gains = (
-            conn.execute(
-                sa.select(gain.c.loop, gain.c.parameter, gain.c.value, gain.c.log_value)
-                .where(gain.c.run_id == run_id)
-                .order_by(gain.c.id)  # as the tune listed them (the policy's order), like a fresh run's report
-            )
-            .mappings()
-            .all()
+        gains = conn.execute(
+            sa.select(gain.c.loop, gain.c.parameter, gain.c.value, gain.c.log_value)
+            .where(gain.c.run_id == run_id)
+            .order_by(gain.c.id)  # as the tune listed them (the policy's order), like a fresh run's report
+        ).mappings().all()
+        metrics = dict(
+            conn.execute(sa.select(metric.c.name, metric.c.value).where(metric.c.run_id == run_id)).all()
         )
-        metrics = dict(conn.execute(sa.select(metric.c.name, metric.c.value).where(metric.c.run_id == run_id)).all())
         document = conn.execute(sa.select(run_artefact.c.document).where(run_artefact.c.run_id == run_id)).scalar()
     out = dict(row)
     for key in ("started_at", "finished_at", "start_utc"):
@@ -463,6 +459,7 @@ def previous_recommended(engine: sa.Engine, run_id: int) -> dict[str, tuple[floa
             .order_by(log.c.start_utc, tuning_run.c.id)
         ).all()
     return {r.parameter: (r.value, r.run) for r in rows}  # ordered: the latest of each wins
+
 
 
 def recommended_runs(engine: sa.Engine, aircraft_id: str) -> list[dict]:

@@ -23,6 +23,8 @@ if TYPE_CHECKING:
 __all__ = ["ReadOnlyError", "run_sql"]
 
 
+
+
 def run_sql(
     engine: sa.Engine,
     query: str,
@@ -45,7 +47,9 @@ def run_sql(
     """
     # no extension is fetched or loaded behind a query's back (sqlite_scan, read_csv from a URL…):
     # parse on this connection too, as the module-level parser's default connection would autoload
-    con = duckdb.connect(":memory:", config={"autoinstall_known_extensions": False, "autoload_known_extensions": False})
+    con = duckdb.connect(
+        ":memory:", config={"autoinstall_known_extensions": False, "autoload_known_extensions": False}
+    )
     try:
         statements = con.extract_statements(query)
         if len(statements) != 1:

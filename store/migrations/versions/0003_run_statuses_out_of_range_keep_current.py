@@ -29,7 +29,9 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    op.execute("UPDATE tuning_run SET status = 'uncertified' WHERE status IN ('out of range', 'keep current')")
+    op.execute(
+        "UPDATE tuning_run SET status = 'uncertified' WHERE status IN ('out of range', 'keep current')"
+    )
     with op.batch_alter_table("tuning_run") as batch:
         batch.drop_constraint("ck_run_status", type_="check")
         batch.create_check_constraint("ck_run_status", _check(_BEFORE))
