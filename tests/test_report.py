@@ -16,7 +16,8 @@ UUID = "e5" * 12
 
 @pytest.fixture(scope="module")
 def home(tmp_path_factory) -> tuple[Path, dict]:
-    """A home with a recommended run and one slower than what flies (a spec's slow reference model: "keep current")."""
+    """A home with a recommended run and one slower than what flies (a spec's slow reference model,
+    ω_n 16 rad/s: "keep current")."""
     root = tmp_path_factory.mktemp("report")
     home = root / "home"
     write_scenario("inflight-torque", root / "ok", seed=61, duration=30.0, sys_uuid=UUID)
@@ -24,7 +25,7 @@ def home(tmp_path_factory) -> tuple[Path, dict]:
     spec = root / "slow.toml"
     spec.write_text(
         '[[experiment]]\nloop = "pitch-attitude"\nkind = "closed-loop-input"\n[experiment.tuning]\n'
-        "inner.reference = { wn = 12.0, zeta = 0.7 }\n",
+        "inner.reference = { wn = 16.0, zeta = 0.7 }\n",
         encoding="utf-8",
     )
     first = json.loads(ddtune("tune", root / "ok", "--json", home=home).stdout)["runs"]

@@ -104,19 +104,19 @@ def test_a_reference_too_fast_for_the_plant_is_never_recommended(tmp_path):
 
 
 def test_gains_slower_than_those_flown_are_kept_current_with_the_figures(tmp_path):
-    """A spec's slow reference model (ω_n 12 rad/s) on a test-bed log: certified, but the tuned loop crosses
-    over at about a quarter of the flown loop's 42 rad/s — below even the half that a flown loop short of
+    """A spec's slow reference model (ω_n 16 rad/s) on a test-bed log: certified, but the tuned loop crosses
+    over at under a third of the flown loop's 42 rad/s — below even the half that a flown loop short of
     margin allows — so "keep current", with both loops' figures and what the data reach; export refuses it."""
     _write_logs(tmp_path / "logs", LOGS[:1])
     spec = tmp_path / "slow.toml"
     spec.write_text(
         '[[experiment]]\nloop = "pitch-attitude"\nkind = "open-loop"\n[experiment.tuning]\n'
-        "inner.reference = { wn = 12.0, zeta = 0.7 }\n",
+        "inner.reference = { wn = 16.0, zeta = 0.7 }\n",
         encoding="utf-8",
     )
     (run,) = _tune(tmp_path, tmp_path / "logs", "--spec", str(spec))["runs"]
     assert run["status"] == "keep current" and run["certificate"]["passed"]
-    assert "the tuned loop crosses over at 0.2" in run["reason"] and "(needs 0.5 ×)" in run["reason"]
+    assert "the tuned loop crosses over at 0.3" in run["reason"] and "(needs 0.5 ×)" in run["reason"]
     assert "flown 42 rad/s, 34°, 2.8 dB" in run["reason"] and "excite up to" in run["reason"]
     assert run["scorecard"]["cause"] == "slower" and run["scorecard"]["flown"]["crossover"] > 40.0
     refused = ddtune("export", run["run_id"], "--out", tmp_path / "x.params", home=tmp_path / "home")
