@@ -22,6 +22,17 @@ quarter of the record long (0.42 rad/s and up on 60 s), where a PI loop's slow m
 integrator closing onto a slow plant zero (plant (6.5): zero at z = 0.9976, closed-loop pole near
 0.9986, 0.36 rad/s). The data say nothing about slower modes.
 
+How the verdict rests on statistics. Each bin's Δ̂ carries its confidence bound
+(:mod:`tuning.confidence`: the Welch segments' residuals, F-distributed), at level ``confidence``
+(95 %). A bin whose bound is wider than ±``RESOLUTION``·threshold cannot decide and is left out
+(listed among the assumptions): typically the lowest bins of the long segments, with seven
+averages, where one noisy realisation used to flip the verdict with the seed. "pass" needs every
+resolved bin's upper bound below the threshold; "fail" needs some bin's lower bound above it, at
+the level taken over all bins at once (Bonferroni), so that one unlucky bin among hundreds does
+not reject; anything between is "uncertified", naming the frequencies and the record that would
+decide them. For a sweep, bins below its start frequency (``lowest``) are left out: they hold
+only what leaks from the sweep's low end.
+
 Closed-loop modes the data cannot resolve. M_c must be stable for the test to apply, and K
 closing an unstable loop on Ĝ is no proof that it destabilises G when the unstable mode is slower
 than the lowest frequency the record resolves: its side of the unit circle is then decided by Ĝ
@@ -85,7 +96,7 @@ class Certificate:
     margin : float
         threshold − the binding bound: how far inside the test the controller is (negative: outside).
     threshold : float
-        1 − α.
+        The small-gain bound |Δ| must stay under (0.95).
     band : (float, float)
         Frequencies [rad/s] the supremum was taken over: where the excitation has power.
     binding_frequency : float
