@@ -235,7 +235,6 @@ def fly_px4(
     if scenario == "testbed-open-loop" and not aircraft.testbed:
         raise ValueError(f"{aircraft.name} does not sit on a test bed")
     sc = zoo_scenario(aircraft, scenario, scale)
-    uuid = f"{zlib.crc32(aircraft.name.encode()):08x}" + f"{seed:016x}"
     logs = write_scenario(
         sc,
         out_dir,
@@ -243,7 +242,7 @@ def fly_px4(
         plant=aircraft.plant(),
         parameters=aircraft.px4_parameters(),
         gyro_noise=gyro_noise,
-        sys_uuid=uuid,
+        sys_uuid=_board_id(aircraft, seed),
         lead=0.0 if scenario == "testbed-open-loop" else 2.0,
     )
     return logs.ulog
@@ -269,17 +268,21 @@ def fly_ardupilot(
     """
     sc = SYSTEMID_SCENARIOS[scenario]
     magnitude = 1.7 * aircraft.torque_amplitude() if sc.sid_axis == 11 else sc.magnitude
-    board = f"{zlib.crc32(aircraft.name.encode()):08x}" + f"{seed:016x}"
     log, _ = write_systemid_log(
         scenario,
         out_dir,
         seed=seed,
         parameters={**aircraft.ardupilot_parameters(), "SID_MAGNITUDE": scale * magnitude},
         gyro_noise=gyro_noise,
-        board_id=board,
+        board_id=_board_id(aircraft, seed),
         plant=aircraft.plant(),
     )
     return log
+
+
+def _board_id(aircraft: Aircraft, seed: int) -> str:
+    """24 hex digits, the aircraft's name hashed then the seed: PX4's sys_uuid, ArduPilot's board UID."""
+    return f"{zlib.crc32(aircraft.name.encode()):08x}{seed:016x}"
 
 
 def zoo_scenario(aircraft: Aircraft, scenario: str, scale: float = 1.0) -> Scenario:

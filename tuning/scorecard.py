@@ -34,8 +34,9 @@ from dataclasses import asdict, dataclass
 import control
 import numpy as np
 
-from ._lti import as_state_space, crossover, family_closed_loop, feedback_poles, freqresp, state_space_freqresp
+from ._lti import as_state_space, family_closed_loop, freqresp, state_space_freqresp
 from .controllers import ControllerFamily
+from .validate import loop_figures
 
 __all__ = [
     "FIGURES",
@@ -146,11 +147,9 @@ def score(model, family: ControllerFamily, theta: Sequence[float], horizon: floa
     G = as_state_space(model, "model")
     Ts = float(model.dt)
     (_, Dc), (Ny, _) = family.paths(theta)
-    w = (np.arange(8192) + 0.5) * np.pi / (8192 * Ts)
-    w_c, at_c = crossover((Ny, Dc), G, w, Ts)
-    poles = feedback_poles((Ny, Dc), G)
-    stable = bool(not poles.size or np.max(np.abs(poles)) < 1.0)
-    pm = float(180.0 + np.degrees(np.angle(at_c))) if w_c else float("nan")
+    figures = loop_figures(model, family, theta)  # crossover, phase margin, stability: validate's
+    w_c, pm, stable = figures.crossover, figures.phase_margin, figures.stable
+    w = (np.arange(8192) + 0.5) * np.pi / (8192 * Ts)  # loop_figures' grid
     loop = freqresp((Ny, Dc), w, Ts) * state_space_freqresp(G, w, Ts)
     gm = _gain_margin(loop)
     nan = float("nan")
